@@ -7,6 +7,14 @@ What makes a real ROS 2 node (rmw_cyclonedds_cpp) see our endpoints as its own k
   readers match ROS writers;
 - QoS is keep-last `depth` with the reliability and durability of `transport.Qos`.
 
+Serialisation: the binding's own serialiser walks an IDL mirror field by field in Python
+(~40 us for a nav_msgs/Odometry each way), which at 100 agents x 50 Hz both ways is most of a
+core. Writers and readers therefore hand CDR bytes to the binding's C layer directly
+(`ddspy_write`, `ddspy_take`: what `DataWriter.write` and `DataReader.take` call after and
+before serialising) and encode with `cdr`, which produces the same bytes about eight times
+faster. The mirrors still define the topics' types. `_clayer` is the binding's private layer,
+hence the pinned major version in pyproject.toml.
+
 Threading: readers have no listener. Each transport runs one dispatcher thread that waits on a
 DDS waitset (one read condition per reader plus a guard condition to wake it), takes samples and
 calls the callbacks. Python code thus never runs on Cyclone's receive threads, where a slow
@@ -18,6 +26,7 @@ running a node locally never sends DDS traffic off this machine.
 
 from __future__ import annotations
 
+import ctypes as ct
 import logging
 import os
 import threading
@@ -25,6 +34,7 @@ from collections.abc import Callable, MutableMapping
 from pathlib import Path
 from typing import Any, cast
 
+from cyclonedds._clayer import ddspy_take, ddspy_write
 from cyclonedds.core import (
     DDSException,
     Entity,
@@ -43,7 +53,8 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-from cnmpc_fleet.ros.dds_types import from_mirror, mirror_of, to_mirror
+from cnmpc_fleet.ros import cdr
+from cnmpc_fleet.ros.dds_types import mirror_of
 from cnmpc_fleet.ros.naming import dds_topic, resolve_topic
 from cnmpc_fleet.ros.transport import (
     DEFAULT,
@@ -128,7 +139,9 @@ class DdsPublisher(Publisher[M]):
         self._check_open()
         if type(msg) is not self._msg_type:
             raise TypeError(f"{self.topic} carries {self._msg_type.__name__}, got {type(msg)!r}")
-        self._writer.write(to_mirror(msg))
+        status = ddspy_write(self._writer._ref, cdr.encode(msg))
+        if status < 0:
+            raise DDSException(status, f"writing a sample to {self.topic}")
 
     def subscription_count(self) -> int:
         return int(cast(Any, self._writer).get_publication_matched_status().current_count)
@@ -154,24 +167,35 @@ class DdsSubscription(Subscription):
         # reentrant so that a callback may close its own subscription.
         self._lock = threading.RLock()
         self._closed = False
-        self.condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        self.token = 0
+        self._mask = SampleState.Any | ViewState.Any | InstanceState.Any
+        self.condition = ReadCondition(reader, self._mask)
 
     def deliver(self) -> None:
         """Take every available sample and call the callback on each valid one."""
         with self._lock:
             while not self._closed:
-                samples = self._reader.take(N=TAKE_BATCH)
-                for sample in samples:
+                samples = ddspy_take(self._reader._ref, self._mask, TAKE_BATCH)
+                if isinstance(samples, int):
+                    raise DDSException(samples, f"taking samples of {self.topic}")
+                for data, info in samples:
                     if self._closed:
                         return
-                    if not sample.sample_info.valid_data:
-                        continue
-                    try:
-                        self._callback(from_mirror(sample, self._msg_type))
-                    except Exception:
-                        log.exception("callback for %s raised; message dropped", self.topic)
+                    if info.valid_data:
+                        self._handle(data)
                 if len(samples) < TAKE_BATCH:
                     return
+
+    def _handle(self, data: bytes) -> None:
+        try:
+            msg = cdr.decode(data, self._msg_type)
+        except cdr.CdrError:
+            log.warning("undecodable sample on %s dropped", self.topic, exc_info=True)
+            return
+        try:
+            self._callback(msg)
+        except Exception:
+            log.exception("callback for %s raised; message dropped", self.topic)
 
     def close(self) -> None:
         with self._lock:
@@ -186,31 +210,50 @@ class DdsSubscription(Subscription):
 
 
 class _Dispatcher:
-    """Run subscription callbacks on one thread that waits on a DDS waitset."""
+    """Run subscription callbacks on one thread that waits on a DDS waitset.
+
+    Each condition is attached with a token of our own as its DDS attach value, so a wake-up
+    names exactly the readers that have samples: with a hundred per-agent readers and one
+    sample per wake-up, taking from every reader each time cost more than the samples did.
+    (The binding's `WaitSet.wait` returns only a count, hence its C calls are used directly.)
+    """
+
+    _WAKEUP = 1
 
     def __init__(self, participant: DomainParticipant, name: str) -> None:
         self._waitset = WaitSet(participant)
         self._wakeup = GuardCondition(participant)
-        self._waitset.attach(self._wakeup)
-        self._subscriptions: list[DdsSubscription] = []
+        self._attach(self._wakeup, self._WAKEUP)
+        self._by_token: dict[int, DdsSubscription] = {}
+        self._next_token = self._WAKEUP + 1
+        self._triggered = (ct.c_void_p * 1)()
         self._lock = threading.Lock()
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name=f"dds-dispatch-{name}", daemon=True)
         self._thread.start()
 
+    def _attach(self, condition: Entity, token: int) -> None:
+        waitset: Any = self._waitset
+        status = waitset._waitset_attach(waitset._ref, condition._ref, token)
+        if status < 0:
+            raise DDSException(status, "attaching a condition to the dispatcher's waitset")
+
     def add(self, subscription: DdsSubscription) -> None:
         """Start waiting for samples of `subscription` (samples already queued included)."""
         with self._lock:
-            self._waitset.attach(subscription.condition)
-            self._subscriptions.append(subscription)
+            token = self._next_token
+            self._next_token += 1
+            self._attach(subscription.condition, token)
+            subscription.token = token
+            self._by_token[token] = subscription
         self._wakeup.set(True)
 
     def remove(self, subscription: DdsSubscription) -> None:
         """Stop waiting for `subscription`; a delivery already started finishes first."""
         with self._lock:
-            if subscription in self._subscriptions:
-                self._subscriptions.remove(subscription)
-                self._waitset.detach(subscription.condition)
+            if self._by_token.pop(subscription.token, None) is not None:
+                waitset: Any = self._waitset
+                waitset._waitset_detach(waitset._ref, subscription.condition._ref)
 
     def stop(self) -> None:
         """Stop the thread and wait for it, unless called from a callback on that thread."""
@@ -219,15 +262,31 @@ class _Dispatcher:
         if threading.current_thread() is not self._thread:
             self._thread.join()
 
+    def _wait(self) -> list[int]:
+        """Block until a condition triggers (or the idle bound); return the triggered tokens."""
+        with self._lock:
+            capacity = len(self._by_token) + 1
+        if len(self._triggered) < capacity:
+            self._triggered = (ct.c_void_p * capacity)()
+        waitset: Any = self._waitset
+        count = waitset._waitset_wait(
+            waitset._ref, self._triggered, len(self._triggered), duration(seconds=IDLE_WAIT_S)
+        )
+        if count < 0:
+            raise DDSException(count, "waiting on the dispatcher's waitset")
+        return [token for token in self._triggered[: min(count, len(self._triggered))] if token]
+
     def _run(self) -> None:
         while not self._stopping:
             try:
-                self._waitset.wait(duration(seconds=IDLE_WAIT_S))
-                self._wakeup.take()
+                tokens = self._wait()
+                if self._WAKEUP in tokens:
+                    self._wakeup.take()
                 with self._lock:
-                    ready = list(self._subscriptions)
+                    ready = [self._by_token.get(token) for token in tokens]
                 for subscription in ready:
-                    subscription.deliver()
+                    if subscription is not None:
+                        subscription.deliver()
             except Exception:
                 if self._stopping:
                     return

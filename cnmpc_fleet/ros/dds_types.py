@@ -3,9 +3,10 @@
 ROS 2 (rmw_cyclonedds_cpp) puts messages on the wire as *final* structs in classic CDR (XCDR1,
 encapsulation `CDR_LE` = `00 01 00 00`), under type names `pkg::msg::dds_::Name_`. The mirrors
 are generated from the dataclass layout (`schema.fields_of`), marked `final` explicitly rather
-than relying on cyclonedds' default, and always serialised as XCDR1: `encode` is what the DDS
-writer does with a sample once the DataRepresentation QoS pins XCDR1 (see `backend_dds`).
-Only the DDS backend imports this module; node logic keeps using the dataclasses.
+than relying on cyclonedds' default, and always serialised as XCDR1. The mirrors give the DDS
+topics their types; samples themselves are encoded by the faster `cdr` module, and `encode` /
+`decode` here (the binding's own serialiser) are the reference `cdr` is tested against.
+Only the DDS backend and the tests import this module; node logic keeps using the dataclasses.
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def from_mirror(sample: Any, cls: type[M]) -> M:
 
 
 def encode(msg: object) -> bytes:
-    """Serialise `msg` exactly as our DDS writer does: XCDR1, native (little) endian, 4-padded."""
+    """Serialise `msg` as the binding's `DataWriter.write` would: XCDR1, little endian, 4-padded."""
     data = to_mirror(msg).serialize(use_version_2=False)
     return data.ljust((len(data) + 3) & ~3, b"\0")
 

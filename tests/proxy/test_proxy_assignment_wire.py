@@ -12,7 +12,7 @@ from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from cnmpc_fleet.ros.dds_types import decode, encode
+from cnmpc_fleet.ros.cdr import decode, encode
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment
 
 MSG_DIR = Path(__file__).resolve().parents[2] / "cnmpc_fleet/ros/interfaces/cnmpc_fleet_msgs/msg"

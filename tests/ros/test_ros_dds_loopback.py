@@ -26,7 +26,7 @@ from ros_peer import Peer, python_env
 from cnmpc_fleet.ros import fleet_msgs as fm
 from cnmpc_fleet.ros import msgs as m
 from cnmpc_fleet.ros.backend_dds import LOOPBACK_CONFIG
-from cnmpc_fleet.ros.dds_types import CDR_LE_HEADER, encode
+from cnmpc_fleet.ros.cdr import CDR_LE_HEADER, encode
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Transport, domain_id_from, open_transport
 
 pytestmark = pytest.mark.dds

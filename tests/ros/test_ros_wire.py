@@ -1,7 +1,8 @@
 """Check that our DDS mirrors put exactly ROS 2's bytes on the wire (classic CDR, final structs).
 
-`dds_types.encode` is what our writer sends (XCDR1, padded to 4 bytes); the bytes captured off
-the loopback interface are compared with it in test_ros_dds_loopback.py. Here they are decoded
+`cdr.encode` is what our writer sends (XCDR1, padded to 4 bytes); the bytes captured off
+the loopback interface are compared with it in test_ros_dds_loopback.py, and the binding's own
+serialiser with it in test_ros_cdr.py. Here they are decoded
 by an independent implementation, rosbags' ROS 2 Jazzy type store, and rosbags' own bytes are
 decoded by our mirrors.
 """
@@ -21,7 +22,8 @@ from rosbags.typesys.store import Typestore
 
 from cnmpc_fleet.ros import fleet_msgs as fm
 from cnmpc_fleet.ros import msgs as m
-from cnmpc_fleet.ros.dds_types import CDR_LE_HEADER, decode, encode, mirror_of
+from cnmpc_fleet.ros.cdr import CDR_LE_HEADER, decode, encode
+from cnmpc_fleet.ros.dds_types import mirror_of
 from cnmpc_fleet.ros.schema import ros_type_of
 
 
@@ -70,14 +72,14 @@ def test_mirrors_are_final_xcdr1_structs_with_ros_dds_names() -> None:
 def test_wrong_covariance_length_is_refused_naming_the_field() -> None:
     odom = ros_samples.odometry()
     odom.twist.covariance = [0.0] * 35
-    with pytest.raises(ValueError, match=r"TwistWithCovariance\.covariance needs exactly 36"):
+    with pytest.raises(ValueError, match=r"Odometry\.twist\.covariance needs exactly 36"):
         encode(odom)
 
 
 def test_wrong_nested_type_is_refused_naming_the_field() -> None:
     odom = ros_samples.odometry()
     odom.pose.pose.position = m.Vector3()  # type: ignore[assignment]
-    with pytest.raises(TypeError, match=r"Pose\.position must be Point"):
+    with pytest.raises(ValueError, match=r"Odometry\.pose\.pose\.position must be Point"):
         encode(odom)
 
 
