@@ -27,6 +27,7 @@ from udp_proxy.settings import (
     ENV_FLEET,
     ENV_LISTEN,
     ENV_METRICS,
+    ENV_STATE,
     METRICS_OFF,
     ProxySettings,
     SettingsError,
@@ -89,6 +90,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add("--reports-window", type=int, default=windows.reports, metavar="REPORTS")
     add("--odometry-window", type=int, default=windows.odometry, metavar="FRAMES")
     add("--replay-window", type=int, default=DEFAULT_WINDOW, metavar="FRAMES")
+    add(
+        "--state",
+        metavar="FILE",
+        help=f"keep routing state and replay floors here across restarts (${ENV_STATE}; none)",
+    )
+    add(
+        "--state-interval",
+        type=float,
+        default=default("state_interval"),
+        metavar="S",
+        help="seconds between saves of the state file",
+    )
     add("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
 

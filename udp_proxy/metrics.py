@@ -27,6 +27,7 @@ class ShellCounters:
     send_errors: int = 0
     publish_errors: int = 0
     receive_errors: int = 0
+    state_errors: int = 0
     uptime_s: float = 0.0
 
 
@@ -51,6 +52,7 @@ def _families(snapshot: Snapshot, shell: ShellCounters, now_ns: int) -> Iterable
     yield _counter("send_errors", "Datagrams the socket refused to send.", shell.send_errors)
     yield _counter("receive_errors", "Socket errors while receiving.", shell.receive_errors)
     yield _counter("publish_errors", "ROS messages that failed to publish.", shell.publish_errors)
+    yield _counter("state_errors", "State file reads or writes that failed.", shell.state_errors)
     yield (
         "frames_accepted_total",
         "counter",

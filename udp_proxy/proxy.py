@@ -1,13 +1,15 @@
 """The proxy process: one UDP endpoint for every agent, ROS 2 topics on the cluster side.
 
-The shell around `ProxyCore`: it owns the socket, the ROS endpoints, the clock and three
-threads, and does nothing the core could decide.
+The shell around `ProxyCore`: it owns the socket, the ROS endpoints, the clock, the state file
+and its threads, and does nothing the core could decide.
 
 * receive thread: datagram -> core -> publish ``/uav<i>/odometry``; the first authenticated
   frame of an agent creates its publishers and its ``/uav<i>/command`` subscription;
 * the transport's callback thread: ``/uav<i>/command`` -> core -> ``sendto`` the agent's
   learned address; ``/fleet/assignment`` (latched) -> core;
-* link thread: every agent's ``/uav<i>/link`` at ``link_rate``, staggered.
+* link thread: every agent's ``/uav<i>/link`` at ``link_rate``, staggered;
+* state thread (with ``--state FILE``): the routing state and replay floors
+  (`persisted`) written every ``state_interval`` and on close, read back on start.
 
 The core is not thread-safe; one lock serialises it, held only for the core's own work
 (microseconds), never while publishing or sending. Nothing a peer sends can raise out of
@@ -17,11 +19,13 @@ the receive loop: the codec never raises, and an error publishing is counted and
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import struct
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.http.probes import ProbeServer
@@ -31,6 +35,7 @@ from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transpor
 from udp_proxy.core import Outgoing, ProxyCore, Snapshot
 from udp_proxy.link_state import Address
 from udp_proxy.metrics import ShellCounters, render
+from udp_proxy.persisted import StateError, capture, from_json, restore, to_json
 from udp_proxy.settings import ProxySettings, SettingsError, format_address
 
 LOG = logging.getLogger(__name__)
@@ -73,7 +78,15 @@ class Proxy:
         self._lock = threading.Lock()
         self._counter_lock = threading.Lock()
         self._endpoints: dict[int, _Endpoints] = {}
-        self._counters = {"sent": 0, "send_errors": 0, "publish_errors": 0, "receive_errors": 0}
+        self._counters = {
+            "sent": 0,
+            "send_errors": 0,
+            "publish_errors": 0,
+            "receive_errors": 0,
+            "state_errors": 0,
+        }
+        if settings.state_file is not None:
+            self._load_state(settings.state_file)
         self._stop = threading.Event()
         self._heartbeat = time.monotonic()
         self._started = time.monotonic()
@@ -96,6 +109,10 @@ class Proxy:
             threading.Thread(target=self._receive_loop, name="proxy-receive", daemon=True),
             threading.Thread(target=self._link_loop, name="proxy-link", daemon=True),
         ]
+        if settings.state_file is not None:
+            self._threads.append(
+                threading.Thread(target=self._state_loop, name="proxy-state", daemon=True)
+            )
         self._assignments: Subscription | None = None
 
     @property
@@ -135,6 +152,8 @@ class Proxy:
         for subscription in subscriptions:
             if subscription is not None:
                 subscription.close()
+        if self.settings.state_file is not None:
+            self.save_state()
         if self._http is not None:
             self._http.close()
         self._socket.close()
@@ -159,6 +178,7 @@ class Proxy:
             send_errors=counts["send_errors"],
             publish_errors=counts["publish_errors"],
             receive_errors=counts["receive_errors"],
+            state_errors=counts["state_errors"],
             uptime_s=time.monotonic() - self._started,
         )
 
@@ -286,6 +306,49 @@ class Proxy:
             endpoints.link.publish(state)
         except Exception:
             self._count("publish_errors", "publishing link state failed", exc_info=True)
+
+    def save_state(self) -> None:
+        """Write the state file atomically (a crash mid-write leaves the previous one)."""
+        path = self.settings.state_file
+        assert path is not None
+        with self._lock:
+            text = to_json(capture(self.core, time.time_ns()))
+        partial = path.with_name(f".{path.name}.partial")
+        try:
+            partial.write_text(text, encoding="utf-8")
+            os.replace(partial, path)
+        except OSError as error:
+            self._count("state_errors", "cannot write the state file %s: %s", path, error)
+
+    def _load_state(self, path: Path) -> None:
+        """Restore the core from the state file; a bad file is set aside, never fatal."""
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            LOG.info("no state file at %s: starting fresh", path)
+            return
+        except OSError as error:
+            self._count("state_errors", "cannot read the state file %s: %s", path, error)
+            return
+        try:
+            state = from_json(text)
+            restore(self.core, state)
+        except StateError as error:
+            aside = path.with_name(f"{path.name}.bad")
+            self._count("state_errors", "state file %s set aside as %s: %s", path, aside, error)
+            os.replace(path, aside)
+            return
+        LOG.info(
+            "restored from %s (saved %.1f s ago): assignment generation %s, %d active agents",
+            path,
+            (time.time_ns() - state.saved_ns) / 1e9,
+            state.generation,
+            len(state.active),
+        )
+
+    def _state_loop(self) -> None:
+        while not self._stop.wait(self.settings.state_interval):
+            self.save_state()
 
     def _count(self, counter: str, message: str, *args: object, exc_info: bool = False) -> None:
         """Count an error; log the first and then every thousandth, so a flood stays cheap."""

@@ -21,6 +21,7 @@ from udp_proxy.wire import DEFAULT_WINDOW
 ENV_LISTEN = "FLEET_PROXY_LISTEN"
 ENV_METRICS = "FLEET_PROXY_METRICS"
 ENV_FLEET = "FLEET_NAME"
+ENV_STATE = "FLEET_PROXY_STATE"
 DEFAULT_LISTEN = "127.0.0.1:9000"
 DEFAULT_METRICS = "127.0.0.1:9100"
 METRICS_OFF = "off"
@@ -50,6 +51,11 @@ class ProxySettings:
     """Bytes of socket receive buffer: the one socket queues every agent's frames."""
     windows: LinkWindows = field(default_factory=LinkWindows)
     replay_window: int = DEFAULT_WINDOW
+    state_file: Path | None = None
+    """Where the routing state and replay floors are kept across restarts; None: nowhere."""
+    state_interval: float = 0.5
+    """Seconds between saves of the state file (frames accepted since the last save are
+    the only ones a restart could let through once more)."""
     log_level: str = "INFO"
 
     def validate(self) -> None:
@@ -80,6 +86,9 @@ class ProxySettings:
         )
         if self.fleet is not None:
             _check(0 < len(self.fleet) <= 253, "--fleet", "1..253 characters", self.fleet)
+        _check(
+            0.05 <= self.state_interval <= 60, "--state-interval", "0.05..60 s", self.state_interval
+        )
 
     def core(self) -> CoreConfig:
         """Return the part of the settings the pure core uses."""
@@ -98,6 +107,7 @@ class ProxySettings:
         listen_text, listen_source = _pick(args.listen, environ, ENV_LISTEN, DEFAULT_LISTEN)
         metrics_text, metrics_source = _pick(args.metrics, environ, ENV_METRICS, DEFAULT_METRICS)
         fleet, _ = _pick(args.fleet, environ, ENV_FLEET, "")
+        state, _ = _pick(args.state, environ, ENV_STATE, "")
         settings = cls(
             listen=parse_address(listen_text, listen_source),
             key_file=args.key,
@@ -115,6 +125,8 @@ class ProxySettings:
                 odometry=args.odometry_window,
             ),
             replay_window=args.replay_window,
+            state_file=Path(state) if state else None,
+            state_interval=args.state_interval,
             log_level=args.log_level,
         )
         settings.validate()
@@ -140,7 +152,12 @@ def _pick(
     return default, _FLAG_OF.get(variable, variable)
 
 
-_FLAG_OF = {ENV_LISTEN: "--listen", ENV_METRICS: "--metrics", ENV_FLEET: "--fleet"}
+_FLAG_OF = {
+    ENV_LISTEN: "--listen",
+    ENV_METRICS: "--metrics",
+    ENV_FLEET: "--fleet",
+    ENV_STATE: "--state",
+}
 
 
 def _check(condition: bool, name: str, allowed: str, value: object) -> None:

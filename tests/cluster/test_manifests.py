@@ -33,3 +33,35 @@ def test_deploy_manifests_apply_and_the_operator_lands_on_the_system_node(
         cluster.kubectl(
             "-n", "cnmpc-system", "delete", "deployment", "cnmpc-fleet-operator", check=False
         )
+
+
+def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_node(
+    kube_cluster: KubeCluster, tmp_path: Path
+) -> None:
+    cluster = kube_cluster
+    key_file = tmp_path / "link.key"
+    key_file.write_text("ab" * 32 + "\n")
+    cluster.kubectl(
+        "-n", "default", "create", "secret", "generic", "demo-link-key",
+        f"--from-file=link.key={key_file}",
+    )  # fmt: skip
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/proxy"))
+    try:
+
+        def proxy_pod() -> dict | None:
+            pods = cluster.kubectl_json(
+                "-n", "default", "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-proxy"
+            )["items"]
+            return next((p for p in pods if p["spec"].get("nodeName")), None)
+
+        pod = wait_until(proxy_pod, 60, "proxy pod scheduled")
+        assert pod["spec"]["nodeName"] == "worker-3"
+        volumes = {v["name"]: v for v in pod["spec"]["volumes"]}
+        assert volumes["link-key"]["secret"]["secretName"] == "demo-link-key"
+        assert "emptyDir" in volumes["state"]
+        service = cluster.kubectl_json("-n", "default", "get", "service", "demo-proxy")
+        agents = next(p for p in service["spec"]["ports"] if p["name"] == "agents")
+        assert (agents["protocol"], agents["nodePort"]) == ("UDP", 30900)
+    finally:
+        cluster.kubectl("delete", "-f", str(ROOT / "deploy/proxy"), check=False)
+        cluster.kubectl("-n", "default", "delete", "secret", "demo-link-key", check=False)

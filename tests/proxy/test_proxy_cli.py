@@ -4,8 +4,6 @@ to ROS, and stops cleanly on SIGTERM."""
 from __future__ import annotations
 
 import os
-import re
-import signal
 import socket
 import subprocess
 import sys
@@ -15,49 +13,13 @@ from pathlib import Path
 
 import pytest
 from proxy_helpers import TIMEOUT_S, healthz, scrape, wait_until
+from proxy_process import ProxyProcess
 
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import open_transport
-from udp_proxy.link_state import Address
 from udp_proxy.wire import HelloFrame, HelloState, OdometryFrame, encode
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
-
-READY = re.compile(r"proxy on udp://([\d.]+):(\d+), metrics http://([\d.]+):(\d+)")
-
-
-class ProxyProcess:
-    """A `python -m udp_proxy.cli` child process and the addresses it logged."""
-
-    def __init__(self, key_file: Path) -> None:
-        command = [sys.executable, "-m", "udp_proxy.cli", "--key", str(key_file), "--fleet", "t"]
-        command += ["--listen", "127.0.0.1:0", "--metrics", "127.0.0.1:0"]
-        self.process = subprocess.Popen(
-            command, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
-        )
-        self.log: list[str] = []
-        self.udp, self.http = self._wait_ready()
-
-    def _wait_ready(self) -> tuple[Address, Address]:
-        assert self.process.stderr is not None
-        deadline = time.monotonic() + TIMEOUT_S
-        while time.monotonic() < deadline:
-            line = self.process.stderr.readline()
-            if not line:
-                break
-            self.log.append(line)
-            match = READY.search(line)
-            if match:
-                host, port, http_host, http_port = match.groups()
-                return (host, int(port)), (http_host, int(http_port))
-        raise AssertionError("the proxy never logged its addresses:\n" + "".join(self.log))
-
-    def stop(self) -> int:
-        self.process.send_signal(signal.SIGTERM)
-        code = self.process.wait(timeout=TIMEOUT_S)
-        assert self.process.stderr is not None
-        self.log.extend(self.process.stderr.readlines())
-        return code
 
 
 @pytest.fixture

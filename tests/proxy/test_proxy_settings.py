@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import pytest
+import yaml
 from proxy_samples import KEY
 
 from udp_proxy.cli import add_arguments, main
@@ -13,6 +15,8 @@ from udp_proxy.core import ProxyCore
 from udp_proxy.metrics import ShellCounters, render
 from udp_proxy.settings import ProxySettings, SettingsError
 from udp_proxy.wire import DropReason
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def parse(*argv: str, environ: dict[str, str] | None = None) -> ProxySettings:
@@ -91,3 +95,28 @@ def test_metrics_list_every_drop_reason_from_the_start() -> None:
     assert 'fleet_proxy_commands_dropped_total{reason="not_owner"} 0' in text
     assert "fleet_proxy_assignment_generation NaN" in text
     assert "# TYPE fleet_proxy_datagrams_received_total counter" in text
+
+
+def test_the_proxy_deployment_means_what_its_comments_say() -> None:
+    """Parse the manifest's args and environment with the real parser: ports, key, state."""
+    manifest = yaml.safe_load((ROOT / "deploy/proxy/deployment.yaml").read_text())
+    pod = manifest["spec"]["template"]["spec"]
+    (container,) = pod["containers"]
+    assert container["args"][0] == "proxy"
+    environ = {item["name"]: item["value"] for item in container["env"]}
+    settings = parse(*container["args"][1:], environ=environ)
+    ports = {port["name"]: port["containerPort"] for port in container["ports"]}
+    assert settings.listen == ("0.0.0.0", ports["agents"])
+    assert settings.metrics == ("0.0.0.0", ports["metrics"])
+    assert settings.fleet == manifest["metadata"]["labels"]["app.kubernetes.io/instance"]
+    mounts = {mount["name"]: mount["mountPath"] for mount in container["volumeMounts"]}
+    assert settings.state_file is not None
+    assert str(settings.state_file.parent) == mounts["state"]
+    assert environ["FLEET_LINK_KEY_FILE"].startswith(mounts["link-key"] + "/")
+    volumes = {volume["name"]: volume for volume in pod["volumes"]}
+    assert "emptyDir" in volumes["state"] and "secret" in volumes["link-key"]
+
+
+def test_a_state_interval_out_of_range_is_refused() -> None:
+    with pytest.raises(SettingsError, match=r"--state-interval: must be 0\.05\.\.60 s"):
+        parse("--state-interval", "0")

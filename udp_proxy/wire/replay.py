@@ -85,3 +85,17 @@ class ReplayWindow:
             return DropReason.REPLAYED
         window.seen |= 1 << offset
         return None
+
+    def highest(self) -> dict[tuple[int, FrameType], int]:
+        """Return the highest accepted sequence of every (agent, frame type)."""
+        return {key: window.highest for key, window in self._windows.items()}
+
+    def refuse_up_to(self, agent_id: int, kind: FrameType, sequence: int) -> None:
+        """Refuse every sequence up to ``sequence`` from now on (a restart's saved floor).
+
+        The window becomes one that has seen ``sequence`` and all before it; a window that
+        is already further along is left alone.
+        """
+        window = self._windows.get((agent_id, kind))
+        if window is None or window.highest < sequence:
+            self._windows[(agent_id, kind)] = _Window(highest=sequence, seen=self._mask)
