@@ -10,8 +10,12 @@ sending authenticated odometry at 50 Hz, evenly staggered) talks to each server 
   publishes ``/uav<i>/command`` back on the same thread. This times the proxy's own work
   (decode, link state, translation, routing, encode, send) and is what the targets apply to;
 * ``dds``: the real `Proxy` on the cyclonedds backend and a DDS echo controller in another
-  process: adds what the middleware costs (Python serialisation, the transport's dispatch
-  thread, a third process on the same cores). A property of the transport, not the proxy.
+  process: adds what the middleware costs (a DDS write and take per message each way, the
+  transport's dispatch thread, a third process on the same cores). A property of the
+  transport, not the proxy.
+
+``--agents 21,50,100`` measures every mode at each count in one run (JSON, table and a PNG
+of latency and loss against the count), which shows where a mode stops keeping up.
 
 Per odometry frame the agent side records the round trip (the kernel's arrival stamp of the
 answer minus the frame's ``sent_ns``) and, from the command frame, the proxy's own time
@@ -53,27 +57,72 @@ CONTROLLER = "bench-echo"
 
 
 def run(
-    load: Load, modes: Sequence[str], out_dir: Path | None, progress: Callable[[str], None]
+    loads: Sequence[Load],
+    modes: Sequence[str],
+    out_dir: Path | None,
+    progress: Callable[[str], None],
 ) -> dict[str, Any]:
-    """Measure every mode with the same load; write ``bench-proxy.json`` into ``out_dir``."""
+    """Measure every mode at every load; write ``bench-proxy.json`` (and a PNG) to ``out_dir``.
+
+    The targets apply to the loopback mode at the largest load (100 agents by default).
+    """
     result: dict[str, Any] = {
-        "load": asdict(load),
+        "loads": [asdict(load) for load in loads],
         "load_average_at_start": [round(v, 2) for v in os.getloadavg()],
         "target_p99_us": TARGET_P99_US,
-        "modes": {},
+        "runs": [],
     }
-    for mode in modes:
-        progress(f"{mode}: {load.agents} agents x {load.rate:g} Hz for {load.seconds:g} s ...")
-        result["modes"][mode] = measure(mode, load)
-        progress(f"{mode}: {result['modes'][mode]}")
-    loopback = result["modes"].get("loopback")
-    if loopback is not None:
+    for load in loads:
+        for mode in modes:
+            progress(f"{mode}: {load.agents} agents x {load.rate:g} Hz for {load.seconds:g} s ...")
+            figures = {"mode": mode, "agents": load.agents, **measure(mode, load)}
+            result["runs"].append(figures)
+            progress(f"{mode}: {figures}")
+    largest = max(load.agents for load in loads)
+    target_run = _find(result, "loopback", largest)
+    if target_run is not None:
         result["targets_met"] = (
-            loopback["proxy_us"]["p99"] < TARGET_P99_US and loopback["lost"] == 0
+            target_run["proxy_us"]["p99"] < TARGET_P99_US and target_run["lost"] == 0
         )
     if out_dir is not None:
         result["path"] = str(write_json(result, out_dir, "bench-proxy"))
+        if len(loads) > 1:
+            result["plot"] = str(plot(result, out_dir / "bench-proxy.png"))
     return result
+
+
+def _find(result: dict[str, Any], mode: str, agents: int) -> dict[str, Any] | None:
+    return next((r for r in result["runs"] if r["mode"] == mode and r["agents"] == agents), None)
+
+
+def plot(result: dict[str, Any], path: Path) -> Path:
+    """Plot the proxy's own p50/p99 time and the loss against the number of agents."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (latency, loss) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for mode in dict.fromkeys(r["mode"] for r in result["runs"]):
+        runs = sorted((r for r in result["runs"] if r["mode"] == mode), key=lambda r: r["agents"])
+        agents = [r["agents"] for r in runs]
+        key = "proxy_us" if mode != "echo" else "round_trip_us"
+        (line,) = latency.plot(agents, [r[key]["p99"] for r in runs], "o-", label=f"{mode} p99")
+        latency.plot(agents, [r[key]["median"] for r in runs], "o--", color=line.get_color(),
+                     label=f"{mode} median")  # fmt: skip
+        loss.plot(agents, [100 * r["lost"] / max(r["frames"], 1) for r in runs], "o-", label=mode)
+    latency.axhline(TARGET_P99_US, color="grey", linestyle=":", label="target p99")
+    latency.set(yscale="log", xlabel="agents (50 Hz both ways)", ylabel="time in the proxy [us]")
+    latency.set_title("added latency (echo: bare UDP round trip)")
+    loss.set(xlabel="agents (50 Hz both ways)", ylabel="odometry frames unanswered [%]")
+    loss.set_title("loss")
+    for axes in (latency, loss):
+        axes.grid(True, alpha=0.3)
+        axes.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def measure(mode: str, load: Load) -> dict[str, Any]:
@@ -204,6 +253,7 @@ def dds_echo_controller(agents: int) -> None:
 
 TABLE_COLUMNS = (
     "server",
+    "agents",
     "frames",
     "lost",
     "rate Hz",
@@ -218,10 +268,11 @@ TABLE_COLUMNS = (
 def table_rows(result: dict[str, Any]) -> list[list[Any]]:
     """Return one row per mode, in the order of `TABLE_COLUMNS`."""
     rows = []
-    for mode, figures in result["modes"].items():
+    for figures in result["runs"]:
         rows.append(
             [
-                mode,
+                figures["mode"],
+                figures["agents"],
                 figures["frames"],
                 figures["lost"],
                 figures["achieved_rate_hz"],
@@ -240,7 +291,10 @@ def add_bench(subparsers: Any) -> None:
     parser = subparsers.add_parser("proxy", help="latency, CPU and loss the UDP proxy adds")
     defaults = Load()
     parser.add_argument(
-        "--agents", type=int, default=defaults.agents, metavar="N", help="synthetic agents"
+        "--agents",
+        default=str(defaults.agents),
+        metavar="N[,N...]",
+        help="synthetic agents; several: measure every mode at each",
     )
     parser.add_argument(
         "--rate", type=float, default=defaults.rate, metavar="HZ", help="odometry per agent"
@@ -271,23 +325,30 @@ def _main(args: argparse.Namespace) -> int:
             prog,
             f"--modes: must be a comma-separated subset of {','.join(MODES)}, got {args.modes!r}",
         )
-    if not 1 <= args.agents <= 1000:
-        fail(prog, f"--agents: must be 1..1000, got {args.agents}")
+    try:
+        counts = [int(part) for part in args.agents.split(",") if part.strip()]
+    except ValueError:
+        fail(prog, f"--agents: must be comma-separated integers, got {args.agents!r}")
+    if not counts or any(not 1 <= count <= 1000 for count in counts):
+        fail(prog, f"--agents: every count must be 1..1000, got {args.agents!r}")
     if not 0 < args.rate <= 1000:
         fail(prog, f"--rate: must be in (0, 1000] Hz, got {args.rate}")
     if not 0 < args.seconds <= 3600:
         fail(prog, f"--seconds: must be in (0, 3600], got {args.seconds}")
-    load = Load(args.agents, args.rate, args.seconds)
-    result = run(load, modes, args.out, lambda line: print(line, flush=True))
+    loads = [Load(count, args.rate, args.seconds) for count in counts]
+    result = run(loads, modes, args.out, lambda line: print(line, flush=True))
     print_table(
-        f"fleet bench proxy: {load.agents} agents x {load.rate:g} Hz, {load.seconds:g} s per "
+        f"fleet bench proxy: {args.agents} agents x {args.rate:g} Hz, {args.seconds:g} s per "
         f"server, load average at start {result['load_average_at_start'][0]}",
         TABLE_COLUMNS,
         table_rows(result),
     )
     if "targets_met" in result:
-        print(f"loopback proxy p99 < {TARGET_P99_US:.0f} us and no loss: {result['targets_met']}")
-    print(f"result: {result['path']}")
+        print(
+            f"loopback proxy at {max(counts)} agents: p99 < {TARGET_P99_US:.0f} us and no loss: "
+            f"{result['targets_met']}"
+        )
+    print(f"result: {result['path']}" + (f", plot: {result['plot']}" if "plot" in result else ""))
     return 0
 
 

@@ -33,15 +33,21 @@ def test_the_loopback_transport_delivers_synchronously_and_latches() -> None:
 
 
 @pytest.mark.slow
-def test_the_bench_measures_every_in_process_mode(tmp_path: Path) -> None:
-    result = run(
-        Load(agents=5, rate=50.0, seconds=1.0, warmup=0.2), ["echo", "loopback"], tmp_path, print
-    )
+def test_the_bench_measures_every_in_process_mode_at_every_load(tmp_path: Path) -> None:
+    loads = [Load(agents=n, rate=50.0, seconds=1.0, warmup=0.2) for n in (2, 5)]
+    result = run(loads, ["echo", "loopback"], tmp_path, print)
     stored = json.loads((tmp_path / "bench-proxy.json").read_text())
-    assert set(stored["modes"]) == {"echo", "loopback"}
-    for figures in result["modes"].values():
-        assert figures["frames"] >= 200 and figures["lost"] == 0
+    assert [(r["mode"], r["agents"]) for r in stored["runs"]] == [
+        ("echo", 2),
+        ("loopback", 2),
+        ("echo", 5),
+        ("loopback", 5),
+    ]
+    for figures in result["runs"]:
+        assert figures["frames"] >= 2 * 40 and figures["lost"] == 0
         assert figures["round_trip_us"]["median"] > 0
         assert figures["cpu_ms_per_1000_frames"] > 0
-    assert result["modes"]["loopback"]["proxy_us"]["count"] == result["modes"]["loopback"]["frames"]
-    assert len(table_rows(result)) == 2 and "targets_met" in result
+    loopback = result["runs"][-1]
+    assert loopback["proxy_us"]["count"] == loopback["frames"]
+    assert len(table_rows(result)) == 4 and "targets_met" in result
+    assert (tmp_path / "bench-proxy.png").stat().st_size > 10_000
