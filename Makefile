@@ -10,7 +10,8 @@ export PATH := /usr/local/go/bin:$(PATH)
 export OMP_NUM_THREADS ?= 1
 
 # The pure core, type-checked strictly.
-MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_node udp_proxy sim \
+MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_node \
+	udp_proxy sim mission_planner \
 	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py \
 	  diff.py generations.py capacity.py status.py reconcile.py)
 
@@ -25,10 +26,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	@for case in "10 8" "15 8" "21 8" "4 7" "7 7" "10 7"; do \
-		set -- $$case; echo "== $$1 agents, agentMax $$2"; \
-		$(BIN)/fleet plan --agents $$1 --agent-max $$2 --format table; \
-	done
+	$(BIN)/fleet demo --out results/demo
 
 lint: setup
 	$(BIN)/ruff check .

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from cnmpc_fleet import __version__
 from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, operator_cmd, plan_cmd
 from cnmpc_fleet.cli.errors import OneLineParser
+from cnmpc_fleet.demo import cli as demo_cli
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from sim import cli as sim_cli
@@ -23,6 +24,7 @@ SUBCOMMANDS = (
     proxy_cli,
     sim_cli,
     bench_cmd,
+    demo_cli,
 )
 
 

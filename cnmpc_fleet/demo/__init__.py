@@ -1,0 +1,1 @@
+"""`fleet demo`: the whole closed loop on one machine, without a cluster."""

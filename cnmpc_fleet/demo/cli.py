@@ -1,0 +1,97 @@
+"""`fleet demo`: the closed loop on one machine (swarm, proxy, CNMPCs, scheduler, planner)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+from typing import Any
+
+from cnmpc_fleet.bench.report import print_table
+from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
+from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
+from cnmpc_fleet.spec.parse import SpecError
+
+PROG = "fleet demo"
+
+
+def add_subcommand(subparsers: Any) -> None:
+    """Register ``demo`` on the ``fleet`` parser."""
+    parser = subparsers.add_parser(
+        "demo",
+        help="fly the whole closed loop locally: MuJoCo swarm, proxy, CNMPCs, scheduler",
+        description="Fly a growing swarm (the paper's 4 -> 7 -> 10 by default) in MuJoCo, over "
+        "the UDP tunnel and the proxy, controlled by one `fleet cnmpc` process per controller "
+        "of the operator's plan, migrating agents make-before-break when the fleet grows. "
+        "Writes demo-summary.json, demo-record.npz and demo.png.",
+    )
+    parser.add_argument(
+        "--schedule",
+        default="4,7,10",
+        metavar="N,N,...",
+        help="agents flying in each phase (default 4,7,10)",
+    )
+    parser.add_argument(
+        "--phase-seconds", type=float, default=20.0, metavar="S", help="length of each phase"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("results/demo"), metavar="DIR", help="output folder"
+    )
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="how long a new controller may take to become ready",
+    )
+    add_spec_arguments(parser, exclude=("agents",))
+    parser.set_defaults(func=run)
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Build and check the scenario; raise ScenarioError naming the bad flag."""
+    try:
+        schedule = tuple(int(part) for part in args.schedule.split(",") if part.strip())
+    except ValueError:
+        raise ScenarioError(
+            f"--schedule: must be comma-separated integers, got {args.schedule!r}"
+        ) from None
+    scenario = Scenario(schedule=schedule, phase_seconds=args.phase_seconds)
+    scenario.validate()
+    return scenario
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly the mission and print what happened."""
+    from cnmpc_fleet.demo.run import DemoSettings, run_demo
+
+    try:
+        scenario = scenario_from_args(args)
+        spec = spec_from_args(args, fixed={"agents": max(scenario.schedule)})
+    except (ScenarioError, SpecError) as error:
+        fail(PROG, str(error))
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
+    settings = DemoSettings(spec, scenario, args.out, args.ready_timeout)
+    summary = run_demo(settings, lambda line: print(line, flush=True))
+    print_table(
+        f"fleet demo: schedule {list(scenario.schedule)}, agentMax {spec.agent_max}, "
+        f"min separation {summary['min_pairwise_distance']:.2f} m (rSafe {spec.nmpc.r_safe})",
+        ("phase", "agents", "controllers", "handover s", "worst error m"),
+        [
+            [
+                phase["phase"],
+                phase["agents"],
+                " ".join(
+                    f"{name}@g{c['generation']}:{c['agents']}"
+                    for name, c in handover["controllers"].items()
+                ),
+                handover["seconds"],
+                phase["worst_error_m"],
+            ]
+            for phase, handover in zip(summary["phases"], summary["handovers"], strict=False)
+        ],
+    )
+    print(f"failsafe events: {len(summary['failsafe_events'])}")
+    print(f"summary: {summary['files']['summary']}, plot: {summary['files']['plot']}")
+    return 0

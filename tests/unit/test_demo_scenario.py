@@ -1,0 +1,59 @@
+"""The demo's mission and the planner's formation: pure functions of time and agent ids."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
+from cnmpc_node.ros_messages import reference_from_trajectory
+from mission_planner.formation import Formation, swapped
+from mission_planner.references import reference_message
+from sim.swarm import Grid
+
+
+def test_hover_points_are_straight_above_the_simulators_start_grid() -> None:
+    formation, grid = Formation(altitude=1.2), Grid()
+    for agent_id in range(1, 23):
+        x, y, z = formation.hover_point(agent_id)
+        assert (x, y) == grid.position(agent_id) and z == 1.2
+
+
+def test_phases_grow_the_fleet_and_the_pair_swaps_in_each_second_half() -> None:
+    scenario = Scenario(schedule=(4, 7, 10), phase_seconds=20.0)
+    assert scenario.duration == 60.0
+    assert [scenario.phase(t) for t in (-3.0, 0.0, 19.9, 20.0, 59.9, 75.0)] == [0, 0, 0, 1, 2, 2]
+    assert scenario.agents(1) == tuple(range(1, 8))
+    hover = Formation().hover_points(range(1, 5))
+    assert scenario.targets(5.0) == hover
+    assert scenario.targets(15.0) == swapped(hover, 1, 2)
+    assert scenario.targets(15.0)[1] == hover[2] and scenario.targets(15.0)[3] == hover[3]
+    assert len(scenario.targets(25.0)) == 7 and scenario.targets(25.0)[1] == hover[1]
+    assert scenario.targets(-1.0) == hover, "before mission time 0: take off and hover"
+
+
+def test_a_swap_needs_both_agents() -> None:
+    points = Formation().hover_points([1, 3])
+    assert swapped(points, 1, 2) == points
+
+
+@pytest.mark.parametrize(
+    ("scenario", "flag"),
+    [
+        (Scenario(schedule=()), "--schedule"),
+        (Scenario(schedule=(4, 0)), "--schedule"),
+        (Scenario(schedule=(101,)), "--schedule"),
+        (Scenario(phase_seconds=1.0), "--phase-seconds"),
+    ],
+)
+def test_bad_scenarios_are_refused_naming_the_flag(scenario: Scenario, flag: str) -> None:
+    with pytest.raises(ScenarioError, match=flag):
+        scenario.validate()
+
+
+def test_the_cnmpc_reads_the_planners_reference_as_the_target_at_rest() -> None:
+    msg = reference_message(7, (1.5, -3.0, 1.0), 1_700_000_000_000_000_000)
+    assert msg.joint_names == ["uav7"] and msg.header.frame_id == "world"
+    state = reference_from_trajectory(msg)
+    assert state is not None
+    np.testing.assert_array_equal(state[:6], [1.5, -3.0, 1.0, 0.0, 0.0, 0.0])
