@@ -32,7 +32,7 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy $(MYPY_PATHS)
-	$(BIN)/yamllint deploy cnmpc_fleet tests
+	$(BIN)/yamllint deploy charts cnmpc_fleet tests
 
 test: lint
 	$(BIN)/pytest
@@ -41,7 +41,7 @@ unit: setup
 	$(BIN)/pytest tests/unit
 
 crd: setup
-	$(BIN)/fleet crd --write deploy/crds/fleets.cnmpc.io.yaml
+	$(BIN)/fleet crd --write deploy/crds/fleets.cnmpc.io.yaml --chart charts/cnmpc-fleet
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cnmpc_fleet.spec.chart import chart_files
 from cnmpc_fleet.spec.crd import render_crd
 
 
@@ -14,12 +15,24 @@ def add_subcommand(subparsers: Any) -> None:
     """Register ``crd`` on the ``fleet`` parser."""
     parser = subparsers.add_parser("crd", help="print the Fleet CRD generated from the spec model")
     parser.add_argument("--write", type=Path, metavar="FILE", help="write it to FILE instead")
+    parser.add_argument(
+        "--chart",
+        type=Path,
+        metavar="DIR",
+        help="also write the Helm chart's generated files (crds/, values.yaml, "
+        "values.schema.json) into DIR",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Print or write the CRD."""
     text = render_crd()
+    if args.chart:
+        for relative, content in chart_files().items():
+            path = args.chart / relative
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(content)
     if args.write:
         args.write.write_text(text)
     else:

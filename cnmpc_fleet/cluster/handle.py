@@ -43,6 +43,23 @@ class KubeCluster:
             )
         return result
 
+    def helm(
+        self, *args: str, check: bool = True, timeout: float = 120
+    ) -> subprocess.CompletedProcess[str]:
+        """Run helm (built with the control plane) against this cluster."""
+        result = subprocess.run(
+            [str(self.bin_dir / "helm"), f"--kubeconfig={self.kubeconfig}", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+        if check and result.returncode != 0:
+            raise AssertionError(
+                f"helm {' '.join(args)} failed ({result.returncode}): {result.stderr}"
+            )
+        return result
+
     def kubectl_json(self, *args: str) -> Any:
         """``kubectl ... -o json`` parsed."""
         return json.loads(self.kubectl(*args, "-o", "json").stdout)

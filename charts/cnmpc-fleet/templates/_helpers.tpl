@@ -1,0 +1,30 @@
+{{/* Labels every object of the chart carries (app.kubernetes.io/*). */}}
+{{- define "cnmpc-fleet.labels" -}}
+app.kubernetes.io/part-of: cnmpc-fleet
+app.kubernetes.io/instance: {{ .Release.Name }}
+app.kubernetes.io/managed-by: {{ .Release.Service }}
+helm.sh/chart: {{ printf "%s-%s" .Chart.Name .Chart.Version }}
+{{- end -}}
+
+{{- define "cnmpc-fleet.image" -}}
+{{ .Values.image.repository }}:{{ .Values.image.tag }}
+{{- end -}}
+
+{{- define "cnmpc-fleet.operatorName" -}}
+{{ .Release.Name }}-operator
+{{- end -}}
+
+{{- define "cnmpc-fleet.proxyName" -}}
+{{ .Release.Name }}-proxy
+{{- end -}}
+
+{{- define "cnmpc-fleet.linkKeySecret" -}}
+{{ .Values.proxy.linkKeySecret | default (printf "%s-link-key" .Release.Name) }}
+{{- end -}}
+
+{{/* The pod security settings of every container of the chart. */}}
+{{- define "cnmpc-fleet.containerSecurity" -}}
+allowPrivilegeEscalation: false
+readOnlyRootFilesystem: true
+capabilities: {drop: ["ALL"]}
+{{- end -}}

@@ -1,0 +1,111 @@
+apiVersion: v1
+kind: ServiceAccount
+metadata:
+  name: {{ include "cnmpc-fleet.operatorName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-operator
+    app.kubernetes.io/component: operator
+---
+# The same rules as deploy/operator/rbac.yaml (each explained there; a test keeps them equal).
+apiVersion: rbac.authorization.k8s.io/v1
+kind: ClusterRole
+metadata:
+  name: {{ include "cnmpc-fleet.operatorName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-operator
+    app.kubernetes.io/component: operator
+rules:
+  - apiGroups: ["cnmpc.io"]
+    resources: ["fleets"]
+    verbs: ["get", "list", "watch", "patch"]
+  - apiGroups: ["cnmpc.io"]
+    resources: ["fleets/status"]
+    verbs: ["patch"]
+  - apiGroups: ["apps"]
+    resources: ["deployments"]
+    verbs: ["list", "watch", "create", "patch", "delete"]
+  - apiGroups: [""]
+    resources: ["services"]
+    verbs: ["list", "watch", "create", "patch", "delete"]
+  - apiGroups: [""]
+    resources: ["pods"]
+    verbs: ["list"]
+  - apiGroups: [""]
+    resources: ["nodes"]
+    verbs: ["list"]
+  - apiGroups: [""]
+    resources: ["events"]
+    verbs: ["create"]
+---
+apiVersion: rbac.authorization.k8s.io/v1
+kind: ClusterRoleBinding
+metadata:
+  name: {{ include "cnmpc-fleet.operatorName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-operator
+    app.kubernetes.io/component: operator
+roleRef:
+  apiGroup: rbac.authorization.k8s.io
+  kind: ClusterRole
+  name: {{ include "cnmpc-fleet.operatorName" . }}
+subjects:
+  - kind: ServiceAccount
+    name: {{ include "cnmpc-fleet.operatorName" . }}
+    namespace: {{ .Release.Namespace }}
+---
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: {{ include "cnmpc-fleet.operatorName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-operator
+    app.kubernetes.io/component: operator
+spec:
+  replicas: 1
+  strategy:
+    type: Recreate  # one operator at a time (kopf runs standalone, without peering)
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: cnmpc-fleet-operator
+      app.kubernetes.io/instance: {{ .Release.Name }}
+  template:
+    metadata:
+      labels:
+        {{- include "cnmpc-fleet.labels" . | nindent 8 }}
+        app.kubernetes.io/name: cnmpc-fleet-operator
+        app.kubernetes.io/component: operator
+    spec:
+      serviceAccountName: {{ include "cnmpc-fleet.operatorName" . }}
+      {{- with .Values.operator.nodeSelector }}
+      nodeSelector:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+      containers:
+        - name: operator
+          image: {{ include "cnmpc-fleet.image" . }}
+          imagePullPolicy: {{ .Values.image.pullPolicy }}
+          args:
+            - operator
+            - --health
+            - 0.0.0.0:8080
+            {{- range .Values.operator.watchNamespaces }}
+            - --namespace
+            - {{ . }}
+            {{- end }}
+          ports:
+            - name: health
+              containerPort: 8080
+          livenessProbe:
+            httpGet: {path: /healthz, port: health}
+            periodSeconds: 10
+          resources:
+            {{- toYaml .Values.operator.resources | nindent 12 }}
+          securityContext:
+            {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}

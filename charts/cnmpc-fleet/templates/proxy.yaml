@@ -1,0 +1,102 @@
+{{- if .Values.proxy.enabled }}
+{{- if not .Values.proxy.linkKeySecret }}
+{{- $secret := include "cnmpc-fleet.linkKeySecret" . }}
+{{- $existing := lookup "v1" "Secret" .Release.Namespace $secret }}
+apiVersion: v1
+kind: Secret
+metadata:
+  name: {{ $secret }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-proxy
+    app.kubernetes.io/component: proxy
+type: Opaque
+data:
+  # 32 random bytes, drawn once and kept on upgrades (the robots hold a copy).
+  link.key: {{ if $existing }}{{ index $existing.data "link.key" }}{{ else }}{{ randBytes 32 }}{{ end }}
+---
+{{- end }}
+# The proxy of fleet {{ .Values.fleet.name }} (same settings as deploy/proxy/, udp_proxy/README.md).
+apiVersion: apps/v1
+kind: Deployment
+metadata:
+  name: {{ include "cnmpc-fleet.proxyName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-proxy
+    app.kubernetes.io/component: proxy
+spec:
+  replicas: 1  # one proxy per fleet: two would both send commands to the agents
+  strategy:
+    type: Recreate  # the old pod must free the agents' port before the new one takes it
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: cnmpc-fleet-proxy
+      app.kubernetes.io/instance: {{ .Release.Name }}
+  template:
+    metadata:
+      labels:
+        {{- include "cnmpc-fleet.labels" . | nindent 8 }}
+        app.kubernetes.io/name: cnmpc-fleet-proxy
+        app.kubernetes.io/component: proxy
+    spec:
+      {{- with .Values.proxy.nodeSelector }}
+      nodeSelector:
+        {{- toYaml . | nindent 8 }}
+      {{- end }}
+      securityContext:
+        runAsNonRoot: true
+        runAsUser: 10001
+        fsGroup: 10001  # the Secret's files and the emptyDir belong to this group
+      containers:
+        - name: proxy
+          image: {{ include "cnmpc-fleet.image" . }}
+          imagePullPolicy: {{ .Values.image.pullPolicy }}
+          args: ["proxy", "--fleet", {{ .Values.fleet.name | quote }}]
+          env:
+            - {name: FLEET_PROXY_LISTEN, value: "0.0.0.0:9000"}
+            - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
+            - {name: FLEET_LINK_KEY_FILE, value: /var/run/cnmpc-fleet/link/link.key}
+            - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
+          ports:
+            - {name: agents, containerPort: 9000, protocol: UDP}
+            - {name: metrics, containerPort: 9100, protocol: TCP}
+          livenessProbe:
+            httpGet: {path: /healthz, port: metrics}
+            periodSeconds: 10
+          readinessProbe:
+            httpGet: {path: /readyz, port: metrics}
+            periodSeconds: 5
+          resources:
+            {{- toYaml .Values.proxy.resources | nindent 12 }}
+          volumeMounts:
+            - {name: link-key, mountPath: /var/run/cnmpc-fleet/link, readOnly: true}
+            - {name: state, mountPath: /var/lib/cnmpc-fleet}
+          securityContext:
+            {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
+      volumes:
+        - name: link-key
+          secret:
+            secretName: {{ include "cnmpc-fleet.linkKeySecret" . }}
+            defaultMode: 0440
+        - name: state
+          emptyDir: {sizeLimit: 1Mi}
+---
+apiVersion: v1
+kind: Service
+metadata:
+  name: {{ include "cnmpc-fleet.proxyName" . }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/name: cnmpc-fleet-proxy
+    app.kubernetes.io/component: proxy
+spec:
+  type: NodePort
+  externalTrafficPolicy: Local  # keep the agent's own source address (NAT-free replies)
+  selector:
+    app.kubernetes.io/name: cnmpc-fleet-proxy
+    app.kubernetes.io/instance: {{ .Release.Name }}
+  ports:
+    - {name: agents, port: 9000, targetPort: agents, protocol: UDP, nodePort: {{ .Values.proxy.nodePort }}}
+    - {name: metrics, port: 9100, targetPort: metrics, protocol: TCP}
+{{- end }}

@@ -1,0 +1,198 @@
+"""Generate the Helm chart's values schema, values file and CRD from the spec model.
+
+The chart (`charts/cnmpc-fleet/`) installs the operator, a fleet's proxy and, optionally, the
+Fleet itself. Its `fleet.spec` values *are* a Fleet spec: their JSON schema is the CRD's spec
+schema (translated from OpenAPI 3.0 to JSON Schema draft 7, unknown keys refused, so a typo
+fails `helm install` instead of being pruned), and their defaults in `values.yaml` are the
+model's, each with its description as a comment. `fleet crd --chart DIR` writes all three;
+a test keeps the committed files equal to what this module renders.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+from typing import Any
+
+import yaml
+
+from cnmpc_fleet.spec.crd import render_crd
+from cnmpc_fleet.spec.fields import describe, field_info, json_name
+from cnmpc_fleet.spec.model import FleetSpec
+from cnmpc_fleet.spec.parse import spec_to_dict
+from cnmpc_fleet.spec.schema import field_kind, object_schema
+
+EXAMPLE_AGENTS = 10
+"""`fleet.spec.agents` has no default in the model (it is required); the chart's example."""
+
+_DNS_LABEL = "^[a-z0-9]([-a-z0-9]*[a-z0-9])?$"
+_RESOURCES = {
+    "type": "object",
+    "description": "Kubernetes resource requests and limits of the container",
+    "properties": {
+        "requests": {"type": "object", "additionalProperties": {"type": ["string", "number"]}},
+        "limits": {"type": "object", "additionalProperties": {"type": ["string", "number"]}},
+    },
+    "additionalProperties": False,
+}
+_NODE_SELECTOR = {
+    "type": "object",
+    "description": "node labels the pod must match",
+    "additionalProperties": {"type": "string"},
+}
+
+
+def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
+    """Translate a structural OpenAPI 3.0 schema into JSON Schema draft 7.
+
+    OpenAPI's boolean ``exclusiveMinimum`` becomes draft 7's bound; CEL rules
+    (``x-kubernetes-validations``) are dropped, the apiserver still enforces them; objects
+    refuse unknown properties.
+    """
+    schema = copy.deepcopy(openapi)
+    for bound, flag in (("minimum", "exclusiveMinimum"), ("maximum", "exclusiveMaximum")):
+        if schema.pop(flag, False) is True:
+            schema[flag] = schema.pop(bound)
+    schema.pop("x-kubernetes-validations", None)
+    if schema.get("type") == "object" and "properties" in schema:
+        schema["properties"] = {k: to_json_schema(v) for k, v in schema["properties"].items()}
+        schema["additionalProperties"] = False
+    if "items" in schema:
+        schema["items"] = to_json_schema(schema["items"])
+    return schema
+
+
+def values_schema() -> dict[str, Any]:
+    """Return the chart's `values.schema.json`."""
+    spec = to_json_schema(object_schema(FleetSpec))
+    spec.pop("required", None)  # agents has the chart's example default
+    return {
+        "$schema": "http://json-schema.org/draft-07/schema#",
+        "title": "cnmpc-fleet chart values",
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {
+            "image": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "repository": {"type": "string", "minLength": 1},
+                    "tag": {"type": "string", "minLength": 1},
+                    "pullPolicy": {"enum": ["Always", "IfNotPresent", "Never"]},
+                },
+            },
+            "operator": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "resources": _RESOURCES,
+                    "nodeSelector": _NODE_SELECTOR,
+                    "watchNamespaces": {
+                        "type": "array",
+                        "items": {"type": "string", "pattern": _DNS_LABEL},
+                        "description": "namespaces the operator watches; empty: all",
+                    },
+                },
+            },
+            "proxy": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "nodePort": {"type": "integer", "minimum": 30000, "maximum": 32767},
+                    "linkKeySecret": {
+                        "type": "string",
+                        "description": "an existing Secret with key link.key; empty: the chart "
+                        "creates one with a random key and keeps it across upgrades",
+                    },
+                    "resources": _RESOURCES,
+                    "nodeSelector": _NODE_SELECTOR,
+                },
+            },
+            "fleet": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "create": {"type": "boolean"},
+                    "name": {"type": "string", "pattern": _DNS_LABEL, "maxLength": 63},
+                    "spec": spec,
+                },
+            },
+        },
+    }
+
+
+def render_values_schema() -> str:
+    """Render `values.schema.json`."""
+    return json.dumps(values_schema(), indent=2, sort_keys=False) + "\n"
+
+
+_CHART_VALUES = """\
+# Generated by `fleet crd --chart charts/cnmpc-fleet` from cnmpc_fleet/spec/model.py.
+# values.schema.json checks every value; fleet.spec is a Fleet spec (docs/architecture.md).
+image:
+  repository: cnmpc-fleet
+  tag: 0.1.0
+  pullPolicy: IfNotPresent
+
+operator:
+  # Namespaces the operator watches for Fleets; empty: all namespaces.
+  watchNamespaces: []
+  resources:
+    requests: {cpu: 100m, memory: 128Mi}
+    limits: {cpu: 500m, memory: 256Mi}
+  # System pods live on the small node, as in the paper's Table I (worker node 3).
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
+proxy:
+  # The UDP proxy the agents talk to (one per release, for fleet.name).
+  enabled: true
+  nodePort: 30900
+  # An existing Secret with the link key under `link.key`; empty: the chart creates
+  # <release>-link-key with 32 random bytes and keeps it across upgrades.
+  linkKeySecret: ""
+  resources:
+    requests: {cpu: 500m, memory: 128Mi}
+    limits: {cpu: "1", memory: 256Mi}
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
+fleet:
+  # Create the Fleet resource in the release namespace (else apply your own).
+  create: false
+  name: demo
+  spec:
+"""
+
+
+def render_values() -> str:
+    """Render `values.yaml`: the chart settings and the model's spec defaults, commented."""
+    defaults = spec_to_dict(FleetSpec(agents=EXAMPLE_AGENTS))
+    return _CHART_VALUES + "".join(_commented(FleetSpec, defaults, indent=4))
+
+
+def _commented(cls: type, values: dict[str, Any], indent: int) -> list[str]:
+    lines: list[str] = []
+    pad = " " * indent
+    for f in dataclasses.fields(cls):
+        name = json_name(f)
+        lines.append(f"{pad}# {describe(field_info(f))}\n")
+        kind = field_kind(cls, f.name)
+        if dataclasses.is_dataclass(kind):
+            lines.append(f"{pad}{name}:\n")
+            lines.extend(_commented(kind, values[name], indent + 2))  # type: ignore[arg-type]
+        else:
+            rendered = yaml.safe_dump({name: values[name]}, default_flow_style=True, width=200)
+            lines.append(f"{pad}{rendered.strip().removeprefix('{').removesuffix('}')}\n")
+    return lines
+
+
+def chart_files() -> dict[str, str]:
+    """Return every generated file of the chart, by path relative to the chart folder."""
+    return {
+        "crds/fleets.cnmpc.io.yaml": render_crd(),
+        "values.schema.json": render_values_schema(),
+        "values.yaml": render_values(),
+    }
