@@ -28,6 +28,17 @@ proxy:
   nodeSelector:
     cnmpc-fleet.io/role: system
 
+planner:
+  # The mission planner of fleet.name: /fleet/mission/* in, references and the assignment out.
+  enabled: true
+  # Hover height after take-off [m].
+  altitude: 1.0
+  resources:
+    requests: {cpu: 100m, memory: 128Mi}
+    limits: {cpu: 500m, memory: 256Mi}
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
 fleet:
   # Create the Fleet resource in the release namespace (else apply your own).
   create: false

@@ -11,6 +11,7 @@ from cnmpc_fleet.cli.errors import OneLineParser
 from cnmpc_fleet.demo import cli as demo_cli
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
+from mission_planner import cli as planner_cli
 from sim import cli as sim_cli
 from udp_proxy import cli as proxy_cli
 
@@ -25,6 +26,7 @@ SUBCOMMANDS = (
     sim_cli,
     bench_cmd,
     demo_cli,
+    planner_cli,
 )
 
 

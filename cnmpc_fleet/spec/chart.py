@@ -110,6 +110,16 @@ def values_schema() -> dict[str, Any]:
                     "nodeSelector": _NODE_SELECTOR,
                 },
             },
+            "planner": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "altitude": {"type": "number", "minimum": 0.2, "maximum": 100},
+                    "resources": _RESOURCES,
+                    "nodeSelector": _NODE_SELECTOR,
+                },
+            },
             "fleet": {
                 "type": "object",
                 "additionalProperties": False,
@@ -156,6 +166,17 @@ proxy:
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
+planner:
+  # The mission planner of fleet.name: /fleet/mission/* in, references and the assignment out.
+  enabled: true
+  # Hover height after take-off [m].
+  altitude: 1.0
+  resources:
+    requests: {cpu: 100m, memory: 128Mi}
+    limits: {cpu: 500m, memory: 256Mi}
   nodeSelector:
     cnmpc-fleet.io/role: system
 

@@ -33,10 +33,14 @@ def test_a_bad_value_fails_the_install_naming_it(kube_cluster: KubeCluster) -> N
 
 def test_the_chart_rbac_is_the_deploy_rbac(kube_cluster: KubeCluster) -> None:
     rendered = list(yaml.safe_load_all(kube_cluster.helm("template", "t", CHART).stdout))
-    deploy = list(yaml.safe_load_all((ROOT / "deploy/operator/rbac.yaml").read_text()))
-    (chart_role,) = [d for d in rendered if d and d["kind"] == "ClusterRole"]
-    (deploy_role,) = [d for d in deploy if d and d["kind"] == "ClusterRole"]
-    assert chart_role["rules"] == deploy_role["rules"]
+    deploy = [
+        *yaml.safe_load_all((ROOT / "deploy/operator/rbac.yaml").read_text()),
+        *yaml.safe_load_all((ROOT / "deploy/planner/planner.yaml").read_text()),
+    ]
+    for kind in ("ClusterRole", "Role"):
+        (chart_role,) = [d for d in rendered if d and d["kind"] == kind]
+        (deploy_role,) = [d for d in deploy if d and d["kind"] == kind]
+        assert chart_role["rules"] == deploy_role["rules"], kind
 
 
 def _link_key(cluster: KubeCluster) -> bytes:
@@ -50,7 +54,7 @@ def _pod_nodes(cluster: KubeCluster) -> dict[str, str] | None:
         p["metadata"]["labels"]["app.kubernetes.io/name"]: p["spec"].get("nodeName", "")
         for p in pods
     }
-    return nodes if len(nodes) == 2 and all(nodes.values()) else None
+    return nodes if len(nodes) == 3 and all(nodes.values()) else None
 
 
 def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluster) -> None:
@@ -58,10 +62,17 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
     install = ("fleet-a", CHART, "-n", NAMESPACE, "--create-namespace")
     cluster.helm("install", *install, "--set", "fleet.create=true", "--set", "fleet.spec.agents=4")
     try:
-        assert wait_until(lambda: _pod_nodes(cluster), 60, "operator and proxy scheduled") == {
+        assert wait_until(lambda: _pod_nodes(cluster), 60, "system pods scheduled") == {
             "cnmpc-fleet-operator": "worker-3",
             "cnmpc-fleet-proxy": "worker-3",
+            "cnmpc-fleet-planner": "worker-3",
         }
+        planner = f"system:serviceaccount:{NAMESPACE}:fleet-a-planner"
+        allowed = cluster.kubectl(
+            "auth", "can-i", "patch", "fleets.cnmpc.io/demo", "-n", NAMESPACE, f"--as={planner}",
+            check=False,
+        )  # fmt: skip
+        assert allowed.stdout.strip() == "yes"
         fleet = cluster.kubectl_json("-n", NAMESPACE, "get", "fleet", "demo")
         assert fleet["spec"]["agents"] == 4 and fleet["spec"]["agentMax"] == 7
         assert fleet["spec"]["nmpc"]["solver"] == "sqp-corridor", "model defaults applied"

@@ -65,3 +65,33 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
     finally:
         cluster.kubectl("delete", "-f", str(ROOT / "deploy/proxy"), check=False)
         cluster.kubectl("-n", "default", "delete", "secret", "demo-link-key", check=False)
+
+
+def test_the_planner_may_read_and_patch_its_fleet_and_nothing_else(
+    kube_cluster: KubeCluster,
+) -> None:
+    cluster = kube_cluster
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/planner"))
+    planner = "system:serviceaccount:default:demo-planner"
+    try:
+
+        def can(*request: str) -> bool:
+            done = cluster.kubectl("auth", "can-i", *request, "-n", "default", f"--as={planner}",
+                                   check=False)  # fmt: skip
+            return done.stdout.strip() == "yes"
+
+        assert can("get", "fleets.cnmpc.io/demo") and can("patch", "fleets.cnmpc.io/demo")
+        assert not can("patch", "fleets.cnmpc.io/other"), "only its own Fleet"
+        assert not can("delete", "fleets.cnmpc.io/demo") and not can("list", "deployments")
+
+        def planner_node() -> str | None:
+            pods = cluster.kubectl_json(
+                "-n", "default", "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-planner"
+            )["items"]
+            nodes = [p["spec"].get("nodeName") for p in pods]
+            return next((node for node in nodes if node), None)
+
+        assert wait_until(planner_node, 60, "planner pod scheduled") == "worker-3"
+    finally:
+        cluster.kubectl("delete", "-f", str(ROOT / "deploy/planner"), check=False)

@@ -1,0 +1,31 @@
+"""The fleet's assignment, as the operator reports it in the Fleet's status. Pure.
+
+The operator records `status.assignmentGeneration` and, per controller, its name, agents and
+generation (docs/architecture.md). The planner republishes exactly that on the latched
+`/fleet/assignment`; it may do so as soon as the status shows it, because the proxy switches
+an agent only on its new owner's first valid command (make-before-break) and the operator
+keeps the old controller running until the new one is ready.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment
+
+
+def assignment_from_status(fleet: str, status: dict[str, Any] | None) -> Assignment | None:
+    """Return the assignment in ``status`` (a Fleet's status, camelCase), or None if none yet."""
+    if not status or status.get("assignmentGeneration") is None:
+        return None
+    controllers = [
+        ControllerAssignment(
+            name=str(entry["name"]),
+            agents=[int(agent) for agent in entry.get("agents", [])],
+            generation=int(entry.get("generation", 0)),
+        )
+        for entry in status.get("controllers", [])
+    ]
+    return Assignment(
+        generation=int(status["assignmentGeneration"]), fleet=fleet, controllers=controllers
+    )

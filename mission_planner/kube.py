@@ -1,0 +1,43 @@
+"""The planner's only Kubernetes calls: read one Fleet, and set its ``spec.agents``."""
+
+from __future__ import annotations
+
+from typing import Any, cast
+
+from kubernetes import client
+from kubernetes.client.exceptions import ApiException
+
+GROUP, VERSION, PLURAL = "cnmpc.io", "v1alpha1", "fleets"
+FIELD_MANAGER = "cnmpc-fleet-planner"
+
+
+class FleetClient:
+    """One Fleet, by namespace and name."""
+
+    def __init__(self, namespace: str, name: str, api_client: client.ApiClient | None = None):
+        self.namespace, self.name = namespace, name
+        self._custom = client.CustomObjectsApi(api_client or client.ApiClient())
+
+    def get(self) -> dict[str, Any] | None:
+        """Return the Fleet (camelCase JSON), or None if it does not exist."""
+        try:
+            found = self._custom.get_namespaced_custom_object(
+                GROUP, VERSION, self.namespace, PLURAL, self.name
+            )
+        except ApiException as error:
+            if error.status == 404:
+                return None
+            raise
+        return cast(dict[str, Any], found)
+
+    def set_agents(self, agents: int) -> None:
+        """Merge-patch ``spec.agents``; the apiserver's schema has the last word on the value."""
+        self._custom.patch_namespaced_custom_object(
+            GROUP,
+            VERSION,
+            self.namespace,
+            PLURAL,
+            self.name,
+            {"spec": {"agents": agents}},
+            field_manager=FIELD_MANAGER,
+        )

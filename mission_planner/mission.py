@@ -1,0 +1,116 @@
+"""The mission: grounded, airborne or landing, and each agent's target in that phase. Pure.
+
+Commands come as text (`/fleet/mission/command`: ``takeoff``, ``land``) and a desired agent
+count (`/fleet/mission/desired_agents`). Targets follow from where the agents *are* (their
+odometry), not from a map: at take-off each agent is anchored at its current (x, y) and
+rises to ``altitude``; an agent that joins while airborne is anchored where it first reports;
+``land`` brings every anchored agent down to the ground under its anchor, and once all are
+within ``touchdown`` of it the mission is grounded again (no more references: each CNMPC keeps
+its agents at the last one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from cnmpc_fleet.spec.fields import field_info
+from cnmpc_fleet.spec.model import FleetSpec
+from mission_planner.formation import Point
+
+COMMANDS = ("takeoff", "land")
+
+
+def _agents_bounds() -> tuple[int, int]:
+    (agents,) = [f for f in dataclasses.fields(FleetSpec) if f.name == "agents"]
+    info = field_info(agents)
+    assert info.minimum is not None and info.maximum is not None
+    return int(info.minimum), int(info.maximum)
+
+
+AGENTS_MIN, AGENTS_MAX = _agents_bounds()
+
+
+class Phase(StrEnum):
+    """What the fleet is doing."""
+
+    GROUNDED = "grounded"
+    AIRBORNE = "airborne"
+    LANDING = "landing"
+
+
+@dataclass(frozen=True)
+class Refused:
+    """A mission input that was not taken, and why."""
+
+    reason: str
+
+
+@dataclass
+class Mission:
+    """The mission's state; feed it commands and odometry, read targets from it."""
+
+    altitude: float = 1.0
+    """m: hover height above the ground."""
+    touchdown: float = 0.1
+    """m: an agent this close to the ground has landed."""
+    phase: Phase = Phase.GROUNDED
+    desired_agents: int | None = None
+    """the last count asked for (None: whatever the Fleet says)"""
+    positions: dict[int, Point] = field(default_factory=dict)
+    anchors: dict[int, tuple[float, float]] = field(default_factory=dict)
+
+    def command(self, text: str) -> Refused | None:
+        """Take ``takeoff`` or ``land``; refuse anything else."""
+        word = text.strip().lower()
+        if word == "takeoff":
+            if self.phase is not Phase.AIRBORNE:
+                self.anchors = {a: (p[0], p[1]) for a, p in self.positions.items()}
+                self.phase = Phase.AIRBORNE
+            return None
+        if word == "land":
+            if self.phase is Phase.AIRBORNE:
+                self.phase = Phase.LANDING
+            return None
+        return Refused(f"unknown mission command {text!r}; use one of {', '.join(COMMANDS)}")
+
+    def desire(self, agents: int) -> Refused | None:
+        """Ask for ``agents`` agents; refuse a count the Fleet spec would refuse."""
+        if not AGENTS_MIN <= agents <= AGENTS_MAX:
+            return Refused(f"desired agents must be {AGENTS_MIN}..{AGENTS_MAX}, got {agents}")
+        self.desired_agents = agents
+        return None
+
+    def observe(self, agent_id: int, position: Point) -> None:
+        """Record an agent's latest position (world, ENU)."""
+        self.positions[agent_id] = position
+
+    def forget(self, agent_id: int) -> None:
+        """Drop an agent that left the fleet."""
+        self.positions.pop(agent_id, None)
+        self.anchors.pop(agent_id, None)
+
+    def targets(self, agents: Iterable[int]) -> dict[int, Point]:
+        """Return the target of every agent of ``agents`` that has one in this phase."""
+        if self.phase is Phase.GROUNDED:
+            return {}
+        if self.phase is Phase.AIRBORNE:
+            for agent_id in agents:
+                if agent_id not in self.anchors and agent_id in self.positions:
+                    x, y, _ = self.positions[agent_id]
+                    self.anchors[agent_id] = (x, y)
+            height = self.altitude
+        else:
+            height = 0.0
+            if self._all_down():
+                self.phase = Phase.GROUNDED
+                return {}
+        return {a: (*self.anchors[a], height) for a in agents if a in self.anchors}
+
+    def _all_down(self) -> bool:
+        return all(
+            agent_id in self.positions and self.positions[agent_id][2] <= self.touchdown
+            for agent_id in self.anchors
+        )

@@ -1,0 +1,161 @@
+"""The mission planner node: mission topics in, references and the assignment out, Fleet patched.
+
+A thin shell around `Mission`: callbacks only queue, and one loop (``rate`` Hz) drains the
+queue, reads the Fleet, patches ``spec.agents`` when a different count was asked for,
+republishes the operator's assignment when its generation moves, and publishes every
+agent's reference. It works on either ROS backend and against any Kubernetes API server.
+
+Topics (docs/architecture.md): in `/fleet/mission/desired_agents` (std_msgs/UInt32),
+`/fleet/mission/command` (std_msgs/String: takeoff, land), `/uav<i>/odometry`; out
+`/uav<i>/reference`, `/fleet/assignment` (latched), `/fleet/mission/state` (latched
+std_msgs/String: grounded, airborne, landing).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from cnmpc_fleet.ros.fleet_msgs import Assignment
+from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
+from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
+from mission_planner.assignment import assignment_from_status
+from mission_planner.mission import Mission, Refused
+from mission_planner.references import reference_message
+
+LOG = logging.getLogger("mission_planner")
+DESIRED_TOPIC = "/fleet/mission/desired_agents"
+COMMAND_TOPIC = "/fleet/mission/command"
+STATE_TOPIC = "/fleet/mission/state"
+ASSIGNMENT_TOPIC = "/fleet/assignment"
+
+
+class Fleets(Protocol):
+    """What the node needs of the Kubernetes API (`mission_planner.kube.FleetClient`)."""
+
+    name: str
+
+    def get(self) -> dict[str, Any] | None: ...
+
+    def set_agents(self, agents: int) -> None: ...
+
+
+@dataclass
+class PlannerCounters:
+    """What the node counted."""
+
+    refused: int = 0
+    patches: int = 0
+    assignments: int = 0
+    api_errors: int = 0
+
+
+class PlannerNode:
+    """One mission planner for one Fleet."""
+
+    def __init__(
+        self, transport: Transport, fleets: Fleets, mission: Mission, rate: float = 2.0
+    ) -> None:
+        self.transport, self.fleets, self.mission, self.rate = transport, fleets, mission, rate
+        self.counters = PlannerCounters()
+        self.agents = 0
+        self._inbox: deque[tuple[str, int, Any]] = deque()
+        """(kind, agent id or 0, message), handled in order on the loop's thread"""
+        self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
+        self._odometry: dict[int, Subscription] = {}
+        self._published_generation: int | None = None
+        self._stop = threading.Event()
+        self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
+        self._state = transport.publisher(STATE_TOPIC, String, LATCHED)
+        self._inputs = [
+            transport.subscribe(DESIRED_TOPIC, UInt32, self._queue("desired")),
+            transport.subscribe(COMMAND_TOPIC, String, self._queue("command")),
+        ]
+
+    def _queue(self, kind: str, agent_id: int = 0) -> Callable[[Any], None]:
+        return lambda msg: self._inbox.append((kind, agent_id, msg))
+
+    def run(self) -> None:
+        """Step at ``rate`` until `stop`."""
+        while not self._stop.is_set():
+            self.step()
+            self._stop.wait(1.0 / self.rate)
+
+    def stop(self) -> None:
+        """Make `run` return after the current step."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Stop listening (the transport stays the caller's)."""
+        for subscription in [*self._inputs, *self._odometry.values()]:
+            subscription.close()
+
+    def step(self) -> None:
+        """Drain inputs, reconcile the Fleet, publish the assignment and the references."""
+        self._drain()
+        try:
+            fleet = self.fleets.get()
+        except Exception:
+            self.counters.api_errors += 1
+            LOG.warning("cannot read Fleet %s", self.fleets.name, exc_info=True)
+            fleet = None
+        if fleet is not None:
+            self._reconcile(fleet)
+        now = time.time_ns()
+        for agent_id, target in self.mission.targets(range(1, self.agents + 1)).items():
+            self._references[agent_id].publish(reference_message(agent_id, target, now))
+        self._state.publish(String(self.mission.phase.value))
+
+    def _drain(self) -> None:
+        while self._inbox:
+            kind, agent_id, msg = self._inbox.popleft()
+            if kind == "odometry":
+                position = msg.pose.pose.position
+                self.mission.observe(agent_id, (position.x, position.y, position.z))
+                continue
+            if kind == "desired":
+                outcome = self.mission.desire(msg.data)
+            else:
+                outcome = self.mission.command(msg.data)
+            if isinstance(outcome, Refused):
+                self.counters.refused += 1
+                LOG.warning("refused: %s", outcome.reason)
+
+    def _reconcile(self, fleet: dict[str, Any]) -> None:
+        agents = int(fleet.get("spec", {}).get("agents", 0))
+        desired = self.mission.desired_agents
+        if desired is not None and desired != agents:
+            try:
+                self.fleets.set_agents(desired)
+                self.counters.patches += 1
+                LOG.info("Fleet %s: spec.agents %d -> %d", self.fleets.name, agents, desired)
+                agents = desired
+            except Exception:
+                self.counters.api_errors += 1
+                LOG.warning("cannot patch Fleet %s", self.fleets.name, exc_info=True)
+        self._track(agents)
+        assignment = assignment_from_status(self.fleets.name, fleet.get("status"))
+        if assignment is not None and assignment.generation != self._published_generation:
+            self._assignment.publish(assignment)
+            self._published_generation = assignment.generation
+            self.counters.assignments += 1
+            LOG.info("assignment generation %d published", assignment.generation)
+
+    def _track(self, agents: int) -> None:
+        """Follow agents 1..agents: their odometry in, their references out."""
+        for agent_id in range(self.agents + 1, agents + 1):
+            self._references[agent_id] = self.transport.publisher(
+                f"/uav{agent_id}/reference", MultiDOFJointTrajectory
+            )
+            self._odometry[agent_id] = self.transport.subscribe(
+                f"/uav{agent_id}/odometry", Odometry, self._queue("odometry", agent_id)
+            )
+        for agent_id in range(agents + 1, self.agents + 1):
+            self._odometry.pop(agent_id).close()
+            self.mission.forget(agent_id)
+        self.agents = agents

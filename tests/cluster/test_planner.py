@@ -1,0 +1,153 @@
+"""The mission planner against the real control plane, the real operator and real DDS.
+
+A user node publishes the mission topics; the planner patches the Fleet, the operator
+reshapes the controllers, and the planner republishes the operator's assignment and the
+agents' references on DDS.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from kubernetes import config
+from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
+
+from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.ros.fleet_msgs import Assignment
+from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, String, UInt32
+from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
+from mission_planner.kube import FleetClient
+from mission_planner.mission import Mission, Phase
+from mission_planner.node import PlannerNode
+
+pytestmark = [pytest.mark.cluster, pytest.mark.dds]
+ROOT = Path(__file__).resolve().parents[2]
+FLEET = "mission"
+
+
+@pytest.fixture
+def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    name = new_namespace(kube_cluster)
+    yield name
+    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
+
+
+class User:
+    """The user's ROS node: mission commands out, what the planner publishes in."""
+
+    def __init__(self, transport: Transport) -> None:
+        self.transport = transport
+        self.assignments: list[Assignment] = []
+        self.states: list[str] = []
+        self.references: dict[int, MultiDOFJointTrajectory] = {}
+        self.desired = transport.publisher("/fleet/mission/desired_agents", UInt32)
+        self.command = transport.publisher("/fleet/mission/command", String)
+        transport.subscribe("/fleet/assignment", Assignment, self.assignments.append, LATCHED)
+        transport.subscribe(
+            "/fleet/mission/state", String, lambda m: self.states.append(m.data), LATCHED
+        )
+        self.odometry = {
+            agent: transport.publisher(f"/uav{agent}/odometry", Odometry) for agent in range(1, 8)
+        }
+        for agent in range(1, 8):
+            transport.subscribe(
+                f"/uav{agent}/reference",
+                MultiDOFJointTrajectory,
+                lambda msg, a=agent: self.references.__setitem__(a, msg),
+            )
+
+    def send_until(self, send: Any, done: Any, what: str) -> None:
+        """Publish until ``done()`` (volatile topics: the first sample may precede matching)."""
+
+        def sent_and_done() -> bool:
+            send()
+            return bool(done())
+
+        wait_until(sent_and_done, 60, what)
+
+    def report(self, positions: dict[int, tuple[float, float, float]]) -> None:
+        for agent, (x, y, z) in positions.items():
+            msg = Odometry(header=Header(frame_id="world"), child_frame_id=f"uav{agent}/base_link")
+            msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = x, y, z
+            self.odometry[agent].publish(msg)
+
+    def target(self, agent: int) -> tuple[float, float, float] | None:
+        msg = self.references.get(agent)
+        if msg is None:
+            return None
+        t = msg.points[0].transforms[0].translation
+        return t.x, t.y, t.z
+
+
+def test_the_planner_scales_the_fleet_republishes_the_assignment_and_flies_the_mission(
+    kube_cluster: KubeCluster, namespace: str, tmp_path: Path
+) -> None:
+    cluster = kube_cluster
+    apply_fleet(cluster, namespace, FLEET, {"agents": 4, "agentMax": 7})
+    operator = OperatorProcess(cluster.kubeconfig, namespace, tmp_path / "operator.log").start()
+    api = config.new_client_from_config(config_file=str(cluster.kubeconfig))
+    planner_transport = open_transport("test_mission_planner", "cyclonedds")
+    user_transport = open_transport("test_mission_user", "cyclonedds")
+    planner = PlannerNode(
+        planner_transport, FleetClient(namespace, FLEET, api), Mission(altitude=1.2), rate=5.0
+    )
+    thread = threading.Thread(target=planner.run, daemon=True)
+    thread.start()
+    try:
+        user = User(user_transport)
+        wait_until(lambda: user.assignments and user.assignments[-1].generation >= 1, 60,
+                   "the operator's first assignment republished")  # fmt: skip
+
+        user.send_until(
+            lambda: user.desired.publish(UInt32(7)),
+            lambda: fleet_status(cluster, namespace, FLEET).get("assignmentGeneration") == 2,
+            "spec.agents patched to 7 and the operator's new assignment",
+        )
+        spec = cluster.kubectl_json("-n", namespace, "get", "fleet", FLEET)["spec"]
+        assert spec["agents"] == 7
+        status = fleet_status(cluster, namespace, FLEET)
+        wait_until(lambda: user.assignments[-1].generation == 2, 30, "generation 2 republished")
+        latest = user.assignments[-1]
+        assert latest.fleet == FLEET
+        assert [(c.name, c.agents, c.generation) for c in latest.controllers] == [
+            (c["name"], c["agents"], c["generation"]) for c in status["controllers"]
+        ]
+
+        user.desired.publish(UInt32(1_000_000))  # out of the spec's range: refused
+        wait_until(lambda: planner.counters.refused >= 1, 30, "the bad count refused")
+        assert cluster.kubectl_json("-n", namespace, "get", "fleet", FLEET)["spec"]["agents"] == 7
+
+        ground = {agent: (1.5 * (agent - 1), 0.0, 0.02) for agent in range(1, 8)}
+        user.send_until(
+            lambda: (user.report(ground), user.command.publish(String("takeoff"))),
+            lambda: all(user.target(a) for a in range(1, 8)),
+            "references for all seven after takeoff",
+        )
+        for agent in range(1, 8):
+            assert user.target(agent) == pytest.approx((1.5 * (agent - 1), 0.0, 1.2))
+        assert wait_until(lambda: user.states and user.states[-1] == "airborne", 30, "airborne")
+
+        aloft = {agent: (x, y, 1.2) for agent, (x, y, _) in ground.items()}
+        user.send_until(
+            lambda: (user.report(aloft), user.command.publish(String("land"))),
+            lambda: user.target(1) is not None and user.target(1)[2] == 0.0,  # type: ignore[index]
+            "landing references",
+        )
+        user.send_until(
+            lambda: user.report(ground),
+            lambda: planner.mission.phase is Phase.GROUNDED,
+            "grounded once every agent is down",
+        )
+    finally:
+        planner.stop()
+        thread.join(timeout=10)
+        planner.close()
+        planner_transport.close()
+        user_transport.close()
+        operator.stop()

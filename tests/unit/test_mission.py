@@ -1,0 +1,95 @@
+"""The mission planner's core: phases, targets from odometry, refusals, the status' assignment."""
+
+from __future__ import annotations
+
+import pytest
+
+from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment
+from mission_planner.assignment import assignment_from_status
+from mission_planner.mission import AGENTS_MAX, Mission, Phase, Refused
+
+
+def flying(altitude: float = 1.5) -> Mission:
+    mission = Mission(altitude=altitude)
+    mission.observe(1, (0.0, 0.0, 0.02))
+    mission.observe(2, (1.5, 0.0, 0.02))
+    assert mission.command("takeoff") is None
+    return mission
+
+
+def test_grounded_means_no_references() -> None:
+    mission = Mission()
+    mission.observe(1, (0.0, 0.0, 0.0))
+    assert mission.phase is Phase.GROUNDED and mission.targets([1]) == {}
+
+
+def test_takeoff_anchors_each_agent_where_it_stands() -> None:
+    mission = flying()
+    mission.observe(1, (0.3, -0.2, 0.9))  # drifting on the way up changes nothing
+    assert mission.targets([1, 2]) == {1: (0.0, 0.0, 1.5), 2: (1.5, 0.0, 1.5)}
+
+
+def test_an_agent_joining_in_flight_is_anchored_where_it_first_reports() -> None:
+    mission = flying()
+    assert 3 not in mission.targets([1, 2, 3]), "no odometry yet: no target"
+    mission.observe(3, (3.0, 0.0, 0.0))
+    assert mission.targets([1, 2, 3])[3] == (3.0, 0.0, 1.5)
+    mission.forget(3)
+    assert 3 not in mission.targets([1, 2, 3])
+
+
+def test_land_descends_under_the_anchors_then_grounds_once_all_are_down() -> None:
+    mission = flying()
+    mission.targets([1, 2])
+    mission.observe(1, (0.0, 0.0, 1.5))
+    mission.observe(2, (1.5, 0.0, 1.5))
+    assert mission.command("land") is None
+    assert mission.targets([1, 2]) == {1: (0.0, 0.0, 0.0), 2: (1.5, 0.0, 0.0)}
+    mission.observe(1, (0.0, 0.0, 0.05))
+    mission.observe(2, (1.5, 0.0, 0.6))
+    assert mission.phase is Phase.LANDING and mission.targets([1, 2])
+    mission.observe(2, (1.5, 0.0, 0.04))
+    assert mission.targets([1, 2]) == {} and mission.phase is Phase.GROUNDED
+
+
+def test_land_while_grounded_and_takeoff_while_airborne_change_nothing() -> None:
+    mission = Mission()
+    assert mission.command("land") is None and mission.phase is Phase.GROUNDED
+    mission = flying()
+    anchors = dict(mission.anchors)
+    mission.observe(1, (9.0, 9.0, 1.5))
+    assert mission.command(" TakeOff ") is None and mission.anchors == anchors
+
+
+@pytest.mark.parametrize("text", ["", "jump", "takeoff now"])
+def test_unknown_commands_are_refused_saying_what_is_allowed(text: str) -> None:
+    outcome = Mission().command(text)
+    assert isinstance(outcome, Refused) and "takeoff, land" in outcome.reason
+
+
+def test_desired_agents_within_the_fleet_spec_bounds_only() -> None:
+    mission = Mission()
+    assert mission.desire(7) is None and mission.desired_agents == 7
+    outcome = mission.desire(AGENTS_MAX + 1)
+    assert isinstance(outcome, Refused) and str(AGENTS_MAX) in outcome.reason
+    assert mission.desired_agents == 7, "a refused count loses nothing"
+
+
+def test_the_assignment_is_the_operators_status() -> None:
+    status = {
+        "assignmentGeneration": 3,
+        "controllers": [
+            {"name": "cnmpc-1", "agents": [1, 2, 3, 4, 5], "generation": 3, "readyReplicas": 1},
+            {"name": "cnmpc-2", "agents": [6, 7, 8, 9, 10], "generation": 3},
+        ],
+    }
+    assert assignment_from_status("demo", status) == Assignment(
+        generation=3,
+        fleet="demo",
+        controllers=[
+            ControllerAssignment("cnmpc-1", [1, 2, 3, 4, 5], 3),
+            ControllerAssignment("cnmpc-2", [6, 7, 8, 9, 10], 3),
+        ],
+    )
+    assert assignment_from_status("demo", None) is None
+    assert assignment_from_status("demo", {"observedGeneration": 1}) is None
