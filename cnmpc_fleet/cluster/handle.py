@@ -29,8 +29,24 @@ class KubeCluster:
         self, *args: str, input: str | None = None, check: bool = True, timeout: float = 60
     ) -> subprocess.CompletedProcess[str]:
         """Run kubectl with the admin kubeconfig; raise on failure unless ``check=False``."""
+        return self._run(self.info.kubectl, args, input, check, timeout)
+
+    def helm(
+        self, *args: str, check: bool = True, timeout: float = 120
+    ) -> subprocess.CompletedProcess[str]:
+        """Run helm (built with the control plane) against this cluster."""
+        return self._run(self.bin_dir / "helm", args, None, check, timeout)
+
+    def _run(
+        self,
+        binary: Path,
+        args: tuple[str, ...],
+        input: str | None,
+        check: bool,
+        timeout: float,
+    ) -> subprocess.CompletedProcess[str]:
         result = subprocess.run(
-            [str(self.info.kubectl), f"--kubeconfig={self.kubeconfig}", *args],
+            [str(binary), f"--kubeconfig={self.kubeconfig}", *args],
             input=input,
             capture_output=True,
             text=True,
@@ -39,24 +55,7 @@ class KubeCluster:
         )
         if check and result.returncode != 0:
             raise AssertionError(
-                f"kubectl {' '.join(args)} failed ({result.returncode}): {result.stderr}"
-            )
-        return result
-
-    def helm(
-        self, *args: str, check: bool = True, timeout: float = 120
-    ) -> subprocess.CompletedProcess[str]:
-        """Run helm (built with the control plane) against this cluster."""
-        result = subprocess.run(
-            [str(self.bin_dir / "helm"), f"--kubeconfig={self.kubeconfig}", *args],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
-        if check and result.returncode != 0:
-            raise AssertionError(
-                f"helm {' '.join(args)} failed ({result.returncode}): {result.stderr}"
+                f"{binary.name} {' '.join(args)} failed ({result.returncode}): {result.stderr}"
             )
         return result
 
