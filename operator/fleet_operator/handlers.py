@@ -58,6 +58,8 @@ class Reconciler:
     def __init__(self, api: FleetApi) -> None:
         self.api = api
         self._guard = threading.Lock()
+        self._idle = threading.Condition(self._guard)
+        """notified whenever a Fleet's pass ends (its key leaves ``_running``)"""
         self._running: set[tuple[str, str]] = set()
         self._pending: set[tuple[str, str]] = set()
 
@@ -116,25 +118,24 @@ class Reconciler:
             with self._guard:
                 if key not in self._pending:
                     self._running.discard(key)
+                    self._idle.notify_all()
                     return
                 self._pending.discard(key)
 
     def run_exclusive(self, namespace: str, name: str) -> None:
         """Reconcile now, waiting for a background pass of the same Fleet to finish first."""
         key = (namespace, name)
-        while True:
-            with self._guard:
-                if key not in self._running:
-                    self._running.add(key)
-                    break
-            threading.Event().wait(0.05)
+        with self._idle:
+            self._idle.wait_for(lambda: key not in self._running)
+            self._running.add(key)
         try:
             self.run(namespace, name)
         finally:
-            with self._guard:
+            with self._idle:
                 self._running.discard(key)
                 pending = key in self._pending
                 self._pending.discard(key)
+                self._idle.notify_all()
             if pending:
                 self.request(namespace, name)
 
