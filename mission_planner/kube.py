@@ -9,6 +9,8 @@ from kubernetes.client.exceptions import ApiException
 
 GROUP, VERSION, PLURAL = "cnmpc.io", "v1alpha1", "fleets"
 FIELD_MANAGER = "cnmpc-fleet-planner"
+MISSION_ANNOTATION = "cnmpc.io/mission-state"
+"""Where the planner keeps its mission phase and anchors (JSON) across restarts."""
 
 
 class FleetClient:
@@ -32,12 +34,13 @@ class FleetClient:
 
     def set_agents(self, agents: int) -> None:
         """Merge-patch ``spec.agents``; the apiserver's schema has the last word on the value."""
+        self._patch({"spec": {"agents": agents}})
+
+    def set_mission_state(self, text: str) -> None:
+        """Merge-patch the mission annotation."""
+        self._patch({"metadata": {"annotations": {MISSION_ANNOTATION: text}}})
+
+    def _patch(self, body: dict[str, Any]) -> None:
         self._custom.patch_namespaced_custom_object(
-            GROUP,
-            VERSION,
-            self.namespace,
-            PLURAL,
-            self.name,
-            {"spec": {"agents": agents}},
-            field_manager=FIELD_MANAGER,
+            GROUP, VERSION, self.namespace, PLURAL, self.name, body, field_manager=FIELD_MANAGER
         )

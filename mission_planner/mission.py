@@ -7,6 +7,10 @@ rises to ``altitude``; an agent that joins while airborne is anchored where it f
 ``land`` brings every anchored agent down to the ground under its anchor, and once all are
 within ``touchdown`` of it the mission is grounded again (no more references: each CNMPC keeps
 its agents at the last one).
+
+`snapshot` / `restore` carry the phase and the anchors across a restart of the planner (the
+node keeps them in an annotation of its Fleet): a planner that came back while the fleet is
+airborne must still land it where it took off.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import FleetSpec
@@ -108,6 +113,25 @@ class Mission:
                 self.phase = Phase.GROUNDED
                 return {}
         return {a: (*self.anchors[a], height) for a in agents if a in self.anchors}
+
+    def snapshot(self) -> dict[str, Any]:
+        """Return the phase and anchors as JSON-ready data."""
+        return {
+            "phase": self.phase.value,
+            "anchors": {str(a): [x, y] for a, (x, y) in sorted(self.anchors.items())},
+        }
+
+    def restore(self, data: Any) -> Refused | None:
+        """Take back a `snapshot`; refuse (and change nothing) if it is not one."""
+        try:
+            phase = Phase(data["phase"])
+            anchors = {
+                int(agent): (float(xy[0]), float(xy[1])) for agent, xy in data["anchors"].items()
+            }
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as error:
+            return Refused(f"not a mission snapshot: {error!r}")
+        self.phase, self.anchors = phase, anchors
+        return None
 
     def _all_down(self) -> bool:
         return all(

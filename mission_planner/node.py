@@ -13,6 +13,7 @@ std_msgs/String: grounded, airborne, landing).
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -25,6 +26,7 @@ from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
 from mission_planner.assignment import assignment_from_status
+from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
 
@@ -43,6 +45,8 @@ class Fleets(Protocol):
     def get(self) -> dict[str, Any] | None: ...
 
     def set_agents(self, agents: int) -> None: ...
+
+    def set_mission_state(self, text: str) -> None: ...
 
 
 @dataclass
@@ -69,6 +73,8 @@ class PlannerNode:
         self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
         self._odometry: dict[int, Subscription] = {}
         self._published_generation: int | None = None
+        self._saved_mission: str | None = None
+        """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
         self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
         self._state = transport.publisher(STATE_TOPIC, String, LATCHED)
@@ -105,11 +111,42 @@ class PlannerNode:
             LOG.warning("cannot read Fleet %s", self.fleets.name, exc_info=True)
             fleet = None
         if fleet is not None:
+            if self._saved_mission is None:
+                self._restore(fleet)
             self._reconcile(fleet)
         now = time.time_ns()
         for agent_id, target in self.mission.targets(range(1, self.agents + 1)).items():
             self._references[agent_id].publish(reference_message(agent_id, target, now))
         self._state.publish(String(self.mission.phase.value))
+        if fleet is not None:
+            self._save()
+
+    def _restore(self, fleet: dict[str, Any]) -> None:
+        """Take the mission back from the Fleet's annotation (a restart while airborne)."""
+        text = fleet.get("metadata", {}).get("annotations", {}).get(MISSION_ANNOTATION)
+        self._saved_mission = text or ""
+        if not text:
+            return
+        try:
+            outcome = self.mission.restore(json.loads(text))
+        except ValueError as error:
+            outcome = Refused(f"mission annotation is not JSON: {error}")
+        if isinstance(outcome, Refused):
+            self.counters.refused += 1
+            LOG.warning("mission annotation ignored: %s", outcome.reason)
+        else:
+            LOG.info("mission restored from the Fleet: %s", self.mission.phase.value)
+
+    def _save(self) -> None:
+        text = json.dumps(self.mission.snapshot(), sort_keys=True)
+        if text == self._saved_mission:
+            return
+        try:
+            self.fleets.set_mission_state(text)
+            self._saved_mission = text
+        except Exception:
+            self.counters.api_errors += 1
+            LOG.warning("cannot save the mission to Fleet %s", self.fleets.name, exc_info=True)
 
     def _drain(self) -> None:
         while self._inbox:

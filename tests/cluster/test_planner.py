@@ -7,6 +7,7 @@ agents' references on DDS.
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -133,6 +134,23 @@ def test_the_planner_scales_the_fleet_republishes_the_assignment_and_flies_the_m
             assert user.target(agent) == pytest.approx((1.5 * (agent - 1), 0.0, 1.2))
         assert wait_until(lambda: user.states and user.states[-1] == "airborne", 30, "airborne")
 
+        planner.stop()  # a restart while airborne: the mission comes back from the Fleet
+        thread.join(timeout=10)
+        planner.close()
+        annotations = cluster.kubectl_json("-n", namespace, "get", "fleet", FLEET)["metadata"][
+            "annotations"
+        ]
+        assert json.loads(annotations["cnmpc.io/mission-state"])["phase"] == "airborne"
+        planner = PlannerNode(
+            planner_transport, FleetClient(namespace, FLEET, api), Mission(altitude=1.2), rate=5.0
+        )
+        thread = threading.Thread(target=planner.run, daemon=True)
+        thread.start()
+        user.references.clear()
+        wait_until(lambda: all(user.target(a) for a in range(1, 8)), 30, "references again")
+        assert planner.mission.phase is Phase.AIRBORNE
+        assert user.target(3) == pytest.approx((3.0, 0.0, 1.2)), "the same anchors"
+
         aloft = {agent: (x, y, 1.2) for agent, (x, y, _) in ground.items()}
         user.send_until(
             lambda: (user.report(aloft), user.command.publish(String("land"))),
@@ -151,3 +169,23 @@ def test_the_planner_scales_the_fleet_republishes_the_assignment_and_flies_the_m
         planner_transport.close()
         user_transport.close()
         operator.stop()
+
+
+def test_a_garbled_mission_annotation_is_ignored_and_replaced(
+    kube_cluster: KubeCluster, namespace: str
+) -> None:
+    cluster = kube_cluster
+    apply_fleet(cluster, namespace, FLEET, {"agents": 2})
+    cluster.kubectl(
+        "-n", namespace, "annotate", "fleet", FLEET, "cnmpc.io/mission-state={not json"
+    )  # fmt: skip
+    api = config.new_client_from_config(config_file=str(cluster.kubeconfig))
+    with open_transport("test_mission_garbled", "cyclonedds") as transport:
+        planner = PlannerNode(transport, FleetClient(namespace, FLEET, api), Mission())
+        planner.step()
+        planner.close()
+    assert planner.counters.refused == 1 and planner.mission.phase is Phase.GROUNDED
+    annotations = cluster.kubectl_json("-n", namespace, "get", "fleet", FLEET)["metadata"][
+        "annotations"
+    ]
+    assert json.loads(annotations["cnmpc.io/mission-state"]) == {"anchors": {}, "phase": "grounded"}

@@ -93,3 +93,28 @@ def test_the_assignment_is_the_operators_status() -> None:
     )
     assert assignment_from_status("demo", None) is None
     assert assignment_from_status("demo", {"observedGeneration": 1}) is None
+
+
+def test_a_snapshot_brings_the_phase_and_anchors_back() -> None:
+    mission = flying()
+    again = Mission(altitude=1.5)
+    assert again.restore(mission.snapshot()) is None
+    assert again.phase is Phase.AIRBORNE and again.anchors == mission.anchors
+    assert again.targets([1, 2]) == mission.targets([1, 2])
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        None,
+        {},
+        {"phase": "hovering", "anchors": {}},
+        {"phase": "airborne", "anchors": {"x": [0, 0]}},
+        {"phase": "airborne", "anchors": {"1": [0.0]}},
+    ],
+)
+def test_a_bad_snapshot_is_refused_and_changes_nothing(data: object) -> None:
+    mission = flying()
+    before = mission.snapshot()
+    assert isinstance(mission.restore(data), Refused)
+    assert mission.snapshot() == before
