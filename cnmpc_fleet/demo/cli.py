@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +66,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 def run(args: argparse.Namespace) -> int:
     """Fly the mission and print what happened."""
     from cnmpc_fleet.demo.run import DemoSettings, run_demo
+    from cnmpc_fleet.demo.scheduler import SchedulerError
 
     try:
         scenario = scenario_from_args(args)
@@ -73,7 +75,14 @@ def run(args: argparse.Namespace) -> int:
         fail(PROG, str(error))
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = DemoSettings(spec, scenario, args.out, args.ready_timeout)
-    summary = run_demo(settings, lambda line: print(line, flush=True))
+    try:
+        summary = run_demo(settings, lambda line: print(line, flush=True))
+    except SchedulerError as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; every controller process was stopped", file=sys.stderr)
+        return 130
     print_table(
         f"fleet demo: schedule {list(scenario.schedule)}, agentMax {spec.agent_max}, "
         f"min separation {summary['min_pairwise_distance']:.2f} m (rSafe {spec.nmpc.r_safe})",
@@ -94,4 +103,6 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"failsafe events: {len(summary['failsafe_events'])}")
     print(f"summary: {summary['files']['summary']}, plot: {summary['files']['plot']}")
-    return 0
+    failed = [name for name, passed in summary["checks"].items() if not passed]
+    print("checks: " + ("all passed" if not failed else "FAILED " + ", ".join(failed)))
+    return 1 if failed else 0

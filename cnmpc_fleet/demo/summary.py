@@ -19,6 +19,8 @@ if TYPE_CHECKING:
     from cnmpc_fleet.demo.scheduler import Handover, LocalScheduler
 
 FAILSAFE_MODES = ("hold", "land")
+ARRIVAL_TOLERANCE_M = 0.2
+"""An agent this close to its target at the end of a phase has arrived."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,7 @@ def summarise(
         "controllers": _controllers(scheduler),
         "environment": environment(),
     }
+    summary["checks"] = checks(summary, len(settings.scenario.schedule))
     record = out / "demo-record.npz"
     recorder.save(record, {}, {"summary": summary})
     plot = out / "demo.png"
@@ -100,6 +103,19 @@ def summarise(
     path.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     summary["files"]["summary"] = str(path)
     return summary
+
+
+def checks(summary: dict[str, Any], phases: int) -> dict[str, bool]:
+    """What a good run shows: every phase flown and reached, no pair too close, no failsafe."""
+    distance = summary["min_pairwise_distance"]
+    return {
+        "every_phase_flown": len(summary["phases"]) == phases == len(summary["handovers"]),
+        "every_agent_arrived": all(
+            p["worst_error_m"] <= ARRIVAL_TOLERANCE_M for p in summary["phases"]
+        ),
+        "separation_kept": distance is not None and distance >= summary["r_safe"],
+        "no_failsafe": not summary["failsafe_events"],
+    }
 
 
 def _handover(handover: Handover) -> dict[str, Any]:

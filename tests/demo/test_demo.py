@@ -50,6 +50,12 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
         ("cnmpc-1", 2),
         ("cnmpc-2", 2),
     }
+    assert summary["checks"] == {
+        "every_phase_flown": True,
+        "every_agent_arrived": True,
+        "separation_kept": True,
+        "no_failsafe": True,
+    }
     for name in ("demo-summary.json", "demo-record.npz", "demo.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert sorted(p.name for p in (tmp_path / "logs").iterdir()) == [

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
+from cnmpc_fleet.demo.summary import checks
 from cnmpc_node.ros_messages import reference_from_trajectory
 from mission_planner.formation import Formation, swapped
 from mission_planner.references import reference_message
@@ -57,3 +58,19 @@ def test_the_cnmpc_reads_the_planners_reference_as_the_target_at_rest() -> None:
     state = reference_from_trajectory(msg)
     assert state is not None
     np.testing.assert_array_equal(state[:6], [1.5, -3.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def test_the_demo_checks_fail_on_what_a_bad_run_shows() -> None:
+    good = {
+        "phases": [{"worst_error_m": 0.01}, {"worst_error_m": 0.02}],
+        "handovers": [{}, {}],
+        "min_pairwise_distance": 0.9,
+        "r_safe": 0.8,
+        "failsafe_events": [],
+    }
+    assert all(checks(good, 2).values())
+    assert not checks({**good, "min_pairwise_distance": 0.79}, 2)["separation_kept"]
+    assert not checks({**good, "failsafe_events": [{"change": "nominal->hold"}]}, 2)["no_failsafe"]
+    assert not checks({**good, "phases": [{"worst_error_m": 0.5}]}, 2)["every_phase_flown"]
+    slow = {**good, "phases": [{"worst_error_m": 0.01}, {"worst_error_m": 0.5}]}
+    assert not checks(slow, 2)["every_agent_arrived"]
