@@ -52,7 +52,7 @@ class ControllerProcess:
     log: IO[bytes]
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGTERM, then SIGKILL after ``timeout``; return the exit code."""
+        """SIGTERM, then SIGKILL after ``timeout``; return the exit code (idempotent)."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
             try:
@@ -100,6 +100,8 @@ class LocalScheduler:
         self.progress = progress
         self.generation = 0
         self.running: dict[str, ControllerProcess] = {}
+        self.started: list[ControllerProcess] = []
+        """every process ever started, running or not"""
         self.statuses: dict[tuple[str, int], ControllerStatus] = {}
         self._status_lock = threading.Lock()
         self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
@@ -124,12 +126,16 @@ class LocalScheduler:
             for c in plan.controllers
             if c.name not in self.running or self.running[c.name].agents != c.agents
         ]
-        fresh = {
-            c.name: self._start(c.name, c.agents, generations.per_controller[c.name])
-            for c in changed
-        }
-        for controller in fresh.values():
-            self._wait_ready(controller)
+        fresh: dict[str, ControllerProcess] = {}
+        try:
+            for c in changed:
+                fresh[c.name] = self._start(c.name, c.agents, generations.per_controller[c.name])
+            for controller in fresh.values():
+                self._wait_ready(controller)
+        except BaseException:
+            for controller in fresh.values():
+                controller.stop()
+            raise
         self.generation = generations.fleet
         self._publish(plan.assignment(), generations.per_controller)
         seconds = time.monotonic() - began
@@ -187,7 +193,9 @@ class LocalScheduler:
         ]
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
         self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")
-        return ControllerProcess(name, agents, generation, process, log)
+        controller = ControllerProcess(name, agents, generation, process, log)
+        self.started.append(controller)
+        return controller
 
     def _wait_ready(self, controller: ControllerProcess) -> None:
         deadline = time.monotonic() + self.ready_timeout
