@@ -9,6 +9,8 @@ sending authenticated odometry at 50 Hz, evenly staggered) talks to each server 
   (`LoopbackTransport`): publishing ``/uav<i>/odometry`` calls an echo controller that
   publishes ``/uav<i>/command`` back on the same thread. This times the proxy's own work
   (decode, link state, translation, routing, encode, send) and is what the targets apply to;
+* ``dds-baseline``: no proxy and no UDP: this process publishes the odometry on DDS and the
+  DDS echo controller answers (`bench_dds`), the transport's own round trip at this load;
 * ``dds``: the real `Proxy` on the cyclonedds backend and a DDS echo controller in another
   process: adds what the middleware costs (a DDS write and take per message each way, the
   transport's dispatch thread, a third process on the same cores). A property of the
@@ -46,12 +48,15 @@ from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, Contro
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
 from udp_proxy.bench_agents import BENCH_KEY, Load, agent_side
+from udp_proxy.bench_dds import measure_dds_baseline
 from udp_proxy.link_state import Address
 from udp_proxy.loopback_transport import LoopbackTransport
 from udp_proxy.proxy import Proxy
 from udp_proxy.settings import ProxySettings
 
-MODES = ("echo", "loopback", "dds")
+MODES = ("echo", "loopback", "dds-baseline", "dds")
+BASELINES = ("echo", "dds-baseline")
+"""Modes without a proxy: their round trip is what the proxy modes are compared with."""
 TARGET_P99_US = 1000.0
 CONTROLLER = "bench-echo"
 
@@ -106,14 +111,14 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     for mode in dict.fromkeys(r["mode"] for r in result["runs"]):
         runs = sorted((r for r in result["runs"] if r["mode"] == mode), key=lambda r: r["agents"])
         agents = [r["agents"] for r in runs]
-        key = "proxy_us" if mode != "echo" else "round_trip_us"
+        key = "round_trip_us" if mode in BASELINES else "proxy_us"
         (line,) = latency.plot(agents, [r[key]["p99"] for r in runs], "o-", label=f"{mode} p99")
         latency.plot(agents, [r[key]["median"] for r in runs], "o--", color=line.get_color(),
                      label=f"{mode} median")  # fmt: skip
         loss.plot(agents, [100 * r["lost"] / max(r["frames"], 1) for r in runs], "o-", label=mode)
     latency.axhline(TARGET_P99_US, color="grey", linestyle=":", label="target p99")
     latency.set(yscale="log", xlabel="agents (50 Hz both ways)", ylabel="time in the proxy [us]")
-    latency.set_title("added latency (echo: bare UDP round trip)")
+    latency.set_title("time in the proxy (baselines: their round trip)")
     loss.set(xlabel="agents (50 Hz both ways)", ylabel="odometry frames unanswered [%]")
     loss.set_title("loss")
     for axes in (latency, loss):
@@ -129,6 +134,14 @@ def measure(mode: str, load: Load) -> dict[str, Any]:
     """Run the agent side against one server; return its figures."""
     context = multiprocessing.get_context("spawn")
     echo_controller = None
+    if mode == "dds-baseline":
+        echo_controller = context.Process(target=dds_echo_controller, args=(load.agents,))
+        echo_controller.start()
+        try:
+            return measure_dds_baseline(load)
+        finally:
+            echo_controller.terminate()
+            echo_controller.join(timeout=30)
     if mode == "dds":
         echo_controller = context.Process(target=dds_echo_controller, args=(load.agents,))
         echo_controller.start()

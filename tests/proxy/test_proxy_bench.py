@@ -51,3 +51,14 @@ def test_the_bench_measures_every_in_process_mode_at_every_load(tmp_path: Path) 
     assert loopback["proxy_us"]["count"] == loopback["frames"]
     assert len(table_rows(result)) == 4 and "targets_met" in result
     assert (tmp_path / "bench-proxy.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+@pytest.mark.dds
+def test_the_dds_baseline_round_trips_through_the_echo_controller() -> None:
+    load = Load(agents=3, rate=20.0, seconds=1.0, warmup=0.2)
+    result = run([load], ["dds-baseline"], None, print)
+    (figures,) = result["runs"]
+    assert figures["mode"] == "dds-baseline" and figures["lost"] == 0
+    assert figures["frames"] >= 50 and figures["round_trip_us"]["median"] > 0
+    assert figures["cpu_ms_per_1000_frames"] > 0
