@@ -11,6 +11,9 @@ sending authenticated odometry at 50 Hz, evenly staggered) talks to each server 
   (decode, link state, translation, routing, encode, send) and is what the targets apply to;
 * ``dds-baseline``: no proxy and no UDP: this process publishes the odometry on DDS and the
   DDS echo controller answers (`bench_dds`), the transport's own round trip at this load;
+* ``dds-sharded``: as ``dds``, but `fleet proxy --workers 2` (`workers`): two proxy
+  processes on the one port, each agent steered to one of them by its id; CPU is the sum
+  of both workers';
 * ``dds``: the real `Proxy` on the cyclonedds backend and a DDS echo controller in another
   process: adds what the middleware costs (a DDS write and take per message each way, the
   transport's dispatch thread, a third process on the same cores). A property of the
@@ -54,7 +57,9 @@ from udp_proxy.loopback_transport import LoopbackTransport
 from udp_proxy.proxy import Proxy
 from udp_proxy.settings import ProxySettings
 
-MODES = ("echo", "loopback", "dds-baseline", "dds")
+MODES = ("echo", "loopback", "dds-baseline", "dds", "dds-sharded")
+SHARDS = 2
+"""Worker processes of the ``dds-sharded`` mode (`fleet proxy --workers 2`)."""
 BASELINES = ("echo", "dds-baseline")
 """Modes without a proxy: their round trip is what the proxy modes are compared with."""
 TARGET_P99_US = 1000.0
@@ -142,7 +147,7 @@ def measure(mode: str, load: Load) -> dict[str, Any]:
         finally:
             echo_controller.terminate()
             echo_controller.join(timeout=30)
-    if mode == "dds":
+    if mode in ("dds", "dds-sharded"):
         echo_controller = context.Process(target=dds_echo_controller, args=(load.agents,))
         echo_controller.start()
     server = _start_server(mode, load)
@@ -151,9 +156,9 @@ def measure(mode: str, load: Load) -> dict[str, Any]:
     agents.start()
     try:
         _expect(ours, "measuring")
-        cpu = time.process_time()
+        cpu = server.cpu_seconds()
         _expect(ours, "done")
-        cpu = time.process_time() - cpu
+        cpu = server.cpu_seconds() - cpu
         figures: dict[str, Any] = ours.recv()
     finally:
         agents.join(timeout=30)
@@ -174,16 +179,24 @@ def _expect(connection: multiprocessing.connection.Connection, word: str) -> Non
 
 
 class _Server:
-    """What `measure` needs of a server: where it listens, and how to stop it."""
+    """What `measure` needs of a server: where it listens, its CPU time, how to stop it."""
 
-    def __init__(self, address: Address, close: Callable[[], None]) -> None:
+    def __init__(
+        self,
+        address: Address,
+        close: Callable[[], None],
+        cpu_seconds: Callable[[], float] = time.process_time,
+    ) -> None:
         self.address = address
         self.close = close
+        self.cpu_seconds = cpu_seconds
 
 
 def _start_server(mode: str, load: Load) -> _Server:
     if mode == "echo":
         return _start_echo()
+    if mode == "dds-sharded":
+        return _start_sharded()
     settings = ProxySettings(("127.0.0.1", 0), None, None, "bench")
     transport: Transport
     if mode == "loopback":
@@ -198,6 +211,51 @@ def _start_server(mode: str, load: Load) -> _Server:
         transport.close()
 
     return _Server(proxy.address, close)
+
+
+def _start_sharded() -> _Server:
+    """`run_workers` in a spawned child (it forks the workers, which must not inherit DDS)."""
+    context = multiprocessing.get_context("spawn")
+    ours, theirs = context.Pipe()
+    supervisor = context.Process(target=_sharded_supervisor, args=(theirs,))
+    supervisor.start()
+    if not ours.poll(120):
+        raise RuntimeError("the sharded proxy never bound its sockets")
+    address: Address = ours.recv()
+    pids = [ours.recv() for _ in range(SHARDS)]
+
+    def close() -> None:
+        ours.send("stop")
+        supervisor.join(timeout=30)
+
+    return _Server(address, close, lambda: sum(_process_cpu(pid) for pid in pids))
+
+
+def _sharded_supervisor(connection: multiprocessing.connection.Connection) -> None:
+    from udp_proxy.workers import run_workers
+
+    stop = threading.Event()
+
+    def stop_when_told() -> None:
+        connection.recv()
+        stop.set()
+
+    threading.Thread(target=stop_when_told, daemon=True).start()
+    settings = ProxySettings(("127.0.0.1", 0), None, None, "bench", workers=SHARDS)
+    run_workers(
+        settings,
+        BENCH_KEY,
+        SHARDS,
+        stop,
+        on_start=lambda _index, pid: connection.send(pid),
+        on_bound=connection.send,
+    )
+
+
+def _process_cpu(pid: int) -> float:
+    """Return a process's user + system CPU seconds, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _start_echo() -> _Server:

@@ -28,6 +28,7 @@ from udp_proxy.settings import (
     ENV_LISTEN,
     ENV_METRICS,
     ENV_STATE,
+    ENV_WORKERS,
     METRICS_OFF,
     ProxySettings,
     SettingsError,
@@ -96,6 +97,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"keep routing state and replay floors here across restarts (${ENV_STATE}; none)",
     )
     add(
+        "--workers",
+        metavar="N",
+        help=f"proxy processes on the one port, agents steered by id (${ENV_WORKERS}; 1)",
+    )
+    add(
         "--state-interval",
         type=float,
         default=default("state_interval"),
@@ -120,6 +126,13 @@ def run(args: argparse.Namespace) -> int:
     LOG.info("settings: %s", settings.describe())
     stop = threading.Event()
     _stop_on_signals(stop)
+    if settings.workers > 1:
+        from udp_proxy.workers import run_workers
+
+        try:
+            return run_workers(settings, key, settings.workers, stop)
+        except OSError as error:
+            fail(PROG, f"--listen: cannot bind the worker sockets: {error.strerror or error}")
     with open_transport(NODE_NAME) as transport:
         try:
             proxy = Proxy(settings, key, transport)

@@ -71,7 +71,14 @@ class _Endpoints:
 class Proxy:
     """One running proxy; `start` it, `close` it (the transport stays the caller's)."""
 
-    def __init__(self, settings: ProxySettings, key: bytes, transport: Transport) -> None:
+    def __init__(
+        self,
+        settings: ProxySettings,
+        key: bytes,
+        transport: Transport,
+        sock: socket.socket | None = None,
+    ) -> None:
+        """``sock``: an already bound UDP socket to serve (a worker's, `shards`); else bind."""
         self.settings = settings
         self.core = ProxyCore(key, settings.core())
         self._transport = transport
@@ -90,7 +97,10 @@ class Proxy:
         self._stop = threading.Event()
         self._heartbeat = time.monotonic()
         self._started = time.monotonic()
-        self._socket = _bind(settings.listen, settings.receive_buffer)
+        if sock is None:
+            sock = _bind(settings.listen, settings.receive_buffer)
+        sock.settimeout(POLL_S)
+        self._socket = sock
         self._kernel_stamps = _enable_kernel_stamps(self._socket)
         self._http: ProbeServer | None = None
         if settings.metrics is not None:

@@ -16,12 +16,14 @@ from typing import Any
 
 from udp_proxy.core import CoreConfig
 from udp_proxy.link_state import Address, LinkWindows
+from udp_proxy.shards import MAX_WORKERS
 from udp_proxy.wire import DEFAULT_WINDOW
 
 ENV_LISTEN = "FLEET_PROXY_LISTEN"
 ENV_METRICS = "FLEET_PROXY_METRICS"
 ENV_FLEET = "FLEET_NAME"
 ENV_STATE = "FLEET_PROXY_STATE"
+ENV_WORKERS = "FLEET_PROXY_WORKERS"
 DEFAULT_LISTEN = "127.0.0.1:9000"
 DEFAULT_METRICS = "127.0.0.1:9100"
 METRICS_OFF = "off"
@@ -56,6 +58,8 @@ class ProxySettings:
     state_interval: float = 0.5
     """Seconds between saves of the state file (frames accepted since the last save are
     the only ones a restart could let through once more)."""
+    workers: int = 1
+    """Proxy processes sharing the UDP port, each agent steered to one (`shards`)."""
     log_level: str = "INFO"
 
     def validate(self) -> None:
@@ -89,6 +93,7 @@ class ProxySettings:
         _check(
             0.05 <= self.state_interval <= 60, "--state-interval", "0.05..60 s", self.state_interval
         )
+        _check(1 <= self.workers <= MAX_WORKERS, "--workers", f"1..{MAX_WORKERS}", self.workers)
 
     def core(self) -> CoreConfig:
         """Return the part of the settings the pure core uses."""
@@ -108,6 +113,9 @@ class ProxySettings:
         metrics_text, metrics_source = _pick(args.metrics, environ, ENV_METRICS, DEFAULT_METRICS)
         fleet, _ = _pick(args.fleet, environ, ENV_FLEET, "")
         state, _ = _pick(args.state, environ, ENV_STATE, "")
+        workers, workers_source = _pick(args.workers, environ, ENV_WORKERS, "1")
+        if not workers.isdigit():
+            raise SettingsError(f"{workers_source}: must be an integer, got {workers!r}")
         settings = cls(
             listen=parse_address(listen_text, listen_source),
             key_file=args.key,
@@ -127,6 +135,7 @@ class ProxySettings:
             replay_window=args.replay_window,
             state_file=Path(state) if state else None,
             state_interval=args.state_interval,
+            workers=int(workers),
             log_level=args.log_level,
         )
         settings.validate()
@@ -157,6 +166,7 @@ _FLAG_OF = {
     ENV_METRICS: "--metrics",
     ENV_FLEET: "--fleet",
     ENV_STATE: "--state",
+    ENV_WORKERS: "--workers",
 }
 
 

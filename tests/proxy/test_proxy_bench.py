@@ -55,10 +55,11 @@ def test_the_bench_measures_every_in_process_mode_at_every_load(tmp_path: Path) 
 
 @pytest.mark.slow
 @pytest.mark.dds
-def test_the_dds_baseline_round_trips_through_the_echo_controller() -> None:
+def test_the_dds_modes_round_trip_through_the_echo_controller() -> None:
     load = Load(agents=3, rate=20.0, seconds=1.0, warmup=0.2)
-    result = run([load], ["dds-baseline"], None, print)
-    (figures,) = result["runs"]
-    assert figures["mode"] == "dds-baseline" and figures["lost"] == 0
-    assert figures["frames"] >= 50 and figures["round_trip_us"]["median"] > 0
-    assert figures["cpu_ms_per_1000_frames"] > 0
+    result = run([load], ["dds-baseline", "dds-sharded"], None, print)
+    baseline, sharded = result["runs"]
+    for figures in (baseline, sharded):
+        assert figures["lost"] == 0 and figures["frames"] >= 50
+        assert figures["round_trip_us"]["median"] > 0 and figures["cpu_ms_per_1000_frames"] > 0
+    assert sharded["proxy_us"]["count"] == sharded["frames"], "the workers stamp every command"

@@ -1,0 +1,118 @@
+"""`fleet proxy --workers N`: N proxy processes on one port, supervised by this one.
+
+The parent binds the steered socket group (`shards`), then forks one worker per socket before
+it opens anything else (no DDS participant, no thread: a fork copies neither safely). Each
+worker is a whole proxy (`Proxy` on its socket, its own ROS node ``fleet_proxy_<k>``, its own
+metrics endpoint and state file) for the agents the kernel steers to it. The parent restarts
+a worker that exits on the same socket, and on SIGTERM stops them all.
+
+Per worker ``k``: metrics on the configured port + k (port 0: any free port, logged), state
+file ``FILE.<k>`` (agents never change workers, so each file holds its agents only).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import multiprocessing
+import os
+import signal
+import socket
+import threading
+from collections.abc import Callable
+from multiprocessing.process import BaseProcess
+
+from cnmpc_fleet.ros.transport import open_transport
+from udp_proxy.link_state import Address
+from udp_proxy.proxy import Proxy
+from udp_proxy.settings import ProxySettings
+from udp_proxy.shards import bind_shards
+
+LOG = logging.getLogger("fleet.proxy")
+RESTART_DELAY_S = 1.0
+"""Wait before restarting a worker that exited, so a worker that cannot start cannot spin."""
+
+
+def worker_settings(settings: ProxySettings, index: int) -> ProxySettings:
+    """Return worker ``index``'s settings: its metrics port and state file."""
+    metrics = settings.metrics
+    if metrics is not None and metrics[1] != 0:
+        metrics = (metrics[0], metrics[1] + index)
+    state = settings.state_file
+    if state is not None:
+        state = state.with_name(f"{state.name}.{index}")
+    return dataclasses.replace(settings, metrics=metrics, state_file=state)
+
+
+def run_workers(
+    settings: ProxySettings,
+    key: bytes,
+    workers: int,
+    stop: threading.Event,
+    on_start: Callable[[int, int], None] = lambda _index, _pid: None,
+    on_bound: Callable[[Address], None] = lambda _address: None,
+) -> int:
+    """Serve ``settings.listen`` with ``workers`` processes until ``stop``; return 0.
+
+    ``on_bound`` gets the address once the sockets are bound, ``on_start`` the index and pid
+    of every worker (re)started.
+    """
+    sockets = bind_shards(settings.listen, workers, settings.receive_buffer)
+    address = (settings.listen[0], int(sockets[0].getsockname()[1]))
+    LOG.info("udp://%s:%d served by %d workers", *address, workers)
+    on_bound(address)
+    context = multiprocessing.get_context("fork")
+    processes: dict[int, BaseProcess] = {}
+    restarts = 0
+
+    def start(index: int) -> None:
+        process = context.Process(
+            target=_worker,
+            args=(index, worker_settings(settings, index), key, sockets[index]),
+            name=f"proxy-worker-{index}",
+            daemon=True,
+        )
+        process.start()
+        processes[index] = process
+        assert process.pid is not None
+        LOG.info("worker %d: pid %d", index, process.pid)
+        on_start(index, process.pid)
+
+    try:
+        for index in range(workers):
+            start(index)
+        while not stop.wait(0.2):
+            for index, process in list(processes.items()):
+                if not process.is_alive():
+                    restarts += 1
+                    LOG.warning(
+                        "worker %d exited with code %s; restarting it (%d restarts)",
+                        index,
+                        process.exitcode,
+                        restarts,
+                    )
+                    if stop.wait(RESTART_DELAY_S):
+                        break
+                    start(index)
+    finally:
+        for process in processes.values():
+            if process.is_alive() and process.pid is not None:
+                os.kill(process.pid, signal.SIGTERM)
+        for process in processes.values():
+            process.join(timeout=15)
+            if process.is_alive():
+                process.kill()
+        for sock in sockets:
+            sock.close()
+    return 0
+
+
+def _worker(index: int, settings: ProxySettings, key: bytes, sock: socket.socket) -> None:
+    """One worker process: a whole proxy on ``sock`` until SIGTERM."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers
+    with open_transport(f"fleet_proxy_{index}") as transport, Proxy(settings, key, transport, sock):
+        while not stop.wait(1.0):
+            pass
+    LOG.info("worker %d stopped", index)
