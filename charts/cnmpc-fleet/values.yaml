@@ -19,6 +19,9 @@ proxy:
   # The UDP proxy the agents talk to (one per release, for fleet.name).
   enabled: true
   nodePort: 30900
+  # Proxy processes sharing the UDP port, each agent steered to one by its id; raise it (and
+  # the CPU below) past ~70 agents at 50 Hz.
+  workers: 1
   # An existing Secret with the link key under `link.key`; empty: the chart creates
   # <release>-link-key with 32 random bytes and keeps it across upgrades.
   linkKeySecret: ""

@@ -58,6 +58,7 @@ spec:
             - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
             - {name: FLEET_LINK_KEY_FILE, value: /var/run/cnmpc-fleet/link/link.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
+            - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
           ports:
             - {name: agents, containerPort: 9000, protocol: UDP}
             - {name: metrics, containerPort: 9100, protocol: TCP}
