@@ -1,13 +1,16 @@
 """`fleet proxy --workers N`: N proxy processes on one port, supervised by this one.
 
-The parent binds the steered socket group (`shards`), then forks one worker per socket before
-it opens anything else (no DDS participant, no thread: a fork copies neither safely). Each
-worker is a whole proxy (`Proxy` on its socket, its own ROS node ``fleet_proxy_<k>``, its own
+The parent binds the steered socket group (`shards`) and starts one worker per socket, spawned
+(a fresh interpreter that receives its socket; a fork would copy the parent's threads' locks).
+Each worker is a whole proxy (`Proxy` on its socket, its own ROS node ``fleet_proxy_<k>``,
 metrics endpoint and state file) for the agents the kernel steers to it. The parent restarts
 a worker that exits on the same socket, and on SIGTERM stops them all.
 
-Per worker ``k``: metrics on the configured port + k (port 0: any free port, logged), state
-file ``FILE.<k>`` (agents never change workers, so each file holds its agents only).
+The configured metrics address is the parent's: ``/healthz`` and ``/readyz`` answer 200 while
+every worker process is alive (what a Deployment's probes should see), ``/metrics`` has the
+workers' liveness and restarts. Worker ``k`` serves its own ``/metrics`` (the agents' figures)
+on that port + 1 + k (port 0: any free port, logged), and keeps its state in ``FILE.<k>``
+(agents never change workers, so each file holds its agents only).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import threading
 from collections.abc import Callable
 from multiprocessing.process import BaseProcess
 
+from cnmpc_fleet.http.probes import ProbeServer
 from cnmpc_fleet.ros.transport import open_transport
 from udp_proxy.link_state import Address
 from udp_proxy.proxy import Proxy
@@ -37,7 +41,7 @@ def worker_settings(settings: ProxySettings, index: int) -> ProxySettings:
     """Return worker ``index``'s settings: its metrics port and state file."""
     metrics = settings.metrics
     if metrics is not None and metrics[1] != 0:
-        metrics = (metrics[0], metrics[1] + index)
+        metrics = (metrics[0], metrics[1] + 1 + index)
     state = settings.state_file
     if state is not None:
         state = state.with_name(f"{state.name}.{index}")
@@ -61,9 +65,10 @@ def run_workers(
     address = (settings.listen[0], int(sockets[0].getsockname()[1]))
     LOG.info("udp://%s:%d served by %d workers", *address, workers)
     on_bound(address)
-    context = multiprocessing.get_context("fork")
+    context = multiprocessing.get_context("spawn")
     processes: dict[int, BaseProcess] = {}
     restarts = 0
+    probes = _probes(settings, processes, lambda: restarts)
 
     def start(index: int) -> None:
         process = context.Process(
@@ -95,6 +100,8 @@ def run_workers(
                         break
                     start(index)
     finally:
+        if probes is not None:
+            probes.close()
         for process in processes.values():
             if process.is_alive() and process.pid is not None:
                 os.kill(process.pid, signal.SIGTERM)
@@ -107,8 +114,42 @@ def run_workers(
     return 0
 
 
+def _probes(
+    settings: ProxySettings, processes: dict[int, BaseProcess], restarts: Callable[[], int]
+) -> ProbeServer | None:
+    """Serve the group's health on the configured metrics address (None: not configured)."""
+    if settings.metrics is None:
+        return None
+
+    def alive() -> bool:
+        return len(processes) == settings.workers and all(p.is_alive() for p in processes.values())
+
+    def metrics() -> str:
+        lines = [
+            "# HELP fleet_proxy_worker_up Whether each worker process is running.",
+            "# TYPE fleet_proxy_worker_up gauge",
+            *(
+                f'fleet_proxy_worker_up{{worker="{index}"}} {int(process.is_alive())}'
+                for index, process in sorted(processes.items())
+            ),
+            "# HELP fleet_proxy_worker_restarts_total Worker processes restarted.",
+            "# TYPE fleet_proxy_worker_restarts_total counter",
+            f"fleet_proxy_worker_restarts_total {restarts()}",
+        ]
+        return "\n".join(lines) + "\n"
+
+    host, port = settings.metrics
+    server = ProbeServer(host, port, healthy=alive, ready=alive, metrics=metrics).start()
+    LOG.info("workers' health on http://%s:%d", *server.address)
+    return server
+
+
 def _worker(index: int, settings: ProxySettings, key: bytes, sock: socket.socket) -> None:
     """One worker process: a whole proxy on ``sock`` until SIGTERM."""
+    logging.basicConfig(
+        level=settings.log_level,
+        format=f"%(asctime)s %(levelname)s %(name)s[worker {index}]: %(message)s",
+    )
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the workers

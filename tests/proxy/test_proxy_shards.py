@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from proxy_helpers import TIMEOUT_S, scrape, wait_until
+from proxy_helpers import TIMEOUT_S, healthz, scrape, wait_until
 
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
@@ -68,13 +68,15 @@ def test_each_worker_gets_its_own_metrics_port_and_state_file() -> None:
     state = Path("/s/p.json")
     base = ProxySettings(("0.0.0.0", 9000), None, ("0.0.0.0", 9100), "f", state_file=state)
     second = worker_settings(base, 1)
-    assert second.metrics == ("0.0.0.0", 9101) and second.state_file == Path("/s/p.json.1")
+    assert second.metrics == ("0.0.0.0", 9102) and second.state_file == Path("/s/p.json.1")
+    assert worker_settings(base, 0).metrics == ("0.0.0.0", 9101), "9100 is the group's health"
     assert second.listen == base.listen
     assert worker_settings(dataclasses.replace(base, metrics=("h", 0)), 1).metrics == ("h", 0)
 
 
-READY = re.compile(r"proxy on udp://[\d.]+:(\d+), metrics http://([\d.]+):(\d+)")
+READY = re.compile(r"\[worker (\d+)\]: proxy on udp://[\d.]+:(\d+), metrics http://([\d.]+):(\d+)")
 WORKER = re.compile(r"worker (\d+): pid (\d+)")
+HEALTH = re.compile(r"workers' health on http://([\d.]+):(\d+)")
 
 
 class Supervisor:
@@ -93,10 +95,18 @@ class Supervisor:
         for line in self.process.stderr:
             self.lines.append(line)
 
-    def ready(self) -> list[tuple[int, Address]]:
-        """(udp port, metrics address) of every worker that logged it, in order."""
+    def ready(self) -> list[tuple[int, int, Address]]:
+        """(worker, udp port, metrics address) of every worker start logged, in log order."""
         found = [READY.search(line) for line in self.lines]
-        return [(int(m[1]), (m[2], int(m[3]))) for m in found if m]
+        return [(int(m[1]), int(m[2]), (m[3], int(m[4]))) for m in found if m]
+
+    def metrics_of(self, worker: int) -> Address:
+        """The metrics address worker ``worker`` logged last."""
+        return [address for index, _, address in self.ready() if index == worker][-1]
+
+    def health(self) -> Address | None:
+        found = [HEALTH.search(line) for line in self.lines]
+        return next(((m[1], int(m[2])) for m in found if m), None)
 
     def pids(self) -> dict[int, int]:
         found = [WORKER.search(line) for line in self.lines]
@@ -169,8 +179,12 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
     supervisor: Supervisor, key: bytes
 ) -> None:
     wait_until(lambda: len(supervisor.ready()) == 2, "both workers ready")
-    (port, _), (other_port, _) = supervisor.ready()
-    assert port == other_port, "one UDP port for every agent"
+    group = supervisor.health()
+    assert group is not None
+    wait_until(lambda: healthz(group) == 200, "the group healthy")
+    ports = {port for _, port, _ in supervisor.ready()}
+    assert len(ports) == 1, "one UDP port for every agent"
+    (port,) = ports
     with open_transport("test_shards_controller", "cyclonedds") as node:
         node.publisher("/fleet/assignment", Assignment, LATCHED).publish(
             Assignment(1, "s", [ControllerAssignment("c", [1, 2, 3, 4], 1)])
@@ -191,8 +205,8 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
         agents = Agents(key, port)
         try:
             wait_until(lambda: all(n > 5 for n in agents.commanded.values()), "all four flown")
-            for index, (_, metrics) in enumerate(supervisor.ready()):
-                page = scrape(metrics)
+            for index in (0, 1):
+                page = scrape(supervisor.metrics_of(index))
                 gauge = 'fleet_proxy_agent_reachable{{agent="{}"}}'
                 reachable = {a for a in range(1, 5) if page.get(gauge.format(a))}
                 assert reachable == {a for a in range(1, 5) if shard_of(a, 2) == index}
@@ -200,7 +214,9 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
             victim = supervisor.pids()[1]
             os.kill(victim, signal.SIGKILL)
             wait_until(lambda: supervisor.pids()[1] != victim, "worker 1 restarted")
-            wait_until(lambda: len(supervisor.ready()) == 3, "worker 1 ready again")
+            wait_until(
+                lambda: [w for w, _, _ in supervisor.ready()].count(1) == 2, "worker 1 ready again"
+            )
             before = dict(agents.commanded)
             wait_until(
                 lambda: all(agents.commanded[a] > before[a] + 5 for a in (1, 3)),
@@ -208,6 +224,8 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
             )
             restarted = "worker 1 exited with code -9; restarting it"
             assert any(restarted in line for line in supervisor.lines)
+            assert scrape(group)["fleet_proxy_worker_restarts_total"] == 1
+            assert healthz(group) == 200
         finally:
             agents.close()
     supervisor.process.send_signal(signal.SIGTERM)
