@@ -31,15 +31,13 @@ import numpy as np
 
 from cnmpc_fleet.bench.report import print_table, write_json
 from cnmpc_fleet.cli.errors import fail
-from sim.agent import yaw_of
 from sim.attitude import AttitudeController
-from sim.position import track
 from sim.recorder import Recorder
 from sim.runner import SimConfig, SwarmRunner
+from sim.standin import pd_answer
 from sim.swarm import Grid, Swarm
 from sim.udp import UdpLinks
 from udp_proxy.wire import (
-    CommandFrame,
     FrameType,
     OdometryFrame,
     Receiver,
@@ -187,25 +185,8 @@ class HoverResponder:
     def _command(self, frame: OdometryFrame) -> bytes:
         x, y, _ = frame.position
         target = self._targets.setdefault(frame.agent_id, (x, y, HOVER_HEIGHT))
-        command = track(frame.position, frame.velocity, yaw_of(frame.orientation), target)
-        now = time.time_ns()
-        return encode(
-            CommandFrame(
-                frame.agent_id,
-                self._sequence.take(),
-                now,
-                command.roll,
-                command.pitch,
-                command.yaw_rate,
-                command.thrust,
-                frame.sequence,
-                frame.sent_ns,
-                now,
-                1,
-                "bench-hover",
-            ),
-            self._key,
-        )
+        answer = pd_answer(frame, target, self._sequence.take(), time.time_ns(), 1, "bench-hover")
+        return encode(answer, self._key)
 
     def close(self) -> None:
         """Close the socket."""

@@ -1,7 +1,7 @@
 """A stand-in for the proxy and its CNMPCs on 127.0.0.1, for the simulator's tests.
 
 It decodes odometry frames with the real codec, answers each with a command frame from a PD
-position loop (sim.position.track) toward a per-agent target, and keeps what it sent so a
+position loop (sim.standin.pd_answer) toward a per-agent target, and keeps what it sent so a
 test can replay it. Stepped by the test (`serve`) or in a background thread (`start`).
 """
 
@@ -15,10 +15,8 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from sim.agent import yaw_of
-from sim.position import track
+from sim.standin import pd_answer
 from udp_proxy.wire import (
-    CommandFrame,
     FrameType,
     HelloFrame,
     OdometryFrame,
@@ -85,25 +83,10 @@ class LoopbackController:
         target = self.targets.setdefault(frame.agent_id, (x, y, 1.0))
         if self.paused:
             return
-        command = track(frame.position, frame.velocity, yaw_of(frame.orientation), target)
-        now = time.time_ns()
-        datagram = encode(
-            CommandFrame(
-                frame.agent_id,
-                self._sequence.take(),
-                now,
-                command.roll,
-                command.pitch,
-                command.yaw_rate,
-                command.thrust,
-                frame.sequence,
-                frame.sent_ns,
-                now,
-                self.generation,
-                "loopback-pd",
-            ),
-            self.key,
+        answer = pd_answer(
+            frame, target, self._sequence.take(), time.time_ns(), self.generation, "loopback-pd"
         )
+        datagram = encode(answer, self.key)
         self.sent.append(datagram)
         self._socket.sendto(datagram, sender)
 
