@@ -33,6 +33,7 @@ count of odometry frames sent in the window that no answer ever came back for.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -40,7 +41,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -135,21 +136,38 @@ def plot(result: dict[str, Any], path: Path) -> Path:
     return path
 
 
+DDS_MODES = ("dds-baseline", "dds", "dds-sharded")
+"""Modes whose controller side is the DDS echo controller in a process of its own."""
+
+
 def measure(mode: str, load: Load) -> dict[str, Any]:
     """Run the agent side against one server; return its figures."""
-    context = multiprocessing.get_context("spawn")
-    echo_controller = None
-    if mode == "dds-baseline":
-        echo_controller = context.Process(target=dds_echo_controller, args=(load.agents,))
-        echo_controller.start()
-        try:
+    with _echo_controller_process(mode, load.agents):
+        if mode == "dds-baseline":
             return measure_dds_baseline(load)
-        finally:
-            echo_controller.terminate()
-            echo_controller.join(timeout=30)
-    if mode in ("dds", "dds-sharded"):
-        echo_controller = context.Process(target=dds_echo_controller, args=(load.agents,))
-        echo_controller.start()
+        return _measure_udp(mode, load)
+
+
+@contextlib.contextmanager
+def _echo_controller_process(mode: str, agents: int) -> Iterator[None]:
+    """Run the DDS echo controller for the DDS modes while the body runs."""
+    if mode not in DDS_MODES:
+        yield
+        return
+    process = multiprocessing.get_context("spawn").Process(
+        target=dds_echo_controller, args=(agents,)
+    )
+    process.start()
+    try:
+        yield
+    finally:
+        process.terminate()
+        process.join(timeout=30)
+
+
+def _measure_udp(mode: str, load: Load) -> dict[str, Any]:
+    """Drive one server with the synthetic agents (a child process) over UDP."""
+    context = multiprocessing.get_context("spawn")
     server = _start_server(mode, load)
     ours, theirs = context.Pipe()
     agents = context.Process(target=agent_side, args=(theirs, server.address, load, mode))
@@ -163,9 +181,6 @@ def measure(mode: str, load: Load) -> dict[str, Any]:
     finally:
         agents.join(timeout=30)
         server.close()
-        if echo_controller is not None:
-            echo_controller.terminate()
-            echo_controller.join(timeout=30)
     figures["cpu_ms_per_1000_frames"] = round(cpu * 1e6 / max(figures["frames"], 1), 3)
     return figures
 
@@ -245,7 +260,6 @@ def _sharded_supervisor(connection: multiprocessing.connection.Connection) -> No
     run_workers(
         settings,
         BENCH_KEY,
-        SHARDS,
         stop,
         on_start=lambda _index, pid: connection.send(pid),
         on_bound=connection.send,

@@ -167,8 +167,8 @@ def agent_side(
             "frames": len(agents.sent),
             "lost": len(agents.sent) - len(agents.answered),
             "achieved_rate_hz": round(len(agents.sent) / achieved / load.agents, 2),
-            "round_trip_us": _rounded(summary(agents.round_trips)),
-            "proxy_us": _rounded(summary(agents.proxy_times)),
+            "round_trip_us": rounded_summary(summary(agents.round_trips)),
+            "proxy_us": rounded_summary(summary(agents.proxy_times)),
         }
     )
 
@@ -198,5 +198,6 @@ def _paced(
         time.sleep(max(0.0, due - time.monotonic()))
 
 
-def _rounded(values: dict[str, float]) -> dict[str, float]:
+def rounded_summary(values: dict[str, float]) -> dict[str, float]:
+    """Round a `summary` to 0.1 us, as every mode of the bench reports it."""
     return {key: round(value, 1) for key, value in values.items()}

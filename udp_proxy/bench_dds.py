@@ -17,7 +17,7 @@ from cnmpc_fleet.bench.report import summary
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
 from cnmpc_fleet.ros.transport import open_transport
-from udp_proxy.bench_agents import WARMUP_LIMIT_S, Load
+from udp_proxy.bench_agents import WARMUP_LIMIT_S, Load, rounded_summary
 
 
 def measure_dds_baseline(load: Load) -> dict[str, Any]:
@@ -52,8 +52,8 @@ def measure_dds_baseline(load: Load) -> dict[str, Any]:
         "frames": len(sent),
         "lost": len(sent) - len(trips),
         "achieved_rate_hz": round(len(sent) / achieved / load.agents, 2),
-        "round_trip_us": {k: round(v, 1) for k, v in summary(trips).items()},
-        "proxy_us": {k: round(v, 1) for k, v in summary([]).items()},
+        "round_trip_us": rounded_summary(summary(trips)),
+        "proxy_us": rounded_summary(summary([])),
         "cpu_ms_per_1000_frames": round(cpu * 1e6 / max(len(sent), 1), 3),
     }
 

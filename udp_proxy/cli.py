@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         from udp_proxy.workers import run_workers
 
         try:
-            return run_workers(settings, key, settings.workers, stop)
+            return run_workers(settings, key, stop)
         except OSError as error:
             fail(PROG, f"--listen: cannot bind the worker sockets: {error.strerror or error}")
     with open_transport(NODE_NAME) as transport:

@@ -322,7 +322,8 @@ class Proxy:
         path = self.settings.state_file
         assert path is not None
         with self._lock:
-            text = to_json(capture(self.core, time.time_ns()))
+            state = capture(self.core, time.time_ns())  # copies: render outside the lock
+        text = to_json(state)
         partial = path.with_name(f".{path.name}.partial")
         try:
             partial.write_text(text, encoding="utf-8")

@@ -51,16 +51,16 @@ def worker_settings(settings: ProxySettings, index: int) -> ProxySettings:
 def run_workers(
     settings: ProxySettings,
     key: bytes,
-    workers: int,
     stop: threading.Event,
     on_start: Callable[[int, int], None] = lambda _index, _pid: None,
     on_bound: Callable[[Address], None] = lambda _address: None,
 ) -> int:
-    """Serve ``settings.listen`` with ``workers`` processes until ``stop``; return 0.
+    """Serve ``settings.listen`` with ``settings.workers`` processes until ``stop``; return 0.
 
     ``on_bound`` gets the address once the sockets are bound, ``on_start`` the index and pid
     of every worker (re)started.
     """
+    workers = settings.workers
     sockets = bind_shards(settings.listen, workers, settings.receive_buffer)
     address = (settings.listen[0], int(sockets[0].getsockname()[1]))
     LOG.info("udp://%s:%d served by %d workers", *address, workers)
