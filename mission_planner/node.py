@@ -73,6 +73,7 @@ class PlannerNode:
         self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
         self._odometry: dict[int, Subscription] = {}
         self._published_generation: int | None = None
+        self._published_phase: str | None = None
         self._saved_mission: str | None = None
         """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
@@ -117,7 +118,9 @@ class PlannerNode:
         now = time.time_ns()
         for agent_id, target in self.mission.targets(range(1, self.agents + 1)).items():
             self._references[agent_id].publish(reference_message(agent_id, target, now))
-        self._state.publish(String(self.mission.phase.value))
+        if self.mission.phase.value != self._published_phase:
+            self._published_phase = self.mission.phase.value
+            self._state.publish(String(self._published_phase))  # latched: late joiners get it
         if fleet is not None:
             self._save()
 
