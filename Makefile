@@ -10,7 +10,7 @@ export PATH := /usr/local/go/bin:$(PATH)
 export OMP_NUM_THREADS ?= 1
 
 # The pure core, type-checked strictly.
-MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_node \
+MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_fleet/experiment cnmpc_node \
 	udp_proxy sim mission_planner \
 	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py \
 	  diff.py generations.py capacity.py status.py reconcile.py)
