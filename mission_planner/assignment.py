@@ -29,3 +29,15 @@ def assignment_from_status(fleet: str, status: dict[str, Any] | None) -> Assignm
     return Assignment(
         generation=int(status["assignmentGeneration"]), fleet=fleet, controllers=controllers
     )
+
+
+def owners(assignment: Assignment | None) -> dict[int, str]:
+    """Return each agent's controller; an agent listed under two controllers has none."""
+    found: dict[int, str] = {}
+    shared: set[int] = set()
+    for controller in assignment.controllers if assignment else []:
+        for agent in controller.agents:
+            if agent in found and found[agent] != controller.name:
+                shared.add(agent)
+            found[agent] = controller.name
+    return {agent: name for agent, name in found.items() if agent not in shared}

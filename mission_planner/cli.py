@@ -26,6 +26,14 @@ def add_subcommand(subparsers: Any) -> None:
     parser.add_argument("--namespace", default="default", metavar="NS")
     parser.add_argument("--altitude", type=float, default=1.0, metavar="M", help="hover height")
     parser.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="loop rate")
+    parser.add_argument(
+        "--cross-every",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="airborne, neighbours in a row swap places every S seconds, rows taking turns "
+        "(mission_planner/formation.py Crossing); 0 = hover at the take-off points",
+    )
     parser.set_defaults(func=run)
 
 
@@ -35,9 +43,12 @@ def run(args: argparse.Namespace) -> int:
         fail(PROG, f"--altitude: must be 0.2..100 m, got {args.altitude}")
     if not 0.1 <= args.rate <= 50:
         fail(PROG, f"--rate: must be 0.1..50 Hz, got {args.rate}")
+    if args.cross_every and not 2 <= args.cross_every <= 3600:
+        fail(PROG, f"--cross-every: must be 0 or 2..3600 s, got {args.cross_every}")
     from kubernetes import config
 
     from cnmpc_fleet.ros.transport import open_transport
+    from mission_planner.formation import Crossing
     from mission_planner.kube import FleetClient
     from mission_planner.mission import Mission
     from mission_planner.node import PlannerNode
@@ -51,7 +62,10 @@ def run(args: argparse.Namespace) -> int:
         node = PlannerNode(
             transport,
             FleetClient(args.namespace, args.fleet),
-            Mission(altitude=args.altitude),
+            Mission(
+                altitude=args.altitude,
+                crossing=Crossing(args.cross_every) if args.cross_every else None,
+            ),
             rate=args.rate,
         )
         signal.signal(signal.SIGTERM, lambda *_: node.stop())

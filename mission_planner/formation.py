@@ -4,12 +4,12 @@ Pure. The start grid is the simulator's (`sim.swarm.Grid`: agent i in row (i-1) 
 column (i-1) % columns, `spacing` apart); hovering straight above it keeps every pair as far
 apart as on the ground, so growing the fleet never sends agents across each other. A *swap*
 exchanges the targets of two agents, which sends them head-on through each other's path:
-what the NMPC's collision constraint is for.
+what the NMPC's collision constraint is for. `Crossing` schedules swaps for a whole fleet.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 
 Point = tuple[float, float, float]
@@ -41,3 +41,53 @@ def swapped(points: Mapping[int, Point], first: int, second: int) -> dict[int, P
     if first in result and second in result:
         result[first], result[second] = points[second], points[first]
     return result
+
+
+def always_together(first: int, second: int) -> bool:
+    """Treat every pair as flown by one controller (no assignment known)."""
+    return True
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """Neighbours in a grid row exchange places, rows taking turns, so every agent crosses.
+
+    Time since take-off is cut into steps of ``step_seconds``: even steps everyone is home;
+    at step 1 (mod 4) the even rows' pairs (columns 0-1, 2-3, ...) are swapped, at step 3
+    (mod 4) the odd rows'. Neighbouring rows never move at once: an agent leaving its row's
+    line to pass its partner never meets a moving agent of the next row. A pair is swapped
+    only when one controller flies both (``together``): a CNMPC avoids collisions among its
+    own agents only, so two controllers' agents must never be sent across each other.
+    """
+
+    step_seconds: float = 6.0
+    columns: int = 5
+
+    def pairs(
+        self,
+        agents: Collection[int],
+        elapsed: float,
+        together: Callable[[int, int], bool] = always_together,
+    ) -> list[tuple[int, int]]:
+        """Return the pairs swapped ``elapsed`` seconds after take-off."""
+        step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
+        if step % 2 == 0:
+            return []
+        moving_rows = (step // 2) % 2
+        found = []
+        for agent in sorted(agents):
+            row, column = divmod(agent - 1, self.columns)
+            partner = agent + 1
+            if (
+                row % 2 == moving_rows
+                and column % 2 == 0
+                and column + 1 < self.columns
+                and partner in agents
+                and together(agent, partner)
+            ):
+                found.append((agent, partner))
+        return found
+
+    def home_at(self, elapsed: float) -> bool:
+        """Say whether every agent is (heading) home ``elapsed`` seconds after take-off."""
+        return int(max(elapsed, 0.0) // self.step_seconds) % 2 == 0

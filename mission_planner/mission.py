@@ -8,22 +8,26 @@ rises to ``altitude``; an agent that joins while airborne is anchored where it f
 within ``touchdown`` of it the mission is grounded again (no more references: each CNMPC keeps
 its agents at the last one).
 
-`snapshot` / `restore` carry the phase and the anchors across a restart of the planner (the
-node keeps them in an annotation of its Fleet): a planner that came back while the fleet is
-airborne must still land it where it took off.
+With a `Crossing`, neighbours exchange anchors in turns while airborne (time counted from
+the first `targets` call after take-off, on the caller's clock, wall time in the node), so
+agents really move and cross instead of hovering in a line.
+
+`snapshot` / `restore` carry the phase, the anchors and the take-off time across a restart
+of the planner (the node keeps them in an annotation of its Fleet): a planner that came back
+while the fleet is airborne must still land it where it took off.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import FleetSpec
-from mission_planner.formation import Point
+from mission_planner.formation import Crossing, Point, always_together, swapped
 
 COMMANDS = ("takeoff", "land")
 
@@ -66,6 +70,10 @@ class Mission:
     """the last count asked for (None: whatever the Fleet says)"""
     positions: dict[int, Point] = field(default_factory=dict)
     anchors: dict[int, tuple[float, float]] = field(default_factory=dict)
+    crossing: Crossing | None = None
+    """swap neighbours in turns while airborne (None: hover at the anchors)"""
+    airborne_since: float | None = None
+    """the caller's clock [s] at the first `targets` after take-off"""
 
     def command(self, text: str) -> Refused | None:
         """Take ``takeoff`` or ``land``; refuse anything else."""
@@ -74,6 +82,7 @@ class Mission:
             if self.phase is not Phase.AIRBORNE:
                 self.anchors = {a: (p[0], p[1]) for a, p in self.positions.items()}
                 self.phase = Phase.AIRBORNE
+                self.airborne_since = None
             return None
         if word == "land":
             if self.phase is Phase.AIRBORNE:
@@ -97,8 +106,18 @@ class Mission:
         self.positions.pop(agent_id, None)
         self.anchors.pop(agent_id, None)
 
-    def targets(self, agents: Iterable[int]) -> dict[int, Point]:
-        """Return the target of every agent of ``agents`` that has one in this phase."""
+    def targets(
+        self,
+        agents: Iterable[int],
+        now: float = 0.0,
+        together: Callable[[int, int], bool] = always_together,
+    ) -> dict[int, Point]:
+        """Return the target of every agent of ``agents`` that has one in this phase.
+
+        ``now`` is the caller's clock [s] (it times the `crossing`); ``together`` says whether
+        one controller flies both agents of a pair (only such pairs cross).
+        """
+        agents = list(agents)
         if self.phase is Phase.GROUNDED:
             return {}
         if self.phase is Phase.AIRBORNE:
@@ -112,14 +131,23 @@ class Mission:
             if self._all_down():
                 self.phase = Phase.GROUNDED
                 return {}
-        return {a: (*self.anchors[a], height) for a in agents if a in self.anchors}
+        points = {a: (*self.anchors[a], height) for a in agents if a in self.anchors}
+        if self.phase is Phase.AIRBORNE and self.crossing is not None:
+            if self.airborne_since is None:
+                self.airborne_since = now
+            for first, second in self.crossing.pairs(points, now - self.airborne_since, together):
+                points = swapped(points, first, second)
+        return points
 
     def snapshot(self) -> dict[str, Any]:
         """Return the phase and anchors as JSON-ready data."""
-        return {
+        data: dict[str, Any] = {
             "phase": self.phase.value,
             "anchors": {str(a): [x, y] for a, (x, y) in sorted(self.anchors.items())},
         }
+        if self.airborne_since is not None:
+            data["airborneSince"] = self.airborne_since
+        return data
 
     def restore(self, data: Any) -> Refused | None:
         """Take back a `snapshot`; refuse (and change nothing) if it is not one."""
@@ -128,9 +156,11 @@ class Mission:
             anchors = {
                 int(agent): (float(xy[0]), float(xy[1])) for agent, xy in data["anchors"].items()
             }
+            since = data.get("airborneSince")
+            since = None if since is None else float(since)
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as error:
             return Refused(f"not a mission snapshot: {error!r}")
-        self.phase, self.anchors = phase, anchors
+        self.phase, self.anchors, self.airborne_since = phase, anchors, since
         return None
 
     def _all_down(self) -> bool:

@@ -25,7 +25,7 @@ from typing import Any, Protocol
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
-from mission_planner.assignment import assignment_from_status
+from mission_planner.assignment import assignment_from_status, owners
 from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
@@ -73,6 +73,7 @@ class PlannerNode:
         self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
         self._odometry: dict[int, Subscription] = {}
         self._published_generation: int | None = None
+        self._owners: dict[int, str] = {}
         self._published_phase: str | None = None
         self._saved_mission: str | None = None
         """the mission annotation as last read or written; None until the Fleet was read"""
@@ -116,7 +117,8 @@ class PlannerNode:
                 self._restore(fleet)
             self._reconcile(fleet)
         now = time.time_ns()
-        for agent_id, target in self.mission.targets(range(1, self.agents + 1)).items():
+        targets = self.mission.targets(range(1, self.agents + 1), now / 1e9, self._together)
+        for agent_id, target in targets.items():
             self._references[agent_id].publish(reference_message(agent_id, target, now))
         if self.mission.phase.value != self._published_phase:
             self._published_phase = self.mission.phase.value
@@ -180,11 +182,17 @@ class PlannerNode:
                 LOG.warning("cannot patch Fleet %s", self.fleets.name, exc_info=True)
         self._track(agents)
         assignment = assignment_from_status(self.fleets.name, fleet.get("status"))
+        self._owners = owners(assignment)
         if assignment is not None and assignment.generation != self._published_generation:
             self._assignment.publish(assignment)
             self._published_generation = assignment.generation
             self.counters.assignments += 1
             LOG.info("assignment generation %d published", assignment.generation)
+
+    def _together(self, first: int, second: int) -> bool:
+        """Say whether one controller flies both agents (only such pairs may cross)."""
+        owner = self._owners.get(first)
+        return owner is not None and owner == self._owners.get(second)
 
     def _track(self, agents: int) -> None:
         """Follow agents 1..agents: their odometry in, their references out."""

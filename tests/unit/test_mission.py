@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment
-from mission_planner.assignment import assignment_from_status
+from mission_planner.assignment import assignment_from_status, owners
+from mission_planner.formation import Crossing
 from mission_planner.mission import AGENTS_MAX, Mission, Phase, Refused
 
 
@@ -118,3 +121,61 @@ def test_a_bad_snapshot_is_refused_and_changes_nothing(data: object) -> None:
     before = mission.snapshot()
     assert isinstance(mission.restore(data), Refused)
     assert mission.snapshot() == before
+
+
+def crossing_mission(agents: int, step: float = 6.0) -> Mission:
+    mission = Mission(altitude=1.0, crossing=Crossing(step_seconds=step))
+    for agent in range(1, agents + 1):
+        row, column = divmod(agent - 1, 5)
+        mission.observe(agent, (1.5 * column, 1.5 * row, 0.0))
+    mission.command("takeoff")
+    return mission
+
+
+def test_crossing_sends_row_neighbours_across_each_other_rows_taking_turns() -> None:
+    mission = crossing_mission(10)
+    home = mission.targets(range(1, 11), now=100.0)
+    assert mission.targets(range(1, 11), now=105.9) == home
+    even_rows = mission.targets(range(1, 11), now=107.0)
+    assert (even_rows[1], even_rows[2]) == (home[2], home[1])
+    assert (even_rows[3], even_rows[4]) == (home[4], home[3])
+    assert all(even_rows[a] == home[a] for a in (5, 6, 7, 8, 9, 10))
+    assert mission.targets(range(1, 11), now=113.0) == home
+    odd_rows = mission.targets(range(1, 11), now=119.0)
+    assert (odd_rows[6], odd_rows[7], odd_rows[8]) == (home[7], home[6], home[9])
+    assert all(odd_rows[a] == home[a] for a in (1, 2, 3, 4, 5, 10))
+
+
+def test_crossing_never_sends_two_controllers_agents_across_each_other() -> None:
+    mission = crossing_mission(7)
+    home = mission.targets(range(1, 8), now=0.0)
+    split = {1: "a", 2: "b", 3: "a", 4: "a"}
+    moved = mission.targets(range(1, 8), now=7.0, together=lambda x, y: split[x] == split[y])
+    assert (moved[1], moved[2]) == (home[1], home[2])
+    assert (moved[3], moved[4]) == (home[4], home[3])
+
+
+def test_crossing_every_agent_of_a_full_cycle_moves_and_the_clock_survives_a_restart() -> None:
+    mission = crossing_mission(10)
+    home = mission.targets(range(1, 11), now=0.0)
+    moved = set()
+    for t in range(0, 24):
+        targets = mission.targets(range(1, 11), now=float(t))
+        moved |= {a for a in targets if targets[a] != home[a]}
+    assert moved == {1, 2, 3, 4, 6, 7, 8, 9}
+    again = Mission(crossing=Crossing())
+    assert again.restore(json.loads(json.dumps(mission.snapshot()))) is None
+    assert again.targets(range(1, 11), now=7.0) == mission.targets(range(1, 11), now=7.0)
+
+
+def test_owners_leave_out_an_agent_listed_twice() -> None:
+    assignment = Assignment(
+        generation=3,
+        fleet="demo",
+        controllers=[
+            ControllerAssignment(name="cnmpc-1", agents=[1, 2, 3], generation=1),
+            ControllerAssignment(name="cnmpc-2", agents=[3, 4], generation=3),
+        ],
+    )
+    assert owners(assignment) == {1: "cnmpc-1", 2: "cnmpc-1", 4: "cnmpc-2"}
+    assert owners(None) == {}
