@@ -12,7 +12,7 @@ export OMP_NUM_THREADS ?= 1
 # The pure core, type-checked strictly.
 MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_fleet/experiment cnmpc_node \
 	udp_proxy sim mission_planner \
-	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py \
+	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py adaptive.py adaptive_views.py \
 	  diff.py generations.py capacity.py status.py reconcile.py)
 
 .PHONY: setup demo test lint unit crd clean

@@ -8,6 +8,9 @@ image:
 operator:
   # Namespaces the operator watches for Fleets; empty: all namespaces.
   watchNamespaces: []
+  # Adapt CNMPC CPU to measured solve times for Fleets with spec.adaptive.enabled (subscribes
+  # to /fleet/controller_status over ROS 2; operator/fleet_operator/adaptive.py).
+  adaptive: false
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
@@ -36,6 +39,9 @@ planner:
   enabled: true
   # Hover height after take-off [m].
   altitude: 1.0
+  # Airborne, neighbours in a grid row swap places every crossEvery seconds, rows taking
+  # turns, so agents really move and cross; 0: hover at the take-off points.
+  crossEvery: 0
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
@@ -129,3 +135,17 @@ fleet:
       landAfter: 3.0
       # Vertical speed of a failsafe landing [m/s]
       descentRate: 0.5
+    # Adaptive scheduling from measured solve times (beyond the paper)
+    adaptive:
+      # Adapt each CNMPC's CPU (or agentMax) to its measured solve-time p95
+      enabled: false
+      # Solve-time p95 above this fraction of samplingTime counts as overloaded
+      threshold: 0.6
+      # Solve-time p95 below this fraction of samplingTime counts as idle
+      release: 0.25
+      # Seconds overloaded before the operator acts, and between two of its actions [s]
+      window: 3.0
+      # Seconds idle before a raise is given back [s]
+      releaseWindow: 30.0
+      # CPU added to an overloaded CNMPC's limit (and request) per decision [cores]
+      cpuStep: 0.5

@@ -28,6 +28,12 @@ def add_subcommand(subparsers: Any) -> None:
         default=None,
         help="serve kopf's liveness probe at http://HOST:PORT/healthz",
     )
+    parser.add_argument(
+        "--adaptive",
+        action="store_true",
+        help="subscribe to /fleet/controller_status (ROS 2) and adapt CPU for Fleets with "
+        "spec.adaptive.enabled (operator/fleet_operator/adaptive.py)",
+    )
     parser.add_argument("--verbose", action="store_true", help="debug logging")
     parser.set_defaults(func=run)
 
@@ -48,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.verbose:
         logging.getLogger("kopf.objects").setLevel(logging.WARNING)
     handlers.WATCHED_NAMESPACES[:] = args.namespace
+    handlers.ADAPTIVE = args.adaptive
     liveness = f"http://{args.health}/healthz" if args.health else None
     kopf.run(
         standalone=True,

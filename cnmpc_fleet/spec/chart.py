@@ -93,6 +93,11 @@ def values_schema() -> dict[str, Any]:
                         "items": {"type": "string", "pattern": _DNS_LABEL},
                         "description": "namespaces the operator watches; empty: all",
                     },
+                    "adaptive": {
+                        "type": "boolean",
+                        "description": "run the adaptive loop (solve times over ROS 2) for "
+                        "Fleets with spec.adaptive.enabled",
+                    },
                 },
             },
             "proxy": {
@@ -122,6 +127,12 @@ def values_schema() -> dict[str, Any]:
                 "properties": {
                     "enabled": {"type": "boolean"},
                     "altitude": {"type": "number", "minimum": 0.2, "maximum": 100},
+                    "crossEvery": {
+                        "type": "number",
+                        "minimum": 0,
+                        "maximum": 3600,
+                        "description": "airborne row neighbours swap every S s; 0: hover",
+                    },
                     "resources": _RESOURCES,
                     "nodeSelector": _NODE_SELECTOR,
                 },
@@ -155,6 +166,9 @@ image:
 operator:
   # Namespaces the operator watches for Fleets; empty: all namespaces.
   watchNamespaces: []
+  # Adapt CNMPC CPU to measured solve times for Fleets with spec.adaptive.enabled (subscribes
+  # to /fleet/controller_status over ROS 2; operator/fleet_operator/adaptive.py).
+  adaptive: false
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
@@ -183,6 +197,9 @@ planner:
   enabled: true
   # Hover height after take-off [m].
   altitude: 1.0
+  # Airborne, neighbours in a grid row swap places every crossEvery seconds, rows taking
+  # turns, so agents really move and cross; 0: hover at the take-off points.
+  crossEvery: 0
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}

@@ -69,6 +69,30 @@ def status_schema() -> dict[str, Any]:
                     },
                 },
             },
+            "adaptive": {
+                "type": "object",
+                "description": "adaptive scheduling's state (operator/fleet_operator/adaptive.py)",
+                "properties": {
+                    "mode": {"type": "string", "enum": ["resize", "rollout"]},
+                    "agentMax": {"type": "integer", "nullable": True},
+                    "cpuBoostMillicores": {
+                        "type": "object",
+                        "additionalProperties": {"type": "integer"},
+                    },
+                    "decisions": {
+                        "type": "array",
+                        "items": {
+                            "type": "object",
+                            "properties": {
+                                "time": {"type": "number"},
+                                "kind": {"type": "string"},
+                                "controller": {"type": "string"},
+                                "message": {"type": "string"},
+                            },
+                        },
+                    },
+                },
+            },
             "conditions": {
                 "type": "array",
                 "items": condition,

@@ -270,6 +270,49 @@ class FailsafeSpec:
 
 
 @dataclass(frozen=True)
+class AdaptiveSpec:
+    """Beyond the paper: the operator adapts each CNMPC's CPU to its measured solve times."""
+
+    enabled: bool = spec_field(
+        False,
+        "Adapt each CNMPC's CPU (or agentMax) to its measured solve-time p95",
+    )
+    threshold: float = spec_field(
+        0.6,
+        "Solve-time p95 above this fraction of samplingTime counts as overloaded",
+        minimum=0.05,
+        maximum=1.0,
+    )
+    release: float = spec_field(
+        0.25,
+        "Solve-time p95 below this fraction of samplingTime counts as idle",
+        minimum=0.0,
+        maximum=1.0,
+    )
+    window: float = spec_field(
+        3.0,
+        "Seconds overloaded before the operator acts, and between two of its actions",
+        unit="s",
+        minimum=1.0,
+        maximum=600.0,
+    )
+    release_window: float = spec_field(
+        30.0,
+        "Seconds idle before a raise is given back",
+        unit="s",
+        minimum=1.0,
+        maximum=3600.0,
+    )
+    cpu_step: float = spec_field(
+        0.5,
+        "CPU added to an overloaded CNMPC's limit (and request) per decision",
+        unit="cores",
+        minimum=0.05,
+        maximum=64.0,
+    )
+
+
+@dataclass(frozen=True)
 class FleetSpec:
     """The desired state of a fleet: how many agents, how they are split, how they fly."""
 
@@ -305,9 +348,20 @@ class FleetSpec:
         ResourceModel(), "Resource model of one CNMPC (paper Eq. 1-2)"
     )
     failsafe: FailsafeSpec = spec_field(FailsafeSpec(), "Onboard failsafe timings")
+    adaptive: AdaptiveSpec = spec_field(
+        AdaptiveSpec(), "Adaptive scheduling from measured solve times (beyond the paper)"
+    )
 
 
 CROSS_FIELD_RULES: dict[type, tuple[CrossFieldRule, ...]] = {
+    AdaptiveSpec: (
+        CrossFieldRule(
+            "self.release < self.threshold",
+            "release must be below threshold",
+            lambda a: a.release < a.threshold,
+            "release",
+        ),
+    ),
     ResourceModel: (
         CrossFieldRule(
             "self.cpuMin <= self.cpuMax",

@@ -18,6 +18,7 @@ from typing import Any
 import kopf
 from kubernetes.client.exceptions import ApiException
 
+from fleet_operator.adaptive_loop import AdaptiveLoop
 from fleet_operator.desired import FLEET_LABEL, MANAGED_BY, FleetRef
 from fleet_operator.kube import GROUP, PLURAL, VERSION, FleetApi, apply_all
 from fleet_operator.reconcile import ClusterView, reconcile
@@ -63,8 +64,8 @@ class Reconciler:
         self._running: set[tuple[str, str]] = set()
         self._pending: set[tuple[str, str]] = set()
 
-    def run(self, namespace: str, name: str) -> None:
-        """Reconcile one Fleet now, in the calling thread."""
+    def run(self, namespace: str, name: str, adaptive: dict[str, Any] | None = None) -> None:
+        """Reconcile one Fleet now, in the calling thread (with a new ``status.adaptive``)."""
         body = self.api.get_fleet(namespace, name)
         if body is None:
             return
@@ -75,6 +76,8 @@ class Reconciler:
             unschedulable=self.api.unschedulable(namespace, name),
         )
         status = body.get("status") or {}
+        if adaptive is not None:
+            status = {**status, "adaptive": adaptive}
         outcome = reconcile(
             fleet,
             body.get("spec") or {},
@@ -122,14 +125,19 @@ class Reconciler:
                     return
                 self._pending.discard(key)
 
-    def run_exclusive(self, namespace: str, name: str) -> None:
+    def run_exclusive(
+        self, namespace: str, name: str, adaptive: dict[str, Any] | None = None
+    ) -> None:
         """Reconcile now, waiting for a background pass of the same Fleet to finish first."""
         key = (namespace, name)
         with self._idle:
             self._idle.wait_for(lambda: key not in self._running)
             self._running.add(key)
         try:
-            self.run(namespace, name)
+            if adaptive is None:
+                self.run(namespace, name)
+            else:
+                self.run(namespace, name, adaptive=adaptive)
         finally:
             with self._idle:
                 self._running.discard(key)
@@ -162,9 +170,14 @@ def configure(settings: kopf.OperatorSettings, **_: Any) -> None:
     settings.scanning.disabled = True
     settings.watching.server_timeout = 300
     reconciler()
-    global TICKER
+    global TICKER, ADAPTIVE_LOOP
     TICKER = SchedulerTicker(WATCHED_NAMESPACES)
     TICKER.start()
+    if ADAPTIVE:
+        ADAPTIVE_LOOP = AdaptiveLoop(
+            reconciler().api, reconciler().run_exclusive, WATCHED_NAMESPACES
+        )
+        ADAPTIVE_LOOP.start()
 
 
 @kopf.on.resume(GROUP, VERSION, PLURAL)
@@ -212,6 +225,9 @@ WATCHED_NAMESPACES: list[str] = []
 """Namespaces the operator serves (empty: all); set by `fleet operator` before kopf starts."""
 
 TICKER: SchedulerTicker | None = None
+ADAPTIVE = False
+"""Run the adaptive loop (solve times over ROS 2); set by `fleet operator --adaptive`."""
+ADAPTIVE_LOOP: AdaptiveLoop | None = None
 
 
 @kopf.on.cleanup()
@@ -219,6 +235,8 @@ def stop_ticker(**_: Any) -> None:
     """Stop the scheduler ticker when the operator shuts down."""
     if TICKER is not None:
         TICKER.stopped.set()
+    if ADAPTIVE_LOOP is not None:
+        ADAPTIVE_LOOP.stop()
 
 
 @kopf.on.event("apps", "v1", "deployments", labels={"app.kubernetes.io/managed-by": MANAGED_BY})

@@ -103,6 +103,15 @@ class FleetApi:
                     stuck[controller] = cond.get("message") or cond.get("reason", "")
         return stuck
 
+    def all_pods(self) -> list[dict[str, Any]]:
+        """Return every pod of the cluster (the adaptive loop sums requests per node)."""
+        response = self.core.list_pod_for_all_namespaces(_preload_content=False)
+        return list(json.loads(response.data)["items"])
+
+    def resize_pod(self, namespace: str, name: str, patch: dict[str, Any]) -> None:
+        """Change a pod's container resources in place (the ``resize`` subresource)."""
+        self.core.patch_namespaced_pod_resize(name, namespace, patch)
+
     def get_fleet(self, namespace: str, name: str) -> dict[str, Any] | None:
         """Return one Fleet, or None if it is gone."""
         try:

@@ -12,6 +12,13 @@ from typing import Any
 
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError, parse_spec
+from fleet_operator.adaptive import (
+    ROLLOUT,
+    AdaptiveState,
+    adapted_condition_fields,
+    boosted_plan,
+    effective_spec,
+)
 from fleet_operator.capacity import NodeCapacity, fits_somewhere
 from fleet_operator.desired import (
     AGENTS_ANNOTATION,
@@ -89,10 +96,13 @@ def reconcile(
     adopt: Adopt = lambda objects: None,
 ) -> Outcome:
     """Compute the changes and status for one Fleet."""
+    adaptive = AdaptiveState.from_status(status)
     try:
-        spec = parse_spec(raw_spec)
+        spec = effective_spec(parse_spec(raw_spec), adaptive)
         previous = previous_assignment(status, view.live)
         plan = make_plan(spec, {name: agents for name, (agents, _) in previous.items()})
+        if adaptive.mode == ROLLOUT and spec.adaptive.enabled:
+            plan = boosted_plan(plan, adaptive.boosts, round(spec.resources.cpu_cap * 1000))
         generations = next_generations(
             int(status.get("assignmentGeneration", 0)), previous, plan.assignment()
         )
@@ -127,7 +137,26 @@ def reconcile(
     )
     if generations.fleet == int(status.get("assignmentGeneration", -1)):
         report["migrations"] = list(status.get("migrations") or [])
+    if spec.adaptive.enabled or "adaptive" in status:
+        _report_adaptation(report, adaptive, status, metadata_generation, now)
     return Outcome(step, report)
+
+
+def _report_adaptation(
+    report: dict[str, Any],
+    adaptive: AdaptiveState,
+    status: Mapping[str, Any],
+    metadata_generation: int,
+    now: str,
+) -> None:
+    """Carry ``status.adaptive`` through and state it as the ``Adapted`` condition."""
+    report["adaptive"] = adaptive.as_status()
+    adapted, reason, message = adapted_condition_fields(adaptive)
+    previous = status.get("conditions") or []
+    report["conditions"] = [
+        *report["conditions"],
+        condition("Adapted", adapted, reason, message, now, previous, metadata_generation),
+    ]
 
 
 def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> Observed:

@@ -436,6 +436,55 @@ spec:
                   landAfter: 3.0
                   descentRate: 0.5
                 description: Onboard failsafe timings
+              adaptive:
+                type: object
+                properties:
+                  enabled:
+                    type: boolean
+                    default: false
+                    description: Adapt each CNMPC's CPU (or agentMax) to its measured solve-time p95
+                  threshold:
+                    type: number
+                    minimum: 0.05
+                    maximum: 1.0
+                    default: 0.6
+                    description: Solve-time p95 above this fraction of samplingTime counts as overloaded
+                  release:
+                    type: number
+                    minimum: 0.0
+                    maximum: 1.0
+                    default: 0.25
+                    description: Solve-time p95 below this fraction of samplingTime counts as idle
+                  window:
+                    type: number
+                    minimum: 1.0
+                    maximum: 600.0
+                    default: 3.0
+                    description: Seconds overloaded before the operator acts, and between two of its actions
+                      [s]
+                  releaseWindow:
+                    type: number
+                    minimum: 1.0
+                    maximum: 3600.0
+                    default: 30.0
+                    description: Seconds idle before a raise is given back [s]
+                  cpuStep:
+                    type: number
+                    minimum: 0.05
+                    maximum: 64.0
+                    default: 0.5
+                    description: CPU added to an overloaded CNMPC's limit (and request) per decision [cores]
+                x-kubernetes-validations:
+                - rule: self.release < self.threshold
+                  message: release must be below threshold
+                default:
+                  enabled: false
+                  threshold: 0.6
+                  release: 0.25
+                  window: 3.0
+                  releaseWindow: 30.0
+                  cpuStep: 0.5
+                description: Adaptive scheduling from measured solve times (beyond the paper)
             required:
             - agents
             description: Desired state of the fleet (see docs/architecture.md)
@@ -490,6 +539,35 @@ spec:
                       nullable: true
                     to:
                       type: string
+              adaptive:
+                type: object
+                description: adaptive scheduling's state (operator/fleet_operator/adaptive.py)
+                properties:
+                  mode:
+                    type: string
+                    enum:
+                    - resize
+                    - rollout
+                  agentMax:
+                    type: integer
+                    nullable: true
+                  cpuBoostMillicores:
+                    type: object
+                    additionalProperties:
+                      type: integer
+                  decisions:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        time:
+                          type: number
+                        kind:
+                          type: string
+                        controller:
+                          type: string
+                        message:
+                          type: string
               conditions:
                 type: array
                 items:

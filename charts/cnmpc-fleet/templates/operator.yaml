@@ -33,6 +33,9 @@ rules:
     resources: ["pods"]
     verbs: ["list"]
   - apiGroups: [""]
+    resources: ["pods/resize"]
+    verbs: ["patch"]
+  - apiGroups: [""]
     resources: ["nodes"]
     verbs: ["list"]
   - apiGroups: [""]
@@ -95,6 +98,9 @@ spec:
             - operator
             - --health
             - 0.0.0.0:8080
+            {{- if .Values.operator.adaptive }}
+            - --adaptive
+            {{- end }}
             {{- range .Values.operator.watchNamespaces }}
             - --namespace
             - {{ . }}

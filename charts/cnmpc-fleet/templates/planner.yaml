@@ -84,6 +84,8 @@ spec:
             - {{ .Release.Namespace }}
             - --altitude
             - {{ .Values.planner.altitude | quote }}
+            - --cross-every
+            - {{ .Values.planner.crossEvery | quote }}
           resources:
             {{- toYaml .Values.planner.resources | nindent 12 }}
           securityContext:
