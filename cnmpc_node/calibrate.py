@@ -142,6 +142,13 @@ def add_subcommand(subparsers: Any) -> None:
     )
     parser.add_argument("--solver", default=None)
     parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--limits",
+        action="store_true",
+        help="instead: under a real CFS quota (a cgroup, root needed), bisect each count's "
+        "smallest CPU limit whose paced p95 fits --fraction * samplingTime and fit Eq. 1b's "
+        "cpuPerAgent and cpuMax through them (cnmpc_node/calibrate_limits.py)",
+    )
     parser.set_defaults(func=_main)
 
 
@@ -153,6 +160,8 @@ def _main(args: argparse.Namespace) -> int:
     if not 0.0 <= args.horizon_factor < 1.0:
         fail("fleet calibrate", f"--horizon-factor: must be in [0, 1) (got {args.horizon_factor})")
     counts = sorted({int(part) for part in args.agents.split(",")})
+    if args.limits:
+        return _main_limits(args, counts)
     samples = measure(
         counts, args.horizon, args.steps, args.solver, lambda line: print(line, flush=True)
     )
@@ -173,4 +182,35 @@ def _main(args: argparse.Namespace) -> int:
         + "\n"
     )
     print(yaml.safe_dump(fragment, sort_keys=False), end="")
+    return 0
+
+
+def _main_limits(args: argparse.Namespace, counts: list[int]) -> int:
+    """Run `calibrate_limits` and print its fragment and notes."""
+    import os
+
+    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_node.calibrate_limits import calibrate_limits, measure_under_quota
+
+    if os.geteuid() != 0:
+        fail("fleet calibrate", "--limits: needs root (it makes cgroups with a CPU quota)")
+    cores = os.cpu_count() or 1
+    base = dataclasses.replace(ResourceModel(), horizon_factor=args.horizon_factor)
+    result = calibrate_limits(
+        counts,
+        base,
+        args.fraction,
+        lambda agents, limit: measure_under_quota(agents, limit, args.steps, args.horizon),
+        lambda line: print(line, flush=True),
+        cores,
+    )
+    result["fraction"], result["cores"] = args.fraction, cores
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "calibrate-limits.json").write_text(json.dumps(result, indent=2) + "\n")
+    for note in result["notes"]:
+        print(f"NOTE: {note}")
+    if result["resources"] is None:
+        return 1
+    fitted = ResourceModel(**result["resources"])
+    print(yaml.safe_dump(spec_fragment(result["agent_max"], fitted), sort_keys=False), end="")
     return 0

@@ -145,11 +145,14 @@ def simulate(
     reach_tolerance: float = 0.1,
     cold_start: str = "hover",
     handover: Plan | None = None,
+    paced: bool = False,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
     ``handover`` is a plan made at time 0 by another controller (as after a migration);
-    without it the first solve starts cold.
+    without it the first solve starts cold. ``paced`` waits out each period on the wall
+    clock, as a deployed controller does: under a CPU quota only that measures what the
+    quota does to a controller (back-to-back solves would exhaust it and stall).
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -163,7 +166,10 @@ def simulate(
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
+    started = time.perf_counter()
     for k in range(steps):
+        if paced:
+            time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
         now = k * dt
         stamp, state = plant.measured(delay / 2)
         for i, agent in enumerate(ids):
