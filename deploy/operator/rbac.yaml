@@ -29,14 +29,10 @@ rules:
     resources: ["services"]
     verbs: ["list", "watch", "create", "patch", "delete"]
   # Pending CNMPC pods are reported as Degraded with the scheduler's message; the adaptive
-  # loop lists every pod to sum the CPU requested on each node.
+  # loop (`--adaptive`) lists every pod to sum the CPU requested on each node.
   - apiGroups: [""]
     resources: ["pods"]
     verbs: ["list"]
-  # The adaptive loop raises an overloaded CNMPC's CPU in place (Kubernetes >= 1.33).
-  - apiGroups: [""]
-    resources: ["pods/resize"]
-    verbs: ["patch"]
   # Requests that fit no node's allocatable are refused before any rollout.
   - apiGroups: [""]
     resources: ["nodes"]

@@ -32,9 +32,11 @@ rules:
   - apiGroups: [""]
     resources: ["pods"]
     verbs: ["list"]
+  {{- if .Values.operator.adaptive }}
   - apiGroups: [""]
     resources: ["pods/resize"]
     verbs: ["patch"]
+  {{- end }}
   - apiGroups: [""]
     resources: ["nodes"]
     verbs: ["list"]
