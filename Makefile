@@ -13,7 +13,8 @@ export OMP_NUM_THREADS ?= 1
 MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_node \
 	udp_proxy sim mission_planner \
 	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py \
-	  diff.py generations.py capacity.py status.py reconcile.py)
+	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
+	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
 .PHONY: setup demo test lint unit crd clean
 

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cnmpc_fleet.bench.report import BUSY_HINT, machine_load, machine_was_busy
+from cnmpc_fleet.cli.argtypes import bounded_float, bounded_int, choice_list, int_list
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec
 
@@ -50,20 +52,6 @@ COLD_BUDGET = 30.0
 
 def _quiet(done: int, total: int, label: str) -> None:
     """Report nothing (the default progress callback)."""
-
-
-def machine_load() -> dict[str, float]:
-    """Return the 1-minute load average and the core count: numbers taken on a busy
-    machine are inflated, and the report says so."""
-    return {"load_1min": os.getloadavg()[0], "cores": float(os.cpu_count() or 1)}
-
-
-def machine_was_busy(machine: dict[str, dict[str, float]]) -> bool:
-    """Tell whether other work loaded the machine: the load after the run counts the
-    benchmark's own core, the load before does not."""
-    before, after = machine["before"], machine["after"]
-    others = max(before["load_1min"], after["load_1min"] - 1.0)
-    return others > 0.5 * before["cores"]
 
 
 def cold_start(spec: NmpcSpec, scenario: Scenario, solver: str) -> tuple[dict[str, Any], Any]:
@@ -312,27 +300,6 @@ def render_table(report: dict[str, Any]) -> Any:
     return table
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from error
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
-    return values
-
-
-def _solver_list(text: str) -> list[str]:
-    names = [part.strip() for part in text.split(",") if part.strip()]
-    unknown = [name for name in names if name not in SOLVER_NAMES]
-    if unknown or not names:
-        known = ", ".join(SOLVER_NAMES)
-        raise argparse.ArgumentTypeError(f"unknown solver(s) {text!r}; choose from {known}")
-    return names
-
-
 def add_bench(subparsers: Any) -> None:
     """Register the ``solver`` benchmark on a ``fleet bench`` sub-parser group."""
     parser = subparsers.add_parser(
@@ -342,23 +309,25 @@ def add_bench(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--agents",
-        type=_int_list,
+        type=int_list(1, 100),
         default=[1, 2, 4, 7, 10, 14],
         help="agent counts, comma-separated (default 1,2,4,7,10,14)",
     )
     parser.add_argument(
         "--horizon",
-        type=_int_list,
+        type=int_list(1, 200),
         default=[20, 40],
         help="horizons in steps, comma-separated (default 20,40)",
     )
     parser.add_argument(
         "--solvers",
-        type=_solver_list,
+        type=choice_list(SOLVER_NAMES),
         default=list(SOLVER_NAMES),
         help=f"solvers, comma-separated (default {','.join(SOLVER_NAMES)})",
     )
-    parser.add_argument("--steps", type=int, default=80, help="closed-loop steps (default 80)")
+    parser.add_argument(
+        "--steps", type=bounded_int(2, 100_000), default=80, help="closed-loop steps (default 80)"
+    )
     parser.add_argument(
         "--scenario",
         choices=SCENARIO_NAMES,
@@ -367,7 +336,7 @@ def add_bench(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--time-budget",
-        type=float,
+        type=bounded_float(0.0, 60.0, low_open=True),
         default=MEASURE_BUDGET,
         help="budget of each solve while measuring [s] (default 1.0)",
     )
@@ -409,9 +378,6 @@ def _main(args: argparse.Namespace) -> int:
             f"{speedup['p95_speedup']:.1f}x at p95"
         )
     if report["machine_busy"]:
-        console.print(
-            "[yellow]the machine was busy (load average above half the cores): "
-            "times are inflated; re-run when it is quiet[/yellow]"
-        )
+        console.print(f"[yellow]{BUSY_HINT}[/yellow]")
     console.print(f"wrote {args.out / 'bench-solver.json'} and {args.out / 'bench-solver.png'}")
     return 0

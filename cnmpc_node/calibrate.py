@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,11 +23,18 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cnmpc_fleet.cli.argtypes import bounded_float, bounded_int, int_list
+from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec, ResourceModel
 
 Progress = Callable[[str], None]
 LIMIT_MARGIN = 1.25
 """Head-room of the limits over the worst measured demand."""
+SOLVER_CHOICES = field_info(
+    next(f for f in dataclasses.fields(NmpcSpec) if f.name == "solver")
+).enum
+"""The solvers the spec model allows (``nmpc.solver``)."""
 MIN_CPU = 0.05
 """Smallest request we suggest [cores]: the node's own loop and DDS need some CPU."""
 
@@ -41,10 +49,16 @@ class Sample:
     rss_mib: float
 
 
-def largest_agent_max(samples: Sequence[Sample], sampling_time: float, fraction: float) -> int:
-    """Return the largest agent count whose p95 fits ``fraction`` of the period (>= 1)."""
+def largest_agent_max(
+    samples: Sequence[Sample], sampling_time: float, fraction: float
+) -> int | None:
+    """Return the largest agent count whose p95 fits ``fraction`` of the period.
+
+    ``None`` when no measured count fits, not even one agent: no agentMax is safe then, and
+    pretending 1 would hide that every controller misses its budget.
+    """
     fitting = [s.agents for s in samples if s.p95_s <= fraction * sampling_time]
-    return max(fitting, default=1)
+    return max(fitting, default=None)
 
 
 def _line(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float]:
@@ -120,46 +134,76 @@ def measure(
 
 def add_subcommand(subparsers: Any) -> None:
     """Register ``calibrate`` on the ``fleet`` parser."""
-    parser = subparsers.add_parser("calibrate", help="derive agentMax and resource parameters")
+    parser = subparsers.add_parser(
+        "calibrate",
+        help="derive agentMax and resource parameters",
+        description="Measure the solver for growing agent counts; print the largest agentMax "
+        "whose p95 solve fits FRACTION * samplingTime and the fitted resource model. Exits 1 "
+        "when no count fits, not even one agent.",
+    )
     parser.add_argument(
         "--agents",
-        default="1,2,3,4,5,6,7,8,10,12,14",
-        help="agent counts to measure, comma-separated, increasing",
+        type=int_list(1, 1000),
+        default=[1, 2, 3, 4, 5, 6, 7, 8, 10, 12, 14],
+        metavar="N[,N...]",
+        help="agent counts to measure, comma-separated (default 1,2,3,4,5,6,7,8,10,12,14)",
     )
-    parser.add_argument("--horizon", type=int, default=NmpcSpec().horizon)
-    parser.add_argument("--steps", type=int, default=40, help="closed-loop steps per count")
+    parser.add_argument(
+        "--horizon",
+        type=bounded_int(1, 200),
+        default=NmpcSpec().horizon,
+        help=f"prediction horizon in steps (default {NmpcSpec().horizon})",
+    )
+    parser.add_argument(
+        "--steps",
+        type=bounded_int(2, 100_000),
+        default=40,
+        help="closed-loop steps per count (default 40)",
+    )
     parser.add_argument(
         "--fraction",
-        type=float,
+        type=bounded_float(0.0, 1.0, low_open=True),
         default=0.5,
-        help="largest share of samplingTime a p95 solve may take",
+        help="largest share of samplingTime a p95 solve may take, in (0, 1] (default 0.5)",
     )
     parser.add_argument(
         "--horizon-factor",
         type=float,
         default=ResourceModel().horizon_factor,
-        help="the paper's N to express the fit in",
+        help="the paper's N to express the fit in, in [0, 1) "
+        f"(default {ResourceModel().horizon_factor})",
     )
-    parser.add_argument("--solver", default=None)
-    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--solver",
+        choices=SOLVER_CHOICES,
+        default=None,
+        help=f"solver to calibrate (default {NmpcSpec().solver})",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results"),
+        metavar="DIR",
+        help="where calibrate.json goes (default results)",
+    )
     parser.set_defaults(func=_main)
 
 
 def _main(args: argparse.Namespace) -> int:
-    from cnmpc_fleet.cli.errors import fail
-
-    if not 0.0 < args.fraction <= 1.0:
-        fail("fleet calibrate", f"--fraction: must be in (0, 1] (got {args.fraction})")
     if not 0.0 <= args.horizon_factor < 1.0:
         fail("fleet calibrate", f"--horizon-factor: must be in [0, 1) (got {args.horizon_factor})")
-    counts = sorted({int(part) for part in args.agents.split(",")})
+    counts = sorted(args.agents)
     samples = measure(
         counts, args.horizon, args.steps, args.solver, lambda line: print(line, flush=True)
     )
     period = NmpcSpec().sampling_time
     agent_max = largest_agent_max(samples, period, args.fraction)
     base = dataclasses.replace(ResourceModel(), horizon_factor=args.horizon_factor)
-    fragment = spec_fragment(agent_max, fit_resources(samples, period, base))
+    fragment = (
+        None
+        if agent_max is None
+        else spec_fragment(agent_max, fit_resources(samples, period, base))
+    )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "calibrate.json").write_text(
         json.dumps(
@@ -172,5 +216,15 @@ def _main(args: argparse.Namespace) -> int:
         )
         + "\n"
     )
+    if fragment is None:
+        budget_ms = args.fraction * period * 1e3
+        fastest = min(samples, key=lambda s: s.p95_s)
+        print(
+            f"fleet calibrate: no agent count fits: even {fastest.agents} agent(s) took "
+            f"{fastest.p95_s * 1e3:.1f} ms at p95, over the budget of {budget_ms:.1f} ms "
+            f"({args.fraction:g} x samplingTime); no agentMax is safe on this machine",
+            file=sys.stderr,
+        )
+        return 1
     print(yaml.safe_dump(fragment, sort_keys=False), end="")
     return 0

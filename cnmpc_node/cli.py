@@ -39,7 +39,11 @@ def add_subcommand(subparsers: Any) -> None:
     )
     parser.add_argument("--controller", required=True, help="controller name, e.g. cnmpc-1")
     parser.add_argument(
-        "--agents", dest="agent_ids", required=True, help="agent ids, comma-separated, e.g. 3,4,5"
+        "--agent-ids",
+        dest="agent_ids",
+        required=True,
+        metavar="I,J,...",
+        help="ids of the agents this controller flies, comma-separated, e.g. 3,4,5",
     )
     parser.add_argument(
         "--generation",
@@ -53,7 +57,7 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="HOST:PORT",
         help="health/metrics endpoint (0.0.0.0:8080 in a pod)",
     )
-    add_spec_arguments(parser, exclude=("agents",))
+    add_spec_arguments(parser, sections=("nmpc",))
     parser.set_defaults(func=run)
 
 
@@ -63,10 +67,10 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
         agents = tuple(int(part) for part in args.agent_ids.split(",") if part.strip())
     except ValueError:
         raise SpecError(
-            "--agents", f"must be integers separated by commas (got {args.agent_ids!r})"
+            "--agent-ids", f"must be integers separated by commas (got {args.agent_ids!r})"
         ) from None
     if not agents or min(agents) < 1 or len(set(agents)) != len(agents):
-        raise SpecError("--agents", "must list distinct agent ids >= 1")
+        raise SpecError("--agent-ids", "must list distinct agent ids >= 1")
     if args.generation < 0:
         raise SpecError("--generation", "must be >= 0")
     host, _, port = args.http.rpartition(":")

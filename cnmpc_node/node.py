@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from cnmpc_fleet.http.probes import metric_lines
+from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
@@ -27,6 +27,7 @@ from cnmpc_node.ros_messages import (
     state_from_odometry,
     time_from_seconds,
 )
+from cnmpc_node.stats import BUCKETS, WINDOW, MissReport
 
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
@@ -73,6 +74,7 @@ class CnmpcNode:
         self._publishers: dict[int, Publisher[AttitudeThrustCommand]] = {}
         self._status: Publisher[ControllerStatus] | None = None
         self._stop = threading.Event()
+        self._miss_report = MissReport()
 
     def start(self) -> None:
         """Create the publishers and subscriptions of every agent."""
@@ -135,7 +137,26 @@ class CnmpcNode:
             self.ready = True
             LOG.info("%s ready after its first valid solution", self.identity.controller)
         self.last_tick = time.monotonic()
+        self._report_misses(result)
         return result
+
+    def _report_misses(self, result: StepResult) -> None:
+        """Log deadline misses, at most once per :class:`MissReport` period."""
+        stats = result.stats
+        fresh = self._miss_report.due(time.monotonic(), stats.deadline_misses)
+        if fresh is not None:
+            LOG.warning(
+                "%s missed its %.0f ms solve budget %d time(s) since the last report "
+                "(%d of %d solves since start, window p95 %.1f ms, %d periods overrun); "
+                "each miss sent the shifted previous plan",
+                self.identity.controller,
+                self.controller.spec.time_budget * 1e3,
+                fresh,
+                stats.deadline_misses,
+                stats.solves,
+                _finite(stats.p95) * 1e3,
+                self.overruns,
+            )
 
     def run(self, max_steps: int | None = None) -> None:
         """Step every ``samplingTime`` on the monotonic clock until :meth:`stop`."""
@@ -194,10 +215,18 @@ class CnmpcNode:
         stats = self.controller.stats.snapshot()
         label = f'controller="{self.identity.controller}"'
         lines = [
-            *metric_lines(
+            *histogram_lines(
                 "cnmpc_solve_seconds",
-                "Solve time over the sliding window",
-                "summary",
+                "Solve time since start",
+                label,
+                list(zip(BUCKETS, stats.bucket_counts, strict=True)),
+                stats.total_seconds,
+                stats.solves,
+            ),
+            *metric_lines(
+                "cnmpc_solve_window_seconds",
+                f"Solve-time quantiles over the last {WINDOW} solves",
+                "gauge",
                 {
                     f'{label},quantile="0.5"': _finite(stats.median),
                     f'{label},quantile="0.95"': _finite(stats.p95),

@@ -5,9 +5,15 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
-from typing import Any
+import time
+from typing import TYPE_CHECKING, Any
 
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli.argtypes import bounded_float, endpoint
+from cnmpc_fleet.cli.kubeconfig import load_or_fail
+
+if TYPE_CHECKING:
+    from cnmpc_fleet.http.probes import ProbeServer
+    from mission_planner.node import PlannerNode
 
 PROG = "fleet planner"
 
@@ -23,30 +29,42 @@ def add_subcommand(subparsers: Any) -> None:
         "in-cluster config.",
     )
     parser.add_argument("--fleet", required=True, metavar="NAME", help="the Fleet to plan for")
-    parser.add_argument("--namespace", default="default", metavar="NS")
-    parser.add_argument("--altitude", type=float, default=1.0, metavar="M", help="hover height")
-    parser.add_argument("--rate", type=float, default=2.0, metavar="HZ", help="loop rate")
+    parser.add_argument(
+        "--namespace", default="default", metavar="NS", help="the Fleet's namespace (default)"
+    )
+    parser.add_argument(
+        "--altitude",
+        type=bounded_float(0.2, 100.0),
+        default=1.0,
+        metavar="M",
+        help="hover height, 0.2..100 m",
+    )
+    parser.add_argument(
+        "--rate",
+        type=bounded_float(0.1, 50.0),
+        default=2.0,
+        metavar="HZ",
+        help="loop rate, 0.1..50 Hz (default 2)",
+    )
+    parser.add_argument(
+        "--http",
+        type=endpoint,
+        default=None,
+        metavar="HOST:PORT",
+        help="serve /healthz and Prometheus /metrics here (e.g. 0.0.0.0:8080 in a pod)",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Plan until SIGTERM."""
-    if not 0.2 <= args.altitude <= 100:
-        fail(PROG, f"--altitude: must be 0.2..100 m, got {args.altitude}")
-    if not 0.1 <= args.rate <= 50:
-        fail(PROG, f"--rate: must be 0.1..50 Hz, got {args.rate}")
-    from kubernetes import config
-
     from cnmpc_fleet.ros.transport import open_transport
     from mission_planner.kube import FleetClient
     from mission_planner.mission import Mission
     from mission_planner.node import PlannerNode
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    try:
-        config.load_incluster_config()  # type: ignore[no-untyped-call]
-    except config.ConfigException:
-        config.load_kube_config()  # type: ignore[no-untyped-call]
+    load_or_fail(PROG)
     with open_transport("mission_planner") as transport:
         node = PlannerNode(
             transport,
@@ -54,11 +72,27 @@ def run(args: argparse.Namespace) -> int:
             Mission(altitude=args.altitude),
             rate=args.rate,
         )
+        probes = None if args.http is None else _serve(node, *args.http)
         signal.signal(signal.SIGTERM, lambda *_: node.stop())
         try:
             node.run()
         except KeyboardInterrupt:
             pass
         finally:
+            if probes is not None:
+                probes.close()
             node.close()
     return 0
+
+
+def _serve(node: PlannerNode, host: str, port: int) -> ProbeServer:
+    """Serve the planner's probes: healthy while the loop stepped within ten periods."""
+    from cnmpc_fleet.http.probes import ProbeServer
+    from mission_planner.metrics import render
+
+    def healthy() -> bool:
+        return node.last_step > 0 and time.monotonic() - node.last_step < 10.0 / node.rate + 1.0
+
+    return ProbeServer(
+        host, port, healthy=healthy, ready=healthy, metrics=lambda: render(node)
+    ).start()

@@ -53,6 +53,7 @@ class Fleets(Protocol):
 class PlannerCounters:
     """What the node counted."""
 
+    steps: int = 0
     refused: int = 0
     patches: int = 0
     assignments: int = 0
@@ -68,6 +69,8 @@ class PlannerNode:
         self.transport, self.fleets, self.mission, self.rate = transport, fleets, mission, rate
         self.counters = PlannerCounters()
         self.agents = 0
+        self.last_step = 0.0
+        """monotonic time of the last step (0 before the first)"""
         self._inbox: deque[tuple[str, int, Any]] = deque()
         """(kind, agent id or 0, message), handled in order on the loop's thread"""
         self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
@@ -104,6 +107,8 @@ class PlannerNode:
 
     def step(self) -> None:
         """Drain inputs, reconcile the Fleet, publish the assignment and the references."""
+        self.counters.steps += 1
+        self.last_step = time.monotonic()
         self._drain()
         try:
             fleet = self.fleets.get()

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from cnmpc_fleet.bench.report import print_table, write_json
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli.argtypes import bounded_float, int_list
 from sim.attitude import AttitudeController
 from sim.recorder import Recorder
 from sim.runner import SimConfig, SwarmRunner
@@ -246,9 +246,19 @@ TABLE_COLUMNS = (
 def add_bench(subparsers: Any) -> None:
     """Register ``sim`` under ``fleet bench`` (``subparsers`` of the bench parser)."""
     parser = subparsers.add_parser("sim", help="real-time factor of the swarm simulation")
-    parser.add_argument("--agents", default="10,21,50,100", help="swarm sizes, comma-separated")
     parser.add_argument(
-        "--seconds", type=float, default=5.0, metavar="T", help="simulated seconds per measurement"
+        "--agents",
+        type=int_list(1, 10_000),
+        default=[10, 21, 50, 100],
+        metavar="N[,N...]",
+        help="swarm sizes, comma-separated (default 10,21,50,100)",
+    )
+    parser.add_argument(
+        "--seconds",
+        type=bounded_float(0.0, 3600.0, low_open=True),
+        default=5.0,
+        metavar="T",
+        help="simulated seconds per measurement",
     )
     parser.add_argument(
         "--out", type=Path, default=Path("results"), metavar="DIR", help="where bench-sim.json goes"
@@ -257,15 +267,7 @@ def add_bench(subparsers: Any) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    try:
-        counts = [int(size) for size in args.agents.split(",")]
-    except ValueError:
-        fail("fleet bench sim", f"--agents: must be comma-separated integers, got {args.agents!r}")
-    if any(not 1 <= count <= 10_000 for count in counts):
-        fail("fleet bench sim", "--agents: each size must be 1..10000")
-    if not 0 < args.seconds <= 3600:
-        fail("fleet bench sim", f"--seconds: must be in (0, 3600], got {args.seconds}")
-    result = run(counts, args.seconds, args.out, lambda line: print(line, flush=True))
+    result = run(args.agents, args.seconds, args.out, lambda line: print(line, flush=True))
     print_table(
         f"fleet bench sim: simulated seconds per wall second, {result['physics_rate_hz']:.0f} Hz "
         f"physics, load average at start {result['load_average_at_start'][0]}",

@@ -85,7 +85,13 @@ def add_subcommand(subparsers: Any) -> None:
         help="UDP port on 127.0.0.1 for join/leave/status requests (0: any)",
     )
     defaults = SimConfig()
-    parser.add_argument("--physics-rate", type=float, default=defaults.physics_rate, metavar="HZ")
+    parser.add_argument(
+        "--physics-rate",
+        type=float,
+        default=defaults.physics_rate,
+        metavar="HZ",
+        help="physics and attitude-controller rate",
+    )
     parser.add_argument(
         "--control-rate",
         type=float,
@@ -93,7 +99,13 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="HZ",
         help="failsafe and onboard position-loop rate",
     )
-    parser.add_argument("--odometry-rate", type=float, default=defaults.odometry_rate, metavar="HZ")
+    parser.add_argument(
+        "--odometry-rate",
+        type=float,
+        default=defaults.odometry_rate,
+        metavar="HZ",
+        help="odometry frames per agent per second",
+    )
     parser.add_argument(
         "--link-report-rate",
         type=float,
@@ -130,7 +142,10 @@ def add_subcommand(subparsers: Any) -> None:
         help="agent slots compiled up front; more joins recompile",
     )
     parser.add_argument(
-        "--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR")
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log verbosity (default INFO)",
     )
     parser.set_defaults(func=run)
 

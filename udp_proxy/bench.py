@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, write_json
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli.argtypes import bounded_float, choice_list, int_list
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
@@ -377,19 +377,29 @@ def add_bench(subparsers: Any) -> None:
     defaults = Load()
     parser.add_argument(
         "--agents",
-        default=str(defaults.agents),
+        type=int_list(1, 1000),
+        default=[defaults.agents],
         metavar="N[,N...]",
         help="synthetic agents; several: measure every mode at each",
     )
     parser.add_argument(
-        "--rate", type=float, default=defaults.rate, metavar="HZ", help="odometry per agent"
+        "--rate",
+        type=bounded_float(0.0, 1000.0, low_open=True),
+        default=defaults.rate,
+        metavar="HZ",
+        help="odometry per agent",
     )
     parser.add_argument(
-        "--seconds", type=float, default=defaults.seconds, metavar="T", help="measured per server"
+        "--seconds",
+        type=bounded_float(0.0, 3600.0, low_open=True),
+        default=defaults.seconds,
+        metavar="T",
+        help="measured per server",
     )
     parser.add_argument(
         "--modes",
-        default=",".join(MODES),
+        type=choice_list(MODES),
+        default=list(MODES),
         help=f"servers to measure, comma-separated, of {', '.join(MODES)}",
     )
     parser.add_argument(
@@ -403,34 +413,18 @@ def add_bench(subparsers: Any) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    prog = "fleet bench proxy"
-    modes = [mode.strip() for mode in args.modes.split(",") if mode.strip()]
-    if not modes or any(mode not in MODES for mode in modes):
-        fail(
-            prog,
-            f"--modes: must be a comma-separated subset of {','.join(MODES)}, got {args.modes!r}",
-        )
-    try:
-        counts = [int(part) for part in args.agents.split(",") if part.strip()]
-    except ValueError:
-        fail(prog, f"--agents: must be comma-separated integers, got {args.agents!r}")
-    if not counts or any(not 1 <= count <= 1000 for count in counts):
-        fail(prog, f"--agents: every count must be 1..1000, got {args.agents!r}")
-    if not 0 < args.rate <= 1000:
-        fail(prog, f"--rate: must be in (0, 1000] Hz, got {args.rate}")
-    if not 0 < args.seconds <= 3600:
-        fail(prog, f"--seconds: must be in (0, 3600], got {args.seconds}")
-    loads = [Load(count, args.rate, args.seconds) for count in counts]
-    result = run(loads, modes, args.out, lambda line: print(line, flush=True))
+    loads = [Load(count, args.rate, args.seconds) for count in args.agents]
+    result = run(loads, args.modes, args.out, lambda line: print(line, flush=True))
     print_table(
-        f"fleet bench proxy: {args.agents} agents x {args.rate:g} Hz, {args.seconds:g} s per "
+        f"fleet bench proxy: {','.join(map(str, args.agents))} agents x {args.rate:g} Hz, "
+        f"{args.seconds:g} s per "
         f"server, load average at start {result['load_average_at_start'][0]}",
         TABLE_COLUMNS,
         table_rows(result),
     )
     if "targets_met" in result:
         print(
-            f"loopback proxy at {max(counts)} agents: p99 < {TARGET_P99_US:.0f} us and no loss: "
+            f"loopback proxy at {max(args.agents)} agents: p99 < {TARGET_P99_US:.0f} us, no loss: "
             f"{result['targets_met']}"
         )
     print(f"result: {result['path']}" + (f", plot: {result['plot']}" if "plot" in result else ""))

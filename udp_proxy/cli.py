@@ -85,12 +85,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="highest agent id accepted",
     )
-    add("--receive-buffer", type=int, default=default("receive_buffer"), metavar="BYTES")
-    add("--loss-window", type=int, default=windows.loss, metavar="FRAMES")
-    add("--delay-window", type=int, default=windows.delay, metavar="FRAMES")
-    add("--reports-window", type=int, default=windows.reports, metavar="REPORTS")
-    add("--odometry-window", type=int, default=windows.odometry, metavar="FRAMES")
-    add("--replay-window", type=int, default=DEFAULT_WINDOW, metavar="FRAMES")
+    add(
+        "--receive-buffer",
+        type=int,
+        default=default("receive_buffer"),
+        metavar="BYTES",
+        help="kernel receive buffer of the UDP socket (SO_RCVBUF)",
+    )
+    add(
+        "--loss-window",
+        type=int,
+        default=windows.loss,
+        metavar="FRAMES",
+        help="uplink sequences behind the loss fractions of /uav<i>/link",
+    )
+    add(
+        "--delay-window",
+        type=int,
+        default=windows.delay,
+        metavar="FRAMES",
+        help="uplink delay samples behind the median delay",
+    )
+    add(
+        "--reports-window",
+        type=int,
+        default=windows.reports,
+        metavar="REPORTS",
+        help="link reports behind the round trip and downlink figures",
+    )
+    add(
+        "--odometry-window",
+        type=int,
+        default=windows.odometry,
+        metavar="FRAMES",
+        help="latest odometry frames per agent a command may answer",
+    )
+    add(
+        "--replay-window",
+        type=int,
+        default=DEFAULT_WINDOW,
+        metavar="FRAMES",
+        help="sequences per agent and frame type remembered against replays",
+    )
     add(
         "--state",
         metavar="FILE",
@@ -108,7 +144,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds between saves of the state file",
     )
-    add("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    add(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="log verbosity (default INFO)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

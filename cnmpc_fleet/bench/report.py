@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import statistics
 import sys
@@ -11,6 +12,27 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+
+def machine_load() -> dict[str, float]:
+    """Return the 1-minute load average and the core count: numbers taken on a busy
+    machine are inflated, and the report says so."""
+    return {"load_1min": os.getloadavg()[0], "cores": float(os.cpu_count() or 1)}
+
+
+def machine_was_busy(machine: dict[str, dict[str, float]]) -> bool:
+    """Tell whether other work loaded the machine: the load after the run counts the
+    benchmark's own core, the load before does not."""
+    before, after = machine["before"], machine["after"]
+    others = max(before["load_1min"], after["load_1min"] - 1.0)
+    return others > 0.5 * before["cores"]
+
+
+BUSY_HINT = (
+    "the machine was busy (load average above half the cores): times are inflated; "
+    "re-run when it is quiet"
+)
+"""What a benchmark or the demo prints when :func:`machine_was_busy`."""
 
 
 def percentile(values: Sequence[float], fraction: float) -> float:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.spec.chart import chart_files
 from cnmpc_fleet.spec.crd import render_crd
 
@@ -30,11 +31,19 @@ def run(args: argparse.Namespace) -> int:
     text = render_crd()
     if args.chart:
         for relative, content in chart_files().items():
-            path = args.chart / relative
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(content)
+            _write(args.chart / relative, content, "--chart", make_parent=True)
     if args.write:
-        args.write.write_text(text)
+        _write(args.write, text, "--write")
     else:
         sys.stdout.write(text)
     return 0
+
+
+def _write(path: Path, text: str, flag: str, make_parent: bool = False) -> None:
+    """Write ``text`` to ``path``; a path that cannot be written is one line and exit 2."""
+    try:
+        if make_parent:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+    except OSError as error:
+        fail("fleet crd", f"{flag} {path}: cannot write: {error.strerror or error}")

@@ -6,6 +6,9 @@ import argparse
 import logging
 from typing import Any
 
+from cnmpc_fleet.cli.argtypes import endpoint
+from cnmpc_fleet.cli.kubeconfig import load_or_fail
+
 
 def add_subcommand(subparsers: Any) -> None:
     """Register ``operator`` on the ``fleet`` parser."""
@@ -28,31 +31,47 @@ def add_subcommand(subparsers: Any) -> None:
         default=None,
         help="serve kopf's liveness probe at http://HOST:PORT/healthz",
     )
+    parser.add_argument(
+        "--metrics",
+        type=endpoint,
+        metavar="HOST:PORT",
+        default=None,
+        help="serve Prometheus /metrics (reconciles, failures, objects applied, events) at "
+        "http://HOST:PORT/metrics",
+    )
     parser.add_argument("--verbose", action="store_true", help="debug logging")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Start kopf with the operator's handlers; returns when the operator stops."""
+    load_or_fail("fleet operator")
     import kopf
-    from kubernetes import config
 
     from fleet_operator import handlers  # importing registers the handlers with kopf
 
-    try:
-        config.load_incluster_config()
-    except config.ConfigException:
-        config.load_kube_config()
     kopf.configure(verbose=args.verbose)
     logging.getLogger("fleet_operator").setLevel(logging.INFO)
     if not args.verbose:
         logging.getLogger("kopf.objects").setLevel(logging.WARNING)
     handlers.WATCHED_NAMESPACES[:] = args.namespace
     liveness = f"http://{args.health}/healthz" if args.health else None
-    kopf.run(
-        standalone=True,
-        clusterwide=not args.namespace,
-        namespaces=args.namespace,
-        liveness_endpoint=liveness,
-    )
+    probes = None
+    if args.metrics is not None:
+        from cnmpc_fleet.http.probes import ProbeServer
+
+        metrics = handlers.reconciler().metrics
+        probes = ProbeServer(
+            *args.metrics, healthy=lambda: True, ready=lambda: True, metrics=metrics.render
+        ).start()
+    try:
+        kopf.run(
+            standalone=True,
+            clusterwide=not args.namespace,
+            namespaces=args.namespace,
+            liveness_endpoint=liveness,
+        )
+    finally:
+        if probes is not None:
+            probes.close()
     return 0

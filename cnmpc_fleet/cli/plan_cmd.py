@@ -34,8 +34,13 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="PREVIOUS.json",
         help="an earlier `fleet plan --format json` output to migrate from",
     )
-    parser.add_argument("--format", choices=("json", "yaml", "table"), default="json")
-    add_spec_arguments(parser)
+    parser.add_argument(
+        "--format",
+        choices=("json", "yaml", "table"),
+        default="json",
+        help="json (the contract, default), yaml or a table",
+    )
+    add_spec_arguments(parser, sections=("agents", "agentMax", "resources"))
     parser.set_defaults(func=run)
 
 

@@ -10,23 +10,20 @@ from typing import Any
 
 import yaml
 
-from cnmpc_fleet.spec.fields import camel_to_kebab, default_of, describe, field_info, leaf_paths
+from cnmpc_fleet.contracts import spec_flag
+from cnmpc_fleet.spec.fields import default_of, describe, field_info, leaf_paths
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError, parse_manifest, parse_spec
 
 _DEST_PREFIX = "spec__"
 
 
-def flag_for(path: tuple[str, ...]) -> str:
-    """Return the flag of a spec path: ``("nmpc", "samplingTime")`` -> ``--nmpc-sampling-time``."""
-    return "--" + "-".join(camel_to_kebab(part) for part in path)
-
-
-def add_spec_arguments(parser: argparse.ArgumentParser, exclude: tuple[str, ...] = ()) -> None:
+def add_spec_arguments(parser: argparse.ArgumentParser, sections: tuple[str, ...]) -> None:
     """Add ``--spec FILE`` and one flag per spec leaf field (lists are comma-separated).
 
-    ``exclude`` names top-level fields a command sets itself (e.g. `fleet cnmpc` uses
-    ``--agents`` for its agent ids, not for the fleet size).
+    ``sections`` names the top-level spec fields (JSON names, e.g. ``agentMax``, ``nmpc``)
+    the command acts on: only those get flags, so no command accepts a flag it ignores.
+    ``--spec`` still reads, and validates, the whole manifest.
     """
     parser.add_argument(
         "--spec",
@@ -37,12 +34,12 @@ def add_spec_arguments(parser: argparse.ArgumentParser, exclude: tuple[str, ...]
     group = parser.add_argument_group("fleet spec fields (override --spec)")
     for leaf in leaf_paths(FleetSpec):
         path, f = leaf.path, leaf.field
-        if path[0] in exclude:
+        if path[0] not in sections:
             continue
         default = default_of(f)
         shown = ",".join(str(v) for v in default) if isinstance(default, tuple) else default
         group.add_argument(
-            flag_for(path),
+            spec_flag(path),
             dest=_DEST_PREFIX + "__".join(path),
             metavar=path[-1].upper() if len(path[-1]) > 1 else path[-1],
             default=None,

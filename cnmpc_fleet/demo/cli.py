@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.bench.report import print_table
+from cnmpc_fleet.bench.report import machine_load, print_table
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
@@ -46,7 +46,7 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="S",
         help="how long a new controller may take to become ready",
     )
-    add_spec_arguments(parser, exclude=("agents",))
+    add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe"))
     parser.set_defaults(func=run)
 
 
@@ -75,6 +75,9 @@ def run(args: argparse.Namespace) -> int:
         fail(PROG, str(error))
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = DemoSettings(spec, scenario, args.out, args.ready_timeout)
+    hint = busy_hint(machine_load())
+    if hint:
+        print(hint, flush=True)
     try:
         summary = run_demo(settings, lambda line: print(line, flush=True))
     except SchedulerError as error:
@@ -105,4 +108,21 @@ def run(args: argparse.Namespace) -> int:
     print(f"summary: {summary['files']['summary']}, plot: {summary['files']['plot']}")
     failed = [name for name, passed in summary["checks"].items() if not passed]
     print("checks: " + ("all passed" if not failed else "FAILED " + ", ".join(failed)))
+    if failed and hint:
+        print(hint)
     return 1 if failed else 0
+
+
+def busy_hint(load: dict[str, float]) -> str | None:
+    """Say so when other work already loads the machine before the demo starts.
+
+    The demo runs in real time: on a busy machine controllers miss their deadlines and
+    agents may fall back to their failsafe, which is the machine's fault, not the code's.
+    """
+    if load["load_1min"] <= 0.5 * load["cores"]:
+        return None
+    return (
+        f"note: the machine is busy (load average {load['load_1min']:.1f} on "
+        f"{load['cores']:.0f} cores before the demo started): controllers may miss their "
+        "deadlines and agents fall back to their failsafe; re-run when it is quiet"
+    )

@@ -35,6 +35,7 @@ from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
 from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
 from mission_planner.references import reference_message
+from sim.agent import AgentConfig
 from sim.recorder import Recorder
 from sim.runner import SimConfig, SwarmRunner, run_paced
 from sim.udp import UdpLinks
@@ -104,6 +105,7 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             columns=scenario.formation.columns,
             spacing=scenario.formation.spacing,
             record_rate=RECORD_RATE,
+            agent=AgentConfig(failsafe=settings.spec.failsafe),
         )
         recorder = Recorder(capacity, trajectory_every=config.steps_per(RECORD_RATE))
         runner = SwarmRunner(config, scenario.agents(0), UdpLinks(proxy.address), key, recorder)

@@ -25,16 +25,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, CONTROLLER_STATUS_TOPIC, cnmpc_argv
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
 from cnmpc_fleet.ros.transport import LATCHED, Transport
 from cnmpc_fleet.spec.model import FleetSpec
-from fleet_operator.desired import nmpc_arguments
 from fleet_operator.generations import next_generations
 from fleet_operator.partition import Migration
 from fleet_operator.plan import make_plan
-
-ASSIGNMENT_TOPIC = "/fleet/assignment"
-STATUS_TOPIC = "/fleet/controller_status"
 
 
 class SchedulerError(RuntimeError):
@@ -105,7 +102,9 @@ class LocalScheduler:
         self.statuses: dict[tuple[str, int], ControllerStatus] = {}
         self._status_lock = threading.Lock()
         self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
-        self._subscription = transport.subscribe(STATUS_TOPIC, ControllerStatus, self._on_status)
+        self._subscription = transport.subscribe(
+            CONTROLLER_STATUS_TOPIC, ControllerStatus, self._on_status
+        )
 
     def _on_status(self, status: ControllerStatus) -> None:
         with self._status_lock:
@@ -180,16 +179,7 @@ class LocalScheduler:
             sys.executable,
             "-m",
             "cnmpc_fleet.cli.main",
-            "cnmpc",
-            "--controller",
-            name,
-            "--agents",
-            ",".join(map(str, agents)),
-            "--generation",
-            str(generation),
-            "--http",
-            "127.0.0.1:0",
-            *nmpc_arguments(self.spec.nmpc),
+            *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0"),
         ]
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
         self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")

@@ -7,7 +7,7 @@ calls the callables it is given, so the node's control loop never waits on a scr
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
@@ -80,6 +80,31 @@ def _handler(routes: dict[str, Callable[[], tuple[int, str, str]]]) -> type[Base
             """Stay quiet: probes arrive every second."""
 
     return Handler
+
+
+def histogram_lines(
+    name: str,
+    help_text: str,
+    labels: str,
+    buckets: Sequence[tuple[float, int]],
+    total: float,
+    count: int,
+) -> list[str]:
+    """Render one Prometheus histogram: cumulative ``_bucket`` lines, ``_sum`` and ``_count``.
+
+    ``buckets`` pairs each upper bound with the number of observations at or below it; the
+    ``+Inf`` bucket is ``count``. ``labels`` is label text (``a="b"``) or empty.
+    """
+    prefix = f"{labels}," if labels else ""
+    suffix = f"{{{labels}}}" if labels else ""
+    lines = [f"# HELP {name} {help_text}", f"# TYPE {name} histogram"]
+    lines += [f'{name}_bucket{{{prefix}le="{bound:g}"}} {below}' for bound, below in buckets]
+    lines += [
+        f'{name}_bucket{{{prefix}le="+Inf"}} {count}',
+        f"{name}_sum{suffix} {total}",
+        f"{name}_count{suffix} {count}",
+    ]
+    return lines
 
 
 def metric_lines(

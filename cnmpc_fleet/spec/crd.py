@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import yaml
 
+from cnmpc_fleet.spec.fields import field_info, json_name
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.schema import object_schema
@@ -101,6 +103,16 @@ def printer_columns() -> list[dict[str, Any]]:
     ]
 
 
+def scale_subresource() -> dict[str, str]:
+    """The scale subresource: ``kubectl scale fleet NAME --replicas N`` sets the spec field
+    the model marks ``scale`` (``agents``); the status reports the agents planned."""
+    (field,) = [f for f in dataclasses.fields(FleetSpec) if field_info(f).scale]
+    return {
+        "specReplicasPath": f".spec.{json_name(field)}",
+        "statusReplicasPath": f".status.{json_name(field)}",
+    }
+
+
 def fleet_crd() -> dict[str, Any]:
     """Return the Fleet CRD manifest (apiextensions.k8s.io/v1)."""
     spec_schema = object_schema(FleetSpec)
@@ -130,7 +142,7 @@ def fleet_crd() -> dict[str, Any]:
                     "name": API_VERSION,
                     "served": True,
                     "storage": True,
-                    "subresources": {"status": {}},
+                    "subresources": {"status": {}, "scale": scale_subresource()},
                     "additionalPrinterColumns": printer_columns(),
                     "schema": {
                         "openAPIV3Schema": {

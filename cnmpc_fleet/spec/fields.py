@@ -32,6 +32,8 @@ class FieldInfo:
     pattern: str | None = None
     json_name: str | None = None
     required: bool = False
+    scale: bool = False
+    """the field the CRD's scale subresource sets (``kubectl scale fleet --replicas``)"""
 
 
 @dataclass(frozen=True)

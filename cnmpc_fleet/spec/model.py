@@ -280,6 +280,7 @@ class FleetSpec:
         minimum=0,
         maximum=100000,
         required=True,
+        scale=True,
     )
     agent_max: int = spec_field(
         7,

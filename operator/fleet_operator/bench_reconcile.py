@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, summary, write_json
+from cnmpc_fleet.cli.argtypes import bounded_int, int_list
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.desired import FLEET_LABEL, FleetRef, desired_objects
 from fleet_operator.plan import make_plan
@@ -43,17 +44,31 @@ and most pods stay Pending, which the operator reports as Degraded)."""
 def add_bench(subparsers: Any) -> None:
     """Register ``reconcile`` under ``fleet bench``."""
     parser = subparsers.add_parser("reconcile", help="Fleet change to CNMPC pods Running")
-    parser.add_argument("--agents", default="21,100,1000", help="fleet sizes, comma-separated")
-    parser.add_argument("--agent-max", type=int, default=7)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument(
+        "--agents",
+        type=int_list(1, 100_000),
+        default=[21, 100, 1000],
+        metavar="N[,N...]",
+        help="fleet sizes to measure, comma-separated (default 21,100,1000)",
+    )
+    parser.add_argument(
+        "--agent-max",
+        type=bounded_int(1, 1000),
+        default=7,
+        help="agentMax of the benchmark Fleet (default 7)",
+    )
+    parser.add_argument(
+        "--repeats", type=bounded_int(1, 100), default=5, help="runs per size (default 5)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("results"), metavar="DIR", help="where the JSON goes"
+    )
     parser.set_defaults(func=_main)
 
 
 def _main(args: argparse.Namespace) -> int:
-    sizes = [int(size) for size in args.agents.split(",")]
     result = run(
-        sizes, args.agent_max, args.repeats, args.out, lambda line: print(line, flush=True)
+        args.agents, args.agent_max, args.repeats, args.out, lambda line: print(line, flush=True)
     )
     rows = [
         [

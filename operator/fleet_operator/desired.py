@@ -9,20 +9,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cnmpc_fleet.cli.spec_args import flag_for
-from cnmpc_fleet.spec.fields import leaf_paths
-from cnmpc_fleet.spec.model import FleetSpec, NmpcSpec
-from cnmpc_fleet.spec.parse import spec_to_dict
+from cnmpc_fleet.contracts import (
+    AGENTS_ANNOTATION,
+    CNMPC_HTTP_PORT,
+    CONTROLLER_LABEL,
+    FLEET_LABEL,
+    GENERATION_ANNOTATION,
+    MANAGED_BY,
+    PART_OF,
+    cnmpc_argv,
+)
+from cnmpc_fleet.spec.model import FleetSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
 from fleet_operator.resources import Quantities
 
-GROUP = "cnmpc.io"
-FLEET_LABEL = f"{GROUP}/fleet"
-CONTROLLER_LABEL = f"{GROUP}/controller"
-AGENTS_ANNOTATION = f"{GROUP}/agents"
-GENERATION_ANNOTATION = f"{GROUP}/assignment-generation"
-MANAGED_BY = "cnmpc-fleet-operator"
-HTTP_PORT = 8080
+__all__ = [
+    "AGENTS_ANNOTATION",
+    "CONTROLLER_LABEL",
+    "FLEET_LABEL",
+    "GENERATION_ANNOTATION",
+    "MANAGED_BY",
+]
+HTTP_PORT = CNMPC_HTTP_PORT
 HTTP_PORT_NAME = "http-metrics"
 MAX_NAME_LENGTH = 63
 
@@ -65,7 +73,7 @@ def common_labels(fleet: FleetRef, controller: str) -> dict[str, str]:
     return {
         **selector_labels(fleet, controller),
         "app.kubernetes.io/component": "controller",
-        "app.kubernetes.io/part-of": "cnmpc-fleet",
+        "app.kubernetes.io/part-of": PART_OF,
         "app.kubernetes.io/managed-by": MANAGED_BY,
     }
 
@@ -77,21 +85,6 @@ def kube_quantities(quantities: Quantities) -> dict[str, str]:
     return {"cpu": cpu, "memory": f"{quantities.mebibytes}Mi"}
 
 
-def nmpc_arguments(nmpc: NmpcSpec) -> list[str]:
-    """Render the NMPC section as the same flags `fleet cnmpc` accepts."""
-    values = spec_to_dict(nmpc)
-    arguments: list[str] = []
-    for leaf in leaf_paths(FleetSpec):
-        if leaf.path[0] != "nmpc":
-            continue
-        value: Any = values
-        for part in leaf.path[1:]:
-            value = value[part]
-        rendered = ",".join(str(v) for v in value) if isinstance(value, list) else str(value)
-        arguments += [flag_for(leaf.path), rendered]
-    return arguments
-
-
 def container(
     fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
 ) -> dict[str, Any]:
@@ -100,20 +93,9 @@ def container(
     return {
         "name": "cnmpc",
         "image": spec.image,
-        "args": [
-            "cnmpc",
-            "--controller",
-            controller.name,
-            "--agents",
-            ",".join(str(agent) for agent in controller.agents),
-            "--generation",
-            str(generation),
-            *nmpc_arguments(spec.nmpc),
-        ],
-        "env": [
-            {"name": "FLEET_NAME", "value": fleet.name},
-            {"name": "FLEET_NAMESPACE", "value": fleet.namespace},
-        ],
+        "args": cnmpc_argv(
+            controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
+        ),
         "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime
 import logging
 import threading
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,7 +20,9 @@ import kopf
 from kubernetes.client.exceptions import ApiException
 
 from fleet_operator.desired import FLEET_LABEL, MANAGED_BY, FleetRef
+from fleet_operator.events import assignment_events
 from fleet_operator.kube import GROUP, PLURAL, VERSION, FleetApi, apply_all
+from fleet_operator.metrics import OperatorMetrics
 from fleet_operator.reconcile import ClusterView, reconcile
 
 LOG = logging.getLogger("fleet_operator")
@@ -57,6 +60,7 @@ class Reconciler:
 
     def __init__(self, api: FleetApi) -> None:
         self.api = api
+        self.metrics = OperatorMetrics()
         self._guard = threading.Lock()
         self._idle = threading.Condition(self._guard)
         """notified whenever a Fleet's pass ends (its key leaves ``_running``)"""
@@ -64,10 +68,22 @@ class Reconciler:
         self._pending: set[tuple[str, str]] = set()
 
     def run(self, namespace: str, name: str) -> None:
-        """Reconcile one Fleet now, in the calling thread."""
+        """Reconcile one Fleet now, in the calling thread (timed and counted)."""
+        started = time.monotonic()
+        try:
+            applied, deleted = self._run(namespace, name)
+        except Exception:
+            self.metrics.record(time.monotonic() - started, failed=True)
+            raise
+        self.metrics.record(
+            time.monotonic() - started, failed=False, applied=applied, deleted=deleted
+        )
+
+    def _run(self, namespace: str, name: str) -> tuple[int, int]:
+        """One pass; returns how many objects it applied and deleted."""
         body = self.api.get_fleet(namespace, name)
         if body is None:
-            return
+            return 0, 0
         fleet = FleetRef(name, namespace)
         view = ClusterView(
             live=self.api.owned(namespace, name),
@@ -90,6 +106,10 @@ class Reconciler:
         newly_degraded = _newly_true(status, outcome.status, "Degraded")
         if newly_degraded is not None:
             self.api.post_event(body, newly_degraded["reason"], newly_degraded["message"])
+            self.metrics.event()
+        for event in assignment_events(status, outcome.status):
+            self.api.post_event(body, event.reason, event.message, event.kind)
+            self.metrics.event()
         if outcome.changes.apply or outcome.changes.delete:
             LOG.info(
                 "fleet %s/%s: applied %d, deleted %d",
@@ -98,6 +118,7 @@ class Reconciler:
                 len(outcome.changes.apply),
                 len(outcome.changes.delete),
             )
+        return len(outcome.changes.apply), len(outcome.changes.delete)
 
     def request(self, namespace: str, name: str) -> None:
         """Reconcile soon: now if idle, else once more after the running pass."""

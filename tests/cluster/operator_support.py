@@ -24,8 +24,11 @@ ROOT = Path(__file__).resolve().parents[2]
 class OperatorProcess:
     """`fleet operator --namespace NS` in a subprocess, with its log kept for failures."""
 
-    def __init__(self, kubeconfig: Path, namespace: str, log: Path) -> None:
+    def __init__(
+        self, kubeconfig: Path, namespace: str, log: Path, extra: tuple[str, ...] = ()
+    ) -> None:
         self.kubeconfig, self.namespace, self.log_path = kubeconfig, namespace, log
+        self.extra = extra
         self.process: subprocess.Popen[bytes] | None = None
 
     def start(self) -> OperatorProcess:
@@ -39,6 +42,7 @@ class OperatorProcess:
                     "operator",
                     "--namespace",
                     self.namespace,
+                    *self.extra,
                 ],
                 stdout=log,
                 stderr=subprocess.STDOUT,

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import socket
 import time
+import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -133,14 +135,16 @@ def test_owned_objects_carry_labels_owner_probes_and_args(
     assert labels["app.kubernetes.io/managed-by"] == "cnmpc-fleet-operator"
     container = deployment["spec"]["template"]["spec"]["containers"][0]
     args = container["args"]
-    assert args[:7] == [
+    assert args[:9] == [
         "cnmpc",
         "--controller",
         "cnmpc-1",
-        "--agents",
+        "--agent-ids",
         "1,2,3",
         "--generation",
         "1",
+        "--http",
+        "0.0.0.0:8080",
     ]
     assert args[args.index("--nmpc-horizon") + 1] == "25"
     assert container["readinessProbe"]["httpGet"]["path"] == "/readyz"
@@ -353,3 +357,72 @@ def test_requests_larger_than_any_node_leave_running_controllers_alone(
     assert deployments(cluster, namespace)[0]["metadata"]["resourceVersion"] == before
     printed = cluster.kubectl("-n", namespace, "get", "fleets").stdout
     assert "fleet" in printed and "True" in printed
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def test_kubectl_scale_sets_spec_agents_and_events_and_metrics_tell_the_story(
+    cluster: KubeCluster, namespace: str, tmp_path: Path
+) -> None:
+    port = free_port()
+    operator = OperatorProcess(
+        cluster.kubeconfig,
+        namespace,
+        tmp_path / "operator.log",
+        extra=("--metrics", f"127.0.0.1:{port}"),
+    ).start()
+    try:
+        apply_fleet(cluster, namespace, "fleet", {"agents": 7, "agentMax": 7})
+        wait_until(
+            lambda: fleet_status(cluster, namespace, "fleet").get("agents") == 7,
+            90,
+            f"7 agents planned\n{operator.log()}",
+        )
+        cluster.kubectl("-n", namespace, "scale", "fleet", "fleet", "--replicas", "10")
+        fleet = cluster.kubectl_json("-n", namespace, "get", "fleet", "fleet")
+        assert fleet["spec"]["agents"] == 10  # the scale subresource writes spec.agents
+        wait_until(
+            lambda: fleet_status(cluster, namespace, "fleet").get("agents") == 10,
+            90,
+            f"10 agents planned\n{operator.log()}",
+        )
+        scale = json.loads(
+            cluster.kubectl(
+                "get", "--raw", f"/apis/cnmpc.io/v1alpha1/namespaces/{namespace}/fleets/fleet/scale"
+            ).stdout
+        )
+        assert scale["spec"]["replicas"] == 10 and scale["status"]["replicas"] == 10
+
+        def normal_events() -> dict[str, list[str]] | None:
+            items = cluster.kubectl_json(
+                "-n",
+                namespace,
+                "get",
+                "events",
+                "--field-selector",
+                "involvedObject.kind=Fleet,involvedObject.name=fleet,type=Normal",
+            )["items"]
+            found: dict[str, list[str]] = {}
+            for item in items:
+                found.setdefault(item["reason"], []).append(item["message"])
+            return found if "Migrating" in found else None
+
+        events = wait_until(normal_events, 30, "a Migrating event")
+        assert any(m.startswith("agents 6,7 cnmpc-1 -> cnmpc-2") for m in events["Migrating"])
+        assert any("7 -> 10 agents on 1 -> 2 controllers" in m for m in events["Scaled"])
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/metrics", timeout=10) as response:
+            metrics = response.read().decode()
+        assert "fleet_operator_reconcile_seconds_count" in metrics
+        count = next(
+            float(line.split()[-1])
+            for line in metrics.splitlines()
+            if line.startswith("fleet_operator_reconcile_seconds_count")
+        )
+        assert count >= 2
+    finally:
+        operator.stop()
+        print(operator.log())

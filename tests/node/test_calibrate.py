@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import pytest
 
@@ -23,7 +25,12 @@ def test_agent_max_is_the_largest_count_within_the_budget() -> None:
     samples = synthetic([1, 2, 4, 7, 10, 14])
     assert largest_agent_max(samples, 0.1, 0.5) == 14  # p95 at 14: 30 ms <= 50 ms
     assert largest_agent_max(samples, 0.1, 0.2) == 7  # p95 at 7: 16 ms <= 20 ms < 22 ms
-    assert largest_agent_max(samples, 0.01, 0.1) == 1
+    assert largest_agent_max([s for s in samples if s.agents == 1], 0.1, 0.05) == 1
+
+
+def test_no_agent_max_when_even_one_agent_misses_the_budget() -> None:
+    # p95 at 1 agent is 4 ms; a 1 ms budget fits no count, and 1 must not be pretended.
+    assert largest_agent_max(synthetic([1, 2, 4]), 0.01, 0.1) is None
 
 
 def test_fit_recovers_the_line_through_the_resource_formula() -> None:
@@ -50,3 +57,29 @@ def test_fragment_is_a_valid_spec() -> None:
     fragment = spec_fragment(5, fitted)
     spec = parse_spec({"agents": 10, **fragment["spec"]})
     assert spec.agent_max == 5 and spec.resources.cpu_min == fitted.cpu_min
+
+
+def test_calibrate_exits_1_when_no_count_fits(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A budget of a millionth of the period: no machine fits one agent in it."""
+    from cnmpc_fleet.cli.main import main
+
+    code = main(
+        [
+            "calibrate",
+            "--agents",
+            "1",
+            "--steps",
+            "3",
+            "--fraction",
+            "0.000001",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "no agent count fits" in captured.err
+    assert "agentMax" not in captured.out
+    assert json.loads((tmp_path / "calibrate.json").read_text())["fragment"] is None

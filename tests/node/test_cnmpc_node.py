@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import statistics
 import threading
 import time
 import urllib.request
@@ -103,11 +102,15 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
         assert {c.generation for c in commands} == {3}
         assert all(c.agent_id == agent for c in commands)
         stamps = [c.header.stamp.sec + c.header.stamp.nanosec * 1e-9 for c in commands]
-        period = statistics.median(b - a for a, b in itertools.pairwise(stamps))
-        assert period == pytest.approx(spec.sampling_time, rel=0.3)
+        assert all(b > a for a, b in itertools.pairwise(stamps))
+        # At most one command per period (a slow machine skips periods, never adds any);
+        # how close the loop keeps to the period is speed, measured by `fleet bench solver`.
+        assert len(stamps) - 1 <= (stamps[-1] - stamps[0]) / spec.sampling_time + 1
         late = commands[-1]
         assert late.odometry_stamp.sec > 0, "commands echo the odometry they used"
         assert 0.0 < late.thrust < 20.0
     assert ready == 200 and node.ready
     assert b"cnmpc_solves_total" in metrics and b'controller="cnmpc-7"' in metrics
+    assert b"# TYPE cnmpc_solve_seconds histogram" in metrics
+    assert b'cnmpc_solve_seconds_count{controller="cnmpc-7"}' in metrics
     assert statuses and statuses[-1].controller_id == "cnmpc-7"

@@ -50,7 +50,12 @@ def test_one_deployment_and_service_per_controller() -> None:
     deployment = objects[0]
     assert deployment["spec"]["strategy"]["rollingUpdate"] == {"maxSurge": 1, "maxUnavailable": 0}
     args = deployment["spec"]["template"]["spec"]["containers"][0]["args"]
-    assert args[args.index("--agents") + 1] == "1,2,3,4,5"
+    assert args[args.index("--agent-ids") + 1] == "1,2,3,4,5"
+    assert args[args.index("--http") + 1] == "0.0.0.0:8080"  # the probes reach the pod's port
+    env_names = {
+        e["name"] for e in deployment["spec"]["template"]["spec"]["containers"][0].get("env", [])
+    }
+    assert not env_names & {"FLEET_NAME", "FLEET_NAMESPACE"}  # nothing reads them
     assert args[args.index("--nmpc-sampling-time") + 1] == "0.1"
 
 

@@ -49,7 +49,7 @@ def test_committed_crd_matches_the_model() -> None:
 
 def test_crd_has_status_subresource_printer_columns_and_bounds() -> None:
     version = fleet_crd()["spec"]["versions"][0]
-    assert version["subresources"] == {"status": {}}
+    assert version["subresources"]["status"] == {}
     names = [column["name"] for column in version["additionalPrinterColumns"]]
     assert {"Agents", "Controllers", "Ready", "Age"} <= set(names)
     schema = spec_schema()

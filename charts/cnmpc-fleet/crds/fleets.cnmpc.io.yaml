@@ -22,6 +22,9 @@ spec:
     storage: true
     subresources:
       status: {}
+      scale:
+        specReplicasPath: .spec.agents
+        statusReplicasPath: .status.agents
     additionalPrinterColumns:
     - name: Agents
       type: integer
