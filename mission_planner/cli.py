@@ -9,6 +9,7 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from cnmpc_fleet.cli.argtypes import bounded_float, endpoint
+from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.kubeconfig import load_or_fail
 
 if TYPE_CHECKING:
@@ -53,12 +54,23 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="HOST:PORT",
         help="serve /healthz and Prometheus /metrics here (e.g. 0.0.0.0:8080 in a pod)",
     )
+    parser.add_argument(
+        "--cross-every",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="airborne, neighbours in a row swap places every S seconds, rows taking turns "
+        "(mission_planner/formation.py Crossing); 0 = hover at the take-off points",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Plan until SIGTERM."""
+    if args.cross_every and not 2 <= args.cross_every <= 3600:
+        fail(PROG, f"--cross-every: must be 0 or 2..3600 s, got {args.cross_every}")
     from cnmpc_fleet.ros.transport import open_transport
+    from mission_planner.formation import Crossing
     from mission_planner.kube import FleetClient
     from mission_planner.mission import Mission
     from mission_planner.node import PlannerNode
@@ -69,7 +81,10 @@ def run(args: argparse.Namespace) -> int:
         node = PlannerNode(
             transport,
             FleetClient(args.namespace, args.fleet),
-            Mission(altitude=args.altitude),
+            Mission(
+                altitude=args.altitude,
+                crossing=Crossing(args.cross_every) if args.cross_every else None,
+            ),
             rate=args.rate,
         )
         probes = None if args.http is None else _serve(node, *args.http)
