@@ -17,12 +17,16 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/dem
 
 .PHONY: setup demo test lint unit crd clean
 
+# The venv (pip, re-run when pyproject.toml changes), then the ROS 2 interface package
+# cnmpc_fleet_msgs built from the ROS wheels with cmake into the venv: a no-op in well under a
+# second while its inputs are unchanged (cnmpc_fleet/ros/build_msgs.py).
 setup: $(STAMP)
+	$(BIN)/python -m cnmpc_fleet.ros.build_msgs --prefix $(VENV)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip setuptools wheel
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,ros-build]'
 	touch $(STAMP)
 
 demo: setup

@@ -5,10 +5,21 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from cnmpc_fleet.ros.dds_env import (
+    DISCOVERY_SERVER_ENV,
+    LOOPBACK_PROFILE,
+    PROFILES_ENV,
+    RANGE_ENV,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
 LOOPBACK_DDS_CONFIG = ROOT / "cnmpc_fleet/ros/config/cyclonedds-loopback.xml"
 
 os.environ["CYCLONEDDS_URI"] = LOOPBACK_DDS_CONFIG.as_uri()
+# Fast DDS (rclpy): the shipped loopback profile, whatever the developer's shell has set.
+os.environ[PROFILES_ENV] = str(LOOPBACK_PROFILE)
+os.environ[RANGE_ENV] = "SYSTEM_DEFAULT"
+os.environ.pop(DISCOVERY_SERVER_ENV, None)
 os.environ.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 

@@ -100,7 +100,7 @@ def from_ros(ros_msg: Any, cls: type[M]) -> M:
 
 def ros_qos(qos: Qos) -> Any:
     """Translate a transport Qos into an rclpy QoSProfile."""
-    return QoSProfile(
+    return QoSProfile(  # type: ignore[no-untyped-call]
         history=HistoryPolicy.KEEP_LAST,
         depth=qos.depth,
         reliability=(
@@ -223,5 +223,5 @@ class RclpyTransport(Transport):
             self._thread.join()
         for subscription in self._subscriptions:
             subscription.close()
-        self._node.destroy_node()
+        self._node.destroy_node()  # type: ignore[no-untyped-call]
         self._context.try_shutdown()

@@ -23,6 +23,7 @@ from enum import StrEnum
 from types import TracebackType
 from typing import ClassVar, Generic, TypeVar
 
+from cnmpc_fleet.ros.dds_env import confine_to_loopback
 from cnmpc_fleet.ros.naming import validate_node_name
 
 log = logging.getLogger(__name__)
@@ -168,6 +169,9 @@ def domain_id_from(environ: Mapping[str, str]) -> int:
 def open_transport(node_name: str, backend: str | None = None) -> Transport:
     """Open a Transport for node `node_name` on the chosen backend (see TransportSettings)."""
     settings = TransportSettings.resolve(node_name, backend)
+    confined = confine_to_loopback()
+    if confined:
+        log.info("DDS confined to loopback: %s", confined)
     log.info(
         "ROS transport: node=%s backend=%s domain=%d",
         settings.node_name,

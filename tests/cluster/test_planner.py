@@ -93,8 +93,8 @@ def test_the_planner_scales_the_fleet_republishes_the_assignment_and_flies_the_m
     apply_fleet(cluster, namespace, FLEET, {"agents": 4, "agentMax": 7})
     operator = OperatorProcess(cluster.kubeconfig, namespace, tmp_path / "operator.log").start()
     api = config.new_client_from_config(config_file=str(cluster.kubeconfig))
-    planner_transport = open_transport("test_mission_planner", "cyclonedds")
-    user_transport = open_transport("test_mission_user", "cyclonedds")
+    planner_transport = open_transport("test_mission_planner")
+    user_transport = open_transport("test_mission_user")
     planner = PlannerNode(
         planner_transport, FleetClient(namespace, FLEET, api), Mission(altitude=1.2), rate=5.0
     )
@@ -180,7 +180,7 @@ def test_a_garbled_mission_annotation_is_ignored_and_replaced(
         "-n", namespace, "annotate", "fleet", FLEET, "cnmpc.io/mission-state={not json"
     )  # fmt: skip
     api = config.new_client_from_config(config_file=str(cluster.kubeconfig))
-    with open_transport("test_mission_garbled", "cyclonedds") as transport:
+    with open_transport("test_mission_garbled") as transport:
         planner = PlannerNode(transport, FleetClient(namespace, FLEET, api), Mission())
         planner.step()
         planner.close()

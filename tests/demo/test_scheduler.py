@@ -22,7 +22,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.dds]
 
 @pytest.fixture
 def transport() -> Iterator[Transport]:
-    with open_transport("test_local_scheduler", "cyclonedds") as node:
+    with open_transport("test_local_scheduler") as node:
         yield node
 
 

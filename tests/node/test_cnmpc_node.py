@@ -33,8 +33,8 @@ AGENTS = (3, 4)
 
 @pytest.fixture
 def transports() -> Iterator[tuple[Transport, Transport]]:
-    node_side = open_transport("cnmpc_test_node", backend="cyclonedds")
-    peer = open_transport("cnmpc_test_peer", backend="cyclonedds")
+    node_side = open_transport("cnmpc_test_node")
+    peer = open_transport("cnmpc_test_peer")
     yield node_side, peer
     peer.close()
     node_side.close()

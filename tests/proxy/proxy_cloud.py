@@ -44,7 +44,7 @@ class Cloud:
         self.links: list[LinkState] = []
 
     def _open(self, name: str) -> Transport:
-        transport = open_transport(name, "cyclonedds")
+        transport = open_transport(name)
         self._transports.append(transport)
         return transport
 

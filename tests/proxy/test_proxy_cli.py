@@ -39,7 +39,7 @@ def test_the_proxy_process_bridges_a_frame_and_reports_itself(
     assert any('"fleet": "t"' in line for line in proxy_process.log), "settings logged at start"
     assert healthz(proxy_process.http) == 200
     received: list[Odometry] = []
-    with open_transport("test_cli_listener", "cyclonedds") as node:
+    with open_transport("test_cli_listener") as node:
         subscription = node.subscribe("/uav5/odometry", Odometry, received.append)
         agent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         agent.bind(("127.0.0.1", 0))

@@ -122,7 +122,7 @@ class Controllers:
 
 @pytest.fixture
 def cloud() -> Iterator[tuple[Transport, Controllers]]:
-    with open_transport("test_restart_cloud", "cyclonedds") as transport:
+    with open_transport("test_restart_cloud") as transport:
         yield transport, Controllers(transport)
 
 

@@ -185,7 +185,7 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
     ports = {port for _, port, _ in supervisor.ready()}
     assert len(ports) == 1, "one UDP port for every agent"
     (port,) = ports
-    with open_transport("test_shards_controller", "cyclonedds") as node:
+    with open_transport("test_shards_controller") as node:
         node.publisher("/fleet/assignment", Assignment, LATCHED).publish(
             Assignment(1, "s", [ControllerAssignment("c", [1, 2, 3, 4], 1)])
         )
