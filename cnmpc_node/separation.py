@@ -34,6 +34,9 @@ BEHIND = 0.0
 TIE_BREAK_RANGE = 1.0
 """Only pairs whose chords come closer than ``R`` plus this [m] get turned planes: turning
 a plane narrows its slab, which far-apart pairs neither need nor can always afford."""
+VERTICAL_BLEND = 0.5
+"""Horizontal share of a normal below which its turn direction blends towards a fixed
+horizontal axis (a vertical normal has no "anticlockwise about z")."""
 _EPS = 1e-9
 
 
@@ -96,9 +99,28 @@ def _perpendicular(ab: FloatArray) -> FloatArray:
     return np.where(norm > _EPS, side / np.maximum(norm, _EPS), unit_x)
 
 
-def _rotate_z(n: FloatArray, angle: FloatArray | float) -> FloatArray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * n[..., 0] - s * n[..., 1], s * n[..., 0] + c * n[..., 1], n[..., 2]], -1)
+def _turn_direction(n: FloatArray) -> FloatArray:
+    """Return the unit direction each normal ``n`` turns towards (perpendicular to ``n``).
+
+    For a horizontal normal this is ``e_z x n``: turning towards it is a rotation about z,
+    anticlockwise seen from above, the same sense for every pair (a roundabout). A normal
+    that is nearly vertical (a stacked pair) has no such sense; it tilts towards ``+x``
+    (``-x`` when it points down, so the pair ``(l, i)`` gets the mirror of ``(i, l)``), which
+    moves the pair apart sideways so that it can swap heights.
+    """
+    horizontal = np.stack([-n[..., 1], n[..., 0], np.zeros_like(n[..., 0])], axis=-1)
+    weight = np.clip(1.0 - np.linalg.norm(horizontal, axis=-1) / VERTICAL_BLEND, 0.0, 1.0)
+    side = np.where(n[..., 2] >= 0.0, 1.0, -1.0) * weight
+    raw = horizontal + side[..., None] * np.array([1.0, 0.0, 0.0])
+    raw = raw - _dot(raw, n)[..., None] * n
+    norm = np.linalg.norm(raw, axis=-1, keepdims=True)
+    fallback = np.broadcast_to(np.array([0.0, 1.0, 0.0]), raw.shape)
+    return np.where(norm > _EPS, raw / np.maximum(norm, _EPS), fallback)
+
+
+def _turn(n: FloatArray, angle: FloatArray) -> FloatArray:
+    """Turn every unit normal by ``angle`` [rad] towards :func:`_turn_direction`."""
+    return np.asarray(np.cos(angle)[..., None] * n + np.sin(angle)[..., None] * _turn_direction(n))
 
 
 def stagewise_clearance(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray]) -> FloatArray:
@@ -135,32 +157,33 @@ def split_planes(
     radius: FloatArray | float,
     tie_break: float = TIE_BREAK_ANGLE,
 ) -> FloatArray:
-    """Choose a plane per pair and sample interval that splits the two agents.
+    """Choose a plane per pair and sample interval that splits the two agents, in 3D.
 
     One unit normal ``n`` per interval and an offset at each end: agent ``i`` keeps
     ``n . p_i(k) >= c_k + R/2`` and agent ``l`` keeps ``n . p_l(k) <= c_k - R/2`` at both
     ends ``k``, so ``n . d >= R`` at both ends of the relative chord ``d = p_i - p_l``, hence
-    along all of it (a half-space is convex) and ``|d| >= R`` between the samples. The
-    offsets may differ between the ends, so agents flying in file need no extra spacing.
+    along all of it (a half-space is convex) and ``|d| >= R`` between the samples: the 3D
+    distance ``rSafe`` is defined as. The offsets may differ between the ends, so agents
+    flying in file need no extra spacing.
 
-    ``n`` points at the relative chord's closest point to the origin: every point of the
-    chord then has ``n . d >= |closest|``, so a guess whose chords clear ``R`` keeps every
-    row (the next QP is feasible at zero step), and the offsets are the midpoints. Seen from
-    above only: the planes are vertical, as the paper's Eq. 7 is a horizontal distance;
-    agents pass beside each other, not over, which is also what lets the tie-break turn a
-    blocked plane about z (four agents crossing a circle were seen to stall stacked in
-    pairs otherwise). Planes of near pairs whose goal lies behind them are turned by up to
-    ``tie_break``, growing along the horizon, so symmetric crossings resolve into a
-    roundabout instead of a standoff. Returns (intervals, pairs, 5) rows
-    ``(nx, ny, nz, c_left, c_right)`` with ``nz = 0``.
+    ``n`` points at the 3D relative chord's closest point to the origin, whatever its
+    orientation: every point of the chord then has ``n . d >= |closest|``, so a guess whose
+    chords clear ``R`` keeps every row (the next QP is feasible at zero step), and the
+    offsets are the midpoints. Stacked agents get (nearly) horizontal planes and agents side
+    by side vertical ones, so a pair may pass over as well as beside, and a goal that is
+    ``R`` away in 3D is reachable however close it is seen from above. Planes of near pairs
+    whose goal lies behind them are turned by up to ``tie_break``, growing along the
+    horizon, so symmetric crossings resolve into a roundabout instead of a standoff (see
+    :func:`_turn_direction`). Returns (intervals, pairs, 5) rows ``(nx, ny, nz, c_left,
+    c_right)``.
     """
-    p = states[..., POSITION] * np.array([1.0, 1.0, 0.0])
+    p = states[..., POSITION]
     pi, pl = p[:, pairs[0]], p[:, pairs[1]]
     d = pi - pl
     closest = closest_points(d[:-1], d[1:])
     norm = np.linalg.norm(closest, axis=-1, keepdims=True)
     n = np.where(norm > 1e-6, closest / np.maximum(norm, _EPS), _perpendicular(d[1:] - d[:-1]))
-    n = _rotate_z(n, _tie_break_turn(n, d_goal, norm[..., 0], radius, tie_break))
+    n = _turn(n, _tie_break_turn(n, d_goal, norm[..., 0], radius, tie_break))
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     middle = 0.5 * (pi + pl)
     return np.concatenate(
@@ -178,9 +201,10 @@ def _tie_break_turn(
     """Return the turn [rad] about z of each plane (intervals, pairs).
 
     Only planes of near pairs whose goal lies behind them (the pair must swap sides) turn,
-    anticlockwise for every pair, by ``tie_break`` times a ramp along the horizon. The same
-    sense for all makes crossings of many agents a roundabout; turning each plane towards
-    its own goal instead was measured to jam circle swaps of 4 and 7 agents.
+    the same way for every pair (:func:`_turn_direction`), by ``tie_break`` times a ramp
+    along the horizon. The same sense for all makes crossings of many agents a roundabout;
+    turning each plane towards its own goal instead was measured to jam circle swaps of 4
+    and 7 agents.
     """
     ramp = np.minimum(np.arange(n.shape[0]) / TIE_BREAK_RAMP, 1.0)[:, None]
     near = clearance < np.asarray(radius) + TIE_BREAK_RANGE

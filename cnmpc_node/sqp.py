@@ -3,8 +3,9 @@
 Each iteration:
 
 1. roll every agent's inputs through the exact model (single shooting) and take ``dX/dU``;
-2. place one vertical separating plane per pair and sample interval and give each agent
-   its own side, ``R/2`` from the middle (:func:`cnmpc_node.separation.split_planes`);
+2. place one separating plane (any orientation, in 3D) per pair and sample interval and
+   give each agent its own side, ``R/2`` from the middle
+   (:func:`cnmpc_node.separation.split_planes`);
 3. solve one small dense QP per agent with DAQP, a dual active-set solver that is fast on
    these: Gauss-Newton cost of Eq. 6, linearised corridor rows, input bounds, rest at the
    end of the horizon, and a per-agent trust region on the input change;
@@ -195,10 +196,10 @@ class CorridorSqp:
 
         Agents that already start closer than ``R`` (after a disturbance) must not get
         closer and regain ``R`` at a bounded rate instead of making the problem infeasible.
-        The distance is horizontal, as the corridors' planes are vertical.
+        The distance is the 3D one, the geometry of the planes and of the safety check.
         """
         d = relative_positions(states[:1], self.pairs)[0]
-        now = np.linalg.norm(d[:, :2], axis=-1)
+        now = np.linalg.norm(d, axis=-1)
         recovery = now[None, :] + RECOVERY_SPEED * self.dt * np.arange(self.N)[:, None]
         return np.asarray(np.minimum(self.radius, recovery))
 

@@ -97,3 +97,24 @@ def test_a_solver_outage_mid_swap_brings_the_agents_to_rest_on_their_last_plan(
     last = np.stack(result.positions[-5:])
     # about at rest: under 0.2 m/s, what open-loop model mismatch leaves after 4.5 s
     assert np.max(np.abs(np.diff(last, axis=0))) < 0.02
+
+
+@pytest.mark.slow
+def test_stacked_agents_swap_heights_and_keep_rsafe_in_3d() -> None:
+    """Columns of two agents one above the other swap heights: seen from above every
+    column is one point, so only a 3D separation lets them pass (the 100 Hz check is 3D)."""
+    from cnmpc_node.scenario_file import stacked_swap
+
+    result = simulate(SPEC, stacked_swap(5), steps=80)
+    _assert_safe_and_done(result, SPEC, 6.0)
+
+
+@pytest.mark.slow
+def test_goals_safe_in_3d_but_closer_than_rsafe_from_above_are_reached() -> None:
+    from cnmpc_node.scenario_file import close_goals
+
+    scenario = close_goals(4)
+    horizontal = np.linalg.norm(scenario.goals[0, :2] - scenario.goals[2, :2])
+    assert horizontal < SPEC.r_safe <= np.linalg.norm(scenario.goals[0] - scenario.goals[2])
+    result = simulate(SPEC, scenario, steps=80)
+    _assert_safe_and_done(result, SPEC, 6.0)

@@ -109,3 +109,56 @@ def test_a_near_pair_whose_goal_lies_behind_its_plane_gets_it_turned_one_way() -
     far = states.copy()
     far[:, 1, 0] = 5.0
     assert np.allclose(split_planes(far, pairs, goal, radius)[..., 1], 0.0)
+
+
+def test_a_stacked_pair_is_split_by_a_horizontal_plane_and_keeps_its_3d_distance() -> None:
+    """Agents one above the other: the plane's normal is vertical, the rows hold on the
+    plan, and whatever keeps the rows keeps the 3D distance (not only the horizontal one)."""
+    N, radius = 6, 0.85
+    states = np.zeros((N + 1, 2, NX))
+    states[:, 0, :3] = [0.0, 0.0, 1.0]
+    states[:, 1, :3] = [0.01, 0.0, 2.0]
+    pairs = pair_indices(2)
+    planes = split_planes(states, pairs, np.array([[0.0, 0.0, -1.0]]), radius, tie_break=0.0)
+    assert np.all(planes[:, 0, 2] < -0.99)  # n = (p_0 - p_1) / |.| points down
+    rows = corridor_rows(planes, pairs, all_pair_slots(2), radius)
+    slack = np.einsum("kard,kad->kar", rows[..., :3], states[1:, :, :3]) - rows[..., 3]
+    assert np.all(slack >= -1e-9)
+
+
+def test_a_stacked_pair_that_must_swap_heights_gets_its_plane_tilted_sideways() -> None:
+    N, radius = 10, 0.85
+    states = np.zeros((N + 1, 2, NX))
+    states[:, 0, :3] = [0.0, 0.0, 1.0]
+    states[:, 1, :3] = [0.0, 0.0, 2.0]
+    pairs = pair_indices(2)
+    goal = np.array([[0.0, 0.0, 1.0]])  # agent 0 must end above agent 1
+    normals = split_planes(states, pairs, goal, radius)[..., :3]
+    assert np.allclose(np.linalg.norm(normals, axis=-1), 1.0)
+    assert np.allclose(normals[0, 0], [0.0, 0.0, -1.0])
+    horizontal = np.linalg.norm(normals[:, 0, :2], axis=-1)
+    assert np.all(np.diff(horizontal) > 0) and horizontal[-1] > 0.6  # 0.675 rad at k = 9
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    arrays(np.float64, (4, 2, 3), elements=st.floats(-3.0, 3.0, allow_nan=False)),
+    st.floats(0.0, 1.5),
+)
+def test_rows_of_any_orientation_imply_the_3d_distance_along_every_chord(
+    positions: np.ndarray, tie_break: float
+) -> None:
+    """Whatever the planes (tilted, turned), a plan keeping its rows keeps ``R`` in 3D."""
+    states = np.zeros((4, 2, NX))
+    states[..., :3] = positions
+    pairs = pair_indices(2)
+    radius = 0.85
+    rows = corridor_rows(
+        split_planes(states, pairs, np.array([[1.0, 2.0, -0.5]]), radius, tie_break),
+        pairs,
+        all_pair_slots(2),
+        radius,
+    )
+    slack = np.einsum("kard,kad->kar", rows[..., :3], states[1:, :, :3]) - rows[..., 3]
+    if np.all(slack >= 0.0):
+        assert np.min(stagewise_clearance(states, pairs)) >= radius - 1e-9
