@@ -148,7 +148,10 @@ def test_a_stacked_pair_that_must_swap_heights_gets_its_plane_tilted_sideways() 
 def test_rows_of_any_orientation_imply_the_3d_distance_along_every_chord(
     positions: np.ndarray, tie_break: float
 ) -> None:
-    """Whatever the planes (tilted, turned), a plan keeping its rows keeps ``R`` in 3D."""
+    """Whatever the planes (tilted, turned), a plan keeping its rows keeps ``R`` in 3D.
+
+    The rows bind stages 1..N; stage 0 is the measured state, so the first interval's left
+    end is not the plan's to keep and the check starts at the second interval."""
     states = np.zeros((4, 2, NX))
     states[..., :3] = positions
     pairs = pair_indices(2)
@@ -161,4 +164,4 @@ def test_rows_of_any_orientation_imply_the_3d_distance_along_every_chord(
     )
     slack = np.einsum("kard,kad->kar", rows[..., :3], states[1:, :, :3]) - rows[..., 3]
     if np.all(slack >= 0.0):
-        assert np.min(stagewise_clearance(states, pairs)) >= radius - 1e-9
+        assert np.min(stagewise_clearance(states, pairs)[1:]) >= radius - 1e-9
