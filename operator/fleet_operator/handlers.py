@@ -12,6 +12,7 @@ from __future__ import annotations
 import datetime
 import logging
 import threading
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,7 +21,9 @@ from kubernetes.client.exceptions import ApiException
 
 from fleet_operator.adaptive_loop import AdaptiveLoop
 from fleet_operator.desired import FLEET_LABEL, MANAGED_BY, FleetRef
+from fleet_operator.events import assignment_events
 from fleet_operator.kube import GROUP, PLURAL, VERSION, FleetApi, apply_all
+from fleet_operator.metrics import OperatorMetrics
 from fleet_operator.reconcile import ClusterView, reconcile
 
 LOG = logging.getLogger("fleet_operator")
@@ -58,6 +61,7 @@ class Reconciler:
 
     def __init__(self, api: FleetApi) -> None:
         self.api = api
+        self.metrics = OperatorMetrics()
         self._guard = threading.Lock()
         self._idle = threading.Condition(self._guard)
         """notified whenever a Fleet's pass ends (its key leaves ``_running``)"""
@@ -65,19 +69,35 @@ class Reconciler:
         self._pending: set[tuple[str, str]] = set()
 
     def run(self, namespace: str, name: str, adaptive: dict[str, Any] | None = None) -> None:
-        """Reconcile one Fleet now, in the calling thread (with a new ``status.adaptive``)."""
+        """Reconcile one Fleet now, in the calling thread (timed and counted).
+
+        ``adaptive`` is a new ``status.adaptive`` block from the adaptive loop to write.
+        """
+        started = time.monotonic()
+        try:
+            applied, deleted = self._run(namespace, name, adaptive)
+        except Exception:
+            self.metrics.record(time.monotonic() - started, failed=True)
+            raise
+        self.metrics.record(
+            time.monotonic() - started, failed=False, applied=applied, deleted=deleted
+        )
+
+    def _run(
+        self, namespace: str, name: str, adaptive: dict[str, Any] | None = None
+    ) -> tuple[int, int]:
+        """One pass; returns how many objects it applied and deleted."""
         body = self.api.get_fleet(namespace, name)
         if body is None:
-            return
+            return 0, 0
         fleet = FleetRef(name, namespace)
         view = ClusterView(
             live=self.api.owned(namespace, name),
             nodes=self.api.nodes(),
             unschedulable=self.api.unschedulable(namespace, name),
         )
-        status = body.get("status") or {}
-        if adaptive is not None:
-            status = {**status, "adaptive": adaptive}
+        current = body.get("status") or {}
+        status = current if adaptive is None else {**current, "adaptive": adaptive}
         outcome = reconcile(
             fleet,
             body.get("spec") or {},
@@ -88,11 +108,15 @@ class Reconciler:
             adopt=lambda objects: kopf.adopt(objects, owner=body),
         )
         apply_all(self.api, namespace, outcome.changes.apply, outcome.changes.delete)
-        if changed_status(status, outcome.status):
-            self.api.replace_fleet_status(namespace, name, {**status, **outcome.status})
+        if changed_status(current, outcome.status):
+            self.api.replace_fleet_status(namespace, name, {**current, **outcome.status})
         newly_degraded = _newly_true(status, outcome.status, "Degraded")
         if newly_degraded is not None:
             self.api.post_event(body, newly_degraded["reason"], newly_degraded["message"])
+            self.metrics.event()
+        for event in assignment_events(status, outcome.status):
+            self.api.post_event(body, event.reason, event.message, event.kind)
+            self.metrics.event()
         if outcome.changes.apply or outcome.changes.delete:
             LOG.info(
                 "fleet %s/%s: applied %d, deleted %d",
@@ -101,6 +125,7 @@ class Reconciler:
                 len(outcome.changes.apply),
                 len(outcome.changes.delete),
             )
+        return len(outcome.changes.apply), len(outcome.changes.delete)
 
     def request(self, namespace: str, name: str) -> None:
         """Reconcile soon: now if idle, else once more after the running pass."""
