@@ -189,9 +189,10 @@ class Agent:
         valid for the failsafe; the downlink meter counts every verified command of this
         session, flown or not, since each one crossed the link.
         """
-        frame = self.receiver.accept(datagram)
+        frame = self.receiver.verify(datagram)
         if not isinstance(frame, CommandFrame) or not self._of_this_session(frame):
             return None, None
+        self.receiver.commit(frame)
         arrival_ns = self._clock_ns()
         round_trip = (arrival_ns - frame.odom_sent_ns) - (frame.sent_ns - frame.odom_received_ns)
         self.downlink.on_command(frame.sequence, round_trip, arrival_ns - frame.sent_ns)

@@ -120,9 +120,13 @@ class ProxyCore:
         self._key = key
 
     def on_datagram(self, data: bytes, address: Address, now_ns: int) -> Heard | None:
-        """Handle one datagram received at ``now_ns`` from ``address``; never raises on data."""
+        """Handle one datagram received at ``now_ns`` from ``address``; never raises on data.
+
+        The frame's sequence is committed to the replay window only after every check, the
+        core's own included: a dropped frame changes no state (issue 13, F1).
+        """
         self.stats.datagrams += 1
-        frame = self.receiver.accept(data)
+        frame = self.receiver.verify(data)
         if frame is None:
             return None
         if not 1 <= frame.agent_id <= self.config.max_agent_id:
@@ -133,6 +137,7 @@ class ProxyCore:
             return None
         if isinstance(frame, CommandFrame):  # excluded by the receiver; narrows the type
             return None
+        self.receiver.commit(frame)
         link = self.links.get(frame.agent_id)
         if link is None:
             link = self.links[frame.agent_id] = AgentLink(

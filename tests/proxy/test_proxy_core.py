@@ -168,6 +168,20 @@ def test_uplink_frames_the_core_cannot_use_are_dropped() -> None:
     assert core.links == {}
 
 
+def test_a_signed_frame_the_core_drops_does_not_lock_the_agent_out() -> None:
+    """F1: a dropped frame (bad stamp, id out of range) must not advance the replay window."""
+    core = ProxyCore(KEY, CoreConfig(max_agent_id=10))
+    assert core.on_datagram(encode(odometry(100), KEY), AGENT, T0) is not None
+    bad_stamp = dataclasses.replace(odometry(10**15), sent_ns=2**62)
+    assert core.on_datagram(encode(bad_stamp, KEY), ELSEWHERE, T0) is None
+    out_of_range = dataclasses.replace(odometry(10**15), agent_id=11)
+    assert core.on_datagram(encode(out_of_range, KEY), ELSEWHERE, T0) is None
+    heard = core.on_datagram(encode(odometry(101, T0 + 20 * MS), KEY), AGENT, T0 + 20 * MS)
+    assert heard is not None, "the real agent's next frame is still accepted"
+    assert core.receiver.window.highest() == {(1, FrameType.ODOMETRY): 101}
+    assert core.snapshot().codec_drops["too_old"] == 0
+
+
 def test_link_states_are_published_for_reachable_agents_only() -> None:
     core = ready_core()
     core.on_datagram(encode(odometry(1, agent_id=2), KEY), ELSEWHERE, T0)

@@ -156,6 +156,19 @@ def test_replayed_frames_are_dropped() -> None:
     assert decode(data, KEY, window) is DropReason.REPLAYED
 
 
+def test_verify_changes_no_state_and_only_a_commit_advances_the_window() -> None:
+    """F1: a frame the receiver drops after the codec's checks must not move its window."""
+    receiver = Receiver(KEY)
+    far = dataclasses.replace(COMMAND, sequence=10**12)
+    assert receiver.verify(encode(far, KEY)) == far
+    assert receiver.window.highest() == {}, "verified but not committed"
+    near = dataclasses.replace(COMMAND, sequence=5)
+    assert receiver.accept(encode(near, KEY)) == near
+    assert receiver.verify(encode(near, KEY)) is None
+    assert receiver.counters.replayed == 1
+    assert receiver.window.highest() == {(COMMAND.agent_id, FrameType.COMMAND): 5}
+
+
 def test_old_frames_outside_the_window_are_dropped() -> None:
     window = ReplayWindow(size=64)
     newest = dataclasses.replace(COMMAND, sequence=1_000)

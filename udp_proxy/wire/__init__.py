@@ -3,7 +3,7 @@
 See README.md beside this module for the byte layout.
 """
 
-from udp_proxy.wire.codec import Receiver, decode, encode, tag
+from udp_proxy.wire.codec import Receiver, decode, encode, tag, verify
 from udp_proxy.wire.drops import DropCounters, DropReason
 from udp_proxy.wire.frames import (
     FRAME_SIZES,
@@ -46,4 +46,5 @@ __all__ = [
     "initial_sequence",
     "load_key",
     "tag",
+    "verify",
 ]

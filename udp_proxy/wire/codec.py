@@ -1,8 +1,9 @@
 """Encode and authenticate frames; decode and verify them without ever raising on input bytes.
 
 Pure: no sockets, no clocks. The receiver checks cheap structure first (length, magic,
-version, type), then the tag, then the field values, and only then the replay window, so no
-frame that fails a check can change the receiver's state.
+version, type), then the tag, then the field values, and only then the replay window.
+`verify` changes no state at all; the receiver commits a frame's sequence to its window only
+once the frame passed every check, its own included, so no dropped frame moves the window.
 """
 
 from __future__ import annotations
@@ -120,7 +121,26 @@ def decode(
     expect: frozenset[FrameType] | None = None,
     agent_id: int | None = None,
 ) -> Frame | DropReason:
+    """`verify` one datagram and, if it passed, commit its sequence to ``replay_window``."""
+    result = verify(frame, key, replay_window, expect=expect, agent_id=agent_id)
+    if not isinstance(result, DropReason):
+        replay_window.commit(result.agent_id, frame_type(result), result.sequence)
+    return result
+
+
+def verify(
+    frame: bytes | bytearray | memoryview,
+    key: bytes,
+    replay_window: ReplayWindow,
+    *,
+    expect: frozenset[FrameType] | None = None,
+    agent_id: int | None = None,
+) -> Frame | DropReason:
     """Verify and parse one received datagram, or return why it must be dropped.
+
+    Changes no state, the replay window included: the caller commits the sequence of a
+    frame it accepts (`ReplayWindow.commit`) after its own checks, so only accepted frames
+    advance the window.
 
     ``expect`` restricts the frame types this end accepts (an agent takes only commands, the
     proxy only odometry, hello and link reports) and ``agent_id`` the agent a frame must
@@ -144,7 +164,7 @@ def decode(
         return DropReason.UNEXPECTED_TYPE
     if agent_id is not None and parsed.agent_id != agent_id:
         return DropReason.WRONG_AGENT
-    refused = replay_window.accept(parsed.agent_id, kind, parsed.sequence)
+    refused = replay_window.check(parsed.agent_id, kind, parsed.sequence)
     return parsed if refused is None else refused
 
 
@@ -234,10 +254,24 @@ class Receiver:
     accepted: int = 0
 
     def accept(self, data: bytes | bytearray | memoryview) -> Frame | None:
-        """Return the verified frame, or None after counting why it was dropped."""
-        result = decode(data, self.key, self.window, expect=self.expect, agent_id=self.agent_id)
+        """Return the verified frame (committed to the window), or None after counting why
+        it was dropped."""
+        frame = self.verify(data)
+        if frame is not None:
+            self.commit(frame)
+        return frame
+
+    def verify(self, data: bytes | bytearray | memoryview) -> Frame | None:
+        """Return the verified frame without committing it, or None after counting why it
+        was dropped; either way the window is unchanged."""
+        result = verify(data, self.key, self.window, expect=self.expect, agent_id=self.agent_id)
         if isinstance(result, DropReason):
             self.counters.add(result)
             return None
-        self.accepted += 1
         return result
+
+    def commit(self, frame: Frame) -> None:
+        """Accept a verified frame the caller's own checks passed too: it advances the
+        window, so its sequence (and any below the window) is refused from now on."""
+        self.window.commit(frame.agent_id, frame_type(frame), frame.sequence)
+        self.accepted += 1

@@ -62,29 +62,47 @@ class ReplayWindow:
             raise ValueError(f"replay window size must be at least 1, got {self.size}")
         self._mask = (1 << self.size) - 1
 
-    def accept(self, agent_id: int, kind: FrameType, sequence: int) -> DropReason | None:
-        """Record ``sequence`` as seen and return None, or return why it is refused.
+    def check(self, agent_id: int, kind: FrameType, sequence: int) -> DropReason | None:
+        """Return why ``sequence`` would be refused, or None; changes nothing.
 
-        Call only for frames whose tag verified: an unauthenticated frame must never move
-        the window, or a forger could push it forward and lock the real sender out.
+        A receiver checks every frame first and `commit`s only the frames it accepts after
+        all its checks, so a frame dropped for any reason (a bad stamp, an agent out of
+        range, a replay) leaves the window as it was and cannot lock the real sender out.
         """
         window = self._windows.get((agent_id, kind))
-        if window is None:
-            self._windows[(agent_id, kind)] = _Window(highest=sequence, seen=1)
-            return None
-        if sequence > window.highest:
-            shift = sequence - window.highest
-            window.seen = 1 if shift >= self.size else ((window.seen << shift) | 1)
-            window.seen &= self._mask
-            window.highest = sequence
+        if window is None or sequence > window.highest:
             return None
         offset = window.highest - sequence
         if offset >= self.size:
             return DropReason.TOO_OLD
         if window.seen >> offset & 1:
             return DropReason.REPLAYED
-        window.seen |= 1 << offset
         return None
+
+    def commit(self, agent_id: int, kind: FrameType, sequence: int) -> None:
+        """Record ``sequence`` as seen; call only for a frame that passed `check` and every
+        other check of the receiver (an unauthenticated or dropped frame must never move the
+        window, or a forger could push it forward and lock the real sender out)."""
+        window = self._windows.get((agent_id, kind))
+        if window is None:
+            self._windows[(agent_id, kind)] = _Window(highest=sequence, seen=1)
+            return
+        if sequence > window.highest:
+            shift = sequence - window.highest
+            window.seen = 1 if shift >= self.size else ((window.seen << shift) | 1)
+            window.seen &= self._mask
+            window.highest = sequence
+            return
+        offset = window.highest - sequence
+        if offset < self.size:
+            window.seen |= 1 << offset
+
+    def accept(self, agent_id: int, kind: FrameType, sequence: int) -> DropReason | None:
+        """`check`, then `commit` if it passed: for a receiver with no checks of its own."""
+        refused = self.check(agent_id, kind, sequence)
+        if refused is None:
+            self.commit(agent_id, kind, sequence)
+        return refused
 
     def highest(self) -> dict[tuple[int, FrameType], int]:
         """Return the highest accepted sequence of every (agent, frame type)."""
