@@ -9,6 +9,7 @@ backend (``cnmpc_fleet.ros``).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -21,17 +22,21 @@ from cnmpc_fleet.ros import Publisher, Transport
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
 from cnmpc_node.controller import CnmpcController, StepResult
+from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import (
     command_message,
     reference_from_trajectory,
     state_from_odometry,
     time_from_seconds,
 )
+from cnmpc_node.validation import Rejection
 
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
 STATUS_TOPIC = "/fleet/controller_status"
+READY_LOST_AFTER = 5
+"""Consecutive steps without a valid solution after which ``/readyz`` turns false."""
 
 
 def agent_topic(agent: int, leaf: str) -> str:
@@ -62,6 +67,8 @@ class CnmpcNode:
         self.clock = clock
         self.inbox: deque[tuple[str, int, Any]] = deque()
         self.ready = False
+        """True from a valid solution until ``READY_LOST_AFTER`` steps in a row without one."""
+        self._invalid_steps = 0
         self.last_tick = 0.0
         self.commands_published = 0
         self.overruns = 0
@@ -104,9 +111,12 @@ class CnmpcNode:
                 reference = reference_from_trajectory(msg)
                 if reference is not None:
                     self.controller.update_reference(agent, reference)
-            elif leaf == "link" and msg.round_trip >= 0.0:
-                self._round_trips[agent] = msg.round_trip
-                self.controller.delay = max(self._round_trips.values())
+            elif leaf == "link" and not math.isnan(msg.round_trip):
+                if 0.0 <= msg.round_trip <= MAX_DELAY:
+                    self._round_trips[agent] = msg.round_trip
+                    self.controller.delay = max(self._round_trips.values())
+                else:
+                    self.controller.stats.reject(Rejection.OUT_OF_BOUNDS)
 
     def tick(self) -> StepResult:
         """Run one control step and publish its commands."""
@@ -131,9 +141,18 @@ class CnmpcNode:
             )
             self.commands_published += 1
         solution = result.solution
-        if not self.ready and solution is not None and solution.success and not result.missing:
-            self.ready = True
-            LOG.info("%s ready after its first valid solution", self.identity.controller)
+        valid = solution is not None and solution.success and not result.missing
+        self._invalid_steps = 0 if valid else self._invalid_steps + 1
+        ready = valid or (self.ready and self._invalid_steps < READY_LOST_AFTER)
+        if ready != self.ready:
+            LOG.info(
+                "%s %s",
+                self.identity.controller,
+                "ready: a valid solution"
+                if ready
+                else f"not ready: no valid solution for {self._invalid_steps} steps",
+            )
+        self.ready = ready
         self.last_tick = time.monotonic()
         return result
 
@@ -242,7 +261,7 @@ class CnmpcNode:
                 {label: self.overruns},
             ),
             *metric_lines(
-                "cnmpc_ready", "1 after the first valid solution", "gauge", {label: int(self.ready)}
+                "cnmpc_ready", "1 while solutions are valid", "gauge", {label: int(self.ready)}
             ),
             *metric_lines(
                 "cnmpc_compensated_delay_seconds",

@@ -17,6 +17,12 @@ This predictor instead
 * predicts roll and pitch as well, which the attitude-thrust model needs as a start.
 
 With ``tau`` below the control period and a constant input it reduces to the paper's idea.
+
+The work is bounded whatever the input: the prediction spans at most ``MAX_HORIZON``
+(longer gaps start from ``act_at - MAX_HORIZON``), so one call takes at most
+``MAX_HORIZON / dt`` RK4 steps plus one per queued command. A round trip above
+``MAX_DELAY`` is not a delay to compensate but a link that is down, which the agents'
+failsafe handles; the node refuses such link measurements (issue 13, F2).
 """
 
 from __future__ import annotations
@@ -27,6 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from cnmpc_node.model import FloatArray, NumericModel
+
+MAX_DELAY = 1.0
+"""s: the largest round trip the controller compensates; link measurements above are refused."""
+MAX_HORIZON = 2.0
+"""s: the longest interval one prediction integrates (measurement age + downlink)."""
 
 
 @dataclass(frozen=True)
@@ -74,8 +85,15 @@ class DelayPredictor:
         queue: Iterable[SentInput],
         before: FloatArray,
     ) -> FloatArray:
-        """Return the states (agents, 8) at ``act_at`` from ``measured`` (at ``measured_at``)."""
+        """Return the states (agents, 8) at ``act_at`` from ``measured`` (at ``measured_at``).
+
+        An interval longer than ``MAX_HORIZON`` is cut to its last ``MAX_HORIZON``, so no
+        stamp or delay, however wrong, makes this loop for long.
+        """
         x = np.array(measured, dtype=float)
+        if not np.isfinite(measured_at) or not np.isfinite(act_at):
+            return x
+        measured_at = max(measured_at, act_at - MAX_HORIZON)
         for t0, t1, u in active_segments(list(queue), measured_at, act_at, before):
             x = self.model.advance(x, u, t1 - t0)
         return x
@@ -95,5 +113,6 @@ class DelayPredictor:
         ``d1 + d2 = tau`` sets the prediction horizon; the split places the queued commands
         on the vehicle's time line.
         """
+        tau = min(max(tau, 0.0), MAX_DELAY)
         act_at = now + (1.0 - uplink_share) * tau
         return self.predict(measured, act_at - tau, act_at, queue, before), act_at

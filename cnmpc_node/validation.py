@@ -22,6 +22,8 @@ class Rejection(StrEnum):
     WRONG_SHAPE = "wrong_shape"
     UNKNOWN_AGENT = "unknown_agent"
     STALE = "stale"
+    OUT_OF_BOUNDS = "out_of_bounds"
+    """a measurement outside its documented range (e.g. a round trip above MAX_DELAY)"""
 
 
 def check_vector(value: npt.ArrayLike, sizes: tuple[int, ...]) -> Rejection | None:

@@ -21,10 +21,10 @@ from udp_proxy.link_state import Address, AgentLink, LinkEstimate, LinkWindows, 
 from udp_proxy.routing import AssignmentStats, CommandDrop, Pair, Router
 from udp_proxy.translate import (
     command_frame,
+    command_within,
     finite,
     link_state_message,
     odometry_message,
-    stamp_fits,
     wire_controller_id,
 )
 from udp_proxy.wire import (
@@ -47,8 +47,6 @@ class UplinkDrop(StrEnum):
     AGENT_OUT_OF_RANGE = "agent_out_of_range"
     """Agent id 0 or above ``max_agent_id``: each agent costs ROS endpoints, so the proxy
     takes only the ids a fleet can have."""
-    BAD_STAMP = "bad_stamp"
-    """An odometry ``sent_ns`` no ROS stamp can carry (int32 seconds)."""
 
 
 @dataclass(frozen=True)
@@ -132,9 +130,6 @@ class ProxyCore:
         if not 1 <= frame.agent_id <= self.config.max_agent_id:
             self.stats.uplink_drops[UplinkDrop.AGENT_OUT_OF_RANGE] += 1
             return None
-        if isinstance(frame, OdometryFrame) and not stamp_fits(frame.sent_ns):
-            self.stats.uplink_drops[UplinkDrop.BAD_STAMP] += 1
-            return None
         if isinstance(frame, CommandFrame):  # excluded by the receiver; narrows the type
             return None
         self.receiver.commit(frame)
@@ -172,6 +167,8 @@ class ProxyCore:
     ) -> tuple[AgentLink, OdometryRecord] | CommandDrop:
         if not finite(msg):
             return CommandDrop.NON_FINITE
+        if not command_within(msg):
+            return CommandDrop.OUT_OF_BOUNDS
         if not wire_controller_id(msg.controller_id):
             return CommandDrop.MALFORMED
         if msg.agent_id != agent_id:

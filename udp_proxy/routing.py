@@ -30,6 +30,9 @@ class CommandDrop(StrEnum):
 
     NON_FINITE = "non_finite"
     """A NaN or infinite roll, pitch, yaw rate or thrust."""
+    OUT_OF_BOUNDS = "out_of_bounds"
+    """A set-point or generation outside the wire's bounds (udp_proxy/wire/bounds.py), which
+    the agent would drop."""
     MALFORMED = "malformed"
     """A controller id the wire cannot carry (over 32 UTF-8 bytes, or a NUL inside)."""
     WRONG_AGENT = "wrong_agent"

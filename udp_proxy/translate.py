@@ -27,23 +27,15 @@ from cnmpc_fleet.ros.msgs import (
 )
 from cnmpc_fleet.ros.odometry import rotate
 from udp_proxy.link_state import LinkEstimate, OdometryRecord
-from udp_proxy.wire import CommandFrame, OdometryFrame
+from udp_proxy.wire import CommandFrame, OdometryFrame, bounds
 from udp_proxy.wire.frames import CONTROLLER_ID_SIZE
 
 WORLD_FRAME = "world"
-_NS_PER_S = 1_000_000_000
-_ROS_TIME_NS = (-(2**31) * _NS_PER_S, 2**31 * _NS_PER_S)
-"""builtin_interfaces/Time holds int32 seconds: the sent times a stamp can carry."""
 
 
 def child_frame(agent_id: int) -> str:
     """Return the body frame of agent ``agent_id``, as the simulator's ``uav{i}/`` prefix."""
     return f"uav{agent_id}/base_link"
-
-
-def stamp_fits(sent_ns: int) -> bool:
-    """Return whether ``sent_ns`` fits a ROS stamp (int32 seconds, years 1901..2038)."""
-    return _ROS_TIME_NS[0] <= sent_ns < _ROS_TIME_NS[1]
 
 
 def odometry_message(frame: OdometryFrame) -> Odometry:
@@ -63,6 +55,17 @@ def odometry_message(frame: OdometryFrame) -> Odometry:
 def finite(msg: AttitudeThrustCommand) -> bool:
     """Return whether every set-point of a command is a finite number."""
     return all(map(math.isfinite, (msg.roll, msg.pitch, msg.yaw_rate, msg.thrust)))
+
+
+def command_within(msg: AttitudeThrustCommand) -> bool:
+    """Return whether a (finite) command's set-points and generation fit the wire's bounds."""
+    return (
+        abs(msg.roll) <= bounds.MAX_TILT
+        and abs(msg.pitch) <= bounds.MAX_TILT
+        and abs(msg.yaw_rate) <= bounds.MAX_YAW_RATE
+        and 0.0 <= msg.thrust <= bounds.MAX_THRUST
+        and 0 <= msg.generation <= bounds.MAX_GENERATION
+    )
 
 
 def wire_controller_id(controller_id: str) -> bool:

@@ -34,7 +34,7 @@ spec:
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
-        fsGroup: 10001  # the Secret's files and the emptyDir belong to this group
+        fsGroup: 10001  # the emptyDir belongs to this group
       containers:
         - name: proxy
           image: cnmpc-fleet:0.1.0
@@ -42,7 +42,10 @@ spec:
           env:
             - {name: FLEET_PROXY_LISTEN, value: "0.0.0.0:9000"}
             - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
-            - {name: FLEET_LINK_KEY_FILE, value: /var/run/cnmpc-fleet/link/link.key}
+            # The key as hex in the environment: a Secret volume's files are readable by
+            # the fsGroup, which the proxy refuses for a key file (udp_proxy/wire/README.md).
+            - name: FLEET_LINK_KEY
+              valueFrom: {secretKeyRef: {name: demo-link-key, key: link.key}}
             # emptyDir: survives a crash of the container (restartPolicy), not a new pod.
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
           ports:
@@ -58,16 +61,11 @@ spec:
             requests: {cpu: 500m, memory: 128Mi}
             limits: {cpu: "1", memory: 256Mi}
           volumeMounts:
-            - {name: link-key, mountPath: /var/run/cnmpc-fleet/link, readOnly: true}
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
             capabilities: {drop: ["ALL"]}
       volumes:
-        - name: link-key
-          secret:
-            secretName: demo-link-key
-            defaultMode: 0440  # owner root, group fsGroup: readable by the proxy only
         - name: state
           emptyDir: {sizeLimit: 1Mi}

@@ -11,6 +11,7 @@ import yaml
 from operator_support import wait_until
 
 from cnmpc_fleet.cluster.handle import KubeCluster
+from udp_proxy.wire import check_key
 
 pytestmark = pytest.mark.cluster
 ROOT = Path(__file__).resolve().parents[2]
@@ -77,7 +78,7 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
         assert fleet["spec"]["agents"] == 4 and fleet["spec"]["agentMax"] == 7
         assert fleet["spec"]["nmpc"]["solver"] == "sqp-corridor", "model defaults applied"
         key = _link_key(cluster)
-        assert len(key) == 32
+        assert check_key(bytes.fromhex(key.decode()), "chart") and len(key) == 64, "F7: it passes"
         service = cluster.kubectl_json("-n", NAMESPACE, "get", "service", "fleet-a-proxy")
         agents = next(p for p in service["spec"]["ports"] if p["name"] == "agents")
         assert (agents["protocol"], agents["nodePort"]) == ("UDP", 30900)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import secrets
 from pathlib import Path
 
 import pytest
@@ -40,7 +41,7 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
 ) -> None:
     cluster = kube_cluster
     key_file = tmp_path / "link.key"
-    key_file.write_text("ab" * 32 + "\n")
+    key_file.write_text(secrets.token_hex(32) + "\n")
     cluster.kubectl(
         "-n", "default", "create", "secret", "generic", "demo-link-key",
         f"--from-file=link.key={key_file}",
@@ -57,7 +58,9 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
         pod = wait_until(proxy_pod, 60, "proxy pod scheduled")
         assert pod["spec"]["nodeName"] == "worker-3"
         volumes = {v["name"]: v for v in pod["spec"]["volumes"]}
-        assert volumes["link-key"]["secret"]["secretName"] == "demo-link-key"
+        env = {e["name"]: e for e in pod["spec"]["containers"][0]["env"]}
+        key_ref = env["FLEET_LINK_KEY"]["valueFrom"]["secretKeyRef"]
+        assert (key_ref["name"], key_ref["key"]) == ("demo-link-key", "link.key")
         assert "emptyDir" in volumes["state"]
         service = cluster.kubectl_json("-n", "default", "get", "service", "demo-proxy")
         agents = next(p for p in service["spec"]["ports"] if p["name"] == "agents")

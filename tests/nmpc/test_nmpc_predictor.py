@@ -7,7 +7,7 @@ import pytest
 
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.model import NX, ModelParameters, NumericModel, hover_input
-from cnmpc_node.predictor import DelayPredictor, SentInput, active_segments
+from cnmpc_node.predictor import MAX_HORIZON, DelayPredictor, SentInput, active_segments
 
 SPEC = NmpcSpec()
 PARAMS = ModelParameters.from_spec(SPEC)
@@ -96,3 +96,20 @@ def test_prediction_error_is_far_below_the_papers_euler_step(tau: float) -> None
     # RK4 at the controller's step leaves ~1e-3 m/s; one Euler step leaves 0.1-0.8 m/s here.
     assert our_error < 2e-3
     assert our_error < paper_error / 100
+
+
+def test_the_predictor_work_is_bounded_whatever_the_delay_or_stamp() -> None:
+    """F2: a 2^62 ns round trip (or a stamp from 1970) must not make the predictor loop."""
+    spans: list[float] = []
+
+    class CountingModel(NumericModel):
+        def advance(self, x: np.ndarray, u: np.ndarray, duration: float) -> np.ndarray:
+            spans.append(duration)
+            return x.copy()
+
+    predictor = DelayPredictor(CountingModel(PARAMS, DT))
+    x = _moving_state()
+    predictor.predict_round_trip(x, 2**62 * 1e-9, 1.7e9, [], HOVER)
+    predictor.predict(x, 0.0, 1.7e9, [], HOVER)
+    predictor.predict(x, -np.inf, np.inf, [], HOVER)
+    assert sum(spans) <= 2 * MAX_HORIZON + 1e-9

@@ -26,6 +26,7 @@ pytestmark = [pytest.mark.dds, pytest.mark.slow]
 def proxy_process(tmp_path: Path, key: bytes) -> Iterator[ProxyProcess]:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     child = ProxyProcess(key_file)
     yield child
     if child.process.poll() is None:

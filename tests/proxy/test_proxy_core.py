@@ -8,7 +8,18 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from proxy_samples import AGENT, ELSEWHERE, KEY, MS, T0, assignment, command, hello, odometry
+from proxy_samples import (
+    AGENT,
+    ELSEWHERE,
+    KEY,
+    MS,
+    T0,
+    assignment,
+    command,
+    hello,
+    odometry,
+    report,
+)
 
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Time
@@ -160,11 +171,9 @@ def test_uplink_frames_the_core_cannot_use_are_dropped() -> None:
     reflected = CommandFrame(1, 3, T0, 0.0, 0.0, 0.0, 9.81, 1, T0, T0, 1, "x")
     assert core.on_datagram(encode(reflected, KEY), AGENT, T0) is None
     snapshot = core.snapshot()
-    assert snapshot.stats.uplink_drops == {
-        UplinkDrop.AGENT_OUT_OF_RANGE: 1,
-        UplinkDrop.BAD_STAMP: 1,
-    }
+    assert snapshot.stats.uplink_drops == {UplinkDrop.AGENT_OUT_OF_RANGE: 1}
     assert snapshot.codec_drops["unexpected_type"] == 1
+    assert snapshot.codec_drops["out_of_bounds"] == 1
     assert core.links == {}
 
 
@@ -180,6 +189,21 @@ def test_a_signed_frame_the_core_drops_does_not_lock_the_agent_out() -> None:
     assert heard is not None, "the real agent's next frame is still accepted"
     assert core.receiver.window.highest() == {(1, FrameType.ODOMETRY): 101}
     assert core.snapshot().codec_drops["too_old"] == 0
+
+
+def test_a_link_report_claiming_a_huge_round_trip_is_dropped_and_never_published() -> None:
+    """F2: the 2^62 ns round trip that stopped a controller never reaches /uav<i>/link."""
+    core = ready_core()
+    assert core.on_datagram(encode(report(200, 1, 1, round_trip_ns=2**62), KEY), AGENT, T0) is None
+    state = core.link_state(1, T0)
+    assert state is not None and math.isnan(state.round_trip)
+    assert core.snapshot().codec_drops["out_of_bounds"] == 1
+
+
+def test_a_command_outside_the_wire_bounds_is_not_forwarded() -> None:
+    core = ready_core()
+    out = core.on_command(1, command(thrust=500.0), T0)
+    assert out is CommandDrop.OUT_OF_BOUNDS
 
 
 def test_link_states_are_published_for_reachable_agents_only() -> None:

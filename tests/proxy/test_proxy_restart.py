@@ -157,6 +157,7 @@ def test_a_killed_proxy_restarts_mid_migration_with_the_same_controller_and_no_r
     transport, controllers = cloud
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     state = tmp_path / "proxy-state.json"
     flags = ("--state", str(state), "--state-interval", "0.1")
     planner = transport.publisher("/fleet/assignment", Assignment, LATCHED)
@@ -216,6 +217,7 @@ def test_a_corrupt_state_file_is_set_aside_and_the_proxy_starts_fresh(
 ) -> None:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     state = tmp_path / "proxy-state.json"
     state.write_text('{"version": 1, "fleet": "restart", "savedNs": "soon"')
     child = ProxyProcess(key_file, "--state", str(state), fleet=FLEET)

@@ -117,6 +117,7 @@ class Supervisor:
 def supervisor(tmp_path: Path, key: bytes) -> Iterator[Supervisor]:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     child = Supervisor(key_file, tmp_path / "state.json")
     yield child
     if child.process.poll() is None:

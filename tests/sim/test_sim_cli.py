@@ -27,6 +27,7 @@ def fleet(argv: list[str]) -> int:
 def test_fleet_sim_flies_records_and_plots(tmp_path: Path, key: bytes) -> None:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex())
+    key_file.chmod(0o600)
     controller = LoopbackController(key)
     controller.start()
     try:

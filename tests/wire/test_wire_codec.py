@@ -102,6 +102,37 @@ def test_each_check_rejects_an_otherwise_valid_frame(frame: bytes, reason: DropR
     assert decode(frame, KEY, ReplayWindow()) is reason
 
 
+OUT_OF_BOUNDS = [
+    dataclasses.replace(ODOMETRY, agent_id=0),
+    dataclasses.replace(ODOMETRY, sequence=2**63),
+    dataclasses.replace(ODOMETRY, sent_ns=2**62),
+    dataclasses.replace(ODOMETRY, sent_ns=-1),
+    dataclasses.replace(ODOMETRY, position=(1e6, 0.0, 0.0)),
+    dataclasses.replace(ODOMETRY, velocity=(0.0, 0.0, -101.0)),
+    dataclasses.replace(ODOMETRY, orientation=(0.0, 0.0, 0.0, 0.0)),
+    dataclasses.replace(ODOMETRY, angular_velocity=(0.0, 1e3, 0.0)),
+    dataclasses.replace(COMMAND, roll=2.0),
+    dataclasses.replace(COMMAND, yaw_rate=-21.0),
+    dataclasses.replace(COMMAND, thrust=-1.0),
+    dataclasses.replace(COMMAND, odom_sent_ns=2**62),
+    dataclasses.replace(COMMAND, generation=2**63),
+    dataclasses.replace(HELLO, sent_ns=2**63 - 1),
+    dataclasses.replace(LINK_REPORT, round_trip_ns=2**62),
+    dataclasses.replace(LINK_REPORT, round_trip_ns=-1),
+    dataclasses.replace(LINK_REPORT, downlink_ns=-(2**62)),
+    dataclasses.replace(LINK_REPORT, commands_expected=2**63),
+]
+
+
+@pytest.mark.parametrize("frame", OUT_OF_BOUNDS, ids=lambda f: type(f).__name__)
+def test_a_signed_frame_with_a_field_out_of_bounds_is_dropped_and_counted(frame: Frame) -> None:
+    """F2: every numeric field has documented bounds (udp_proxy/wire/bounds.py)."""
+    receiver = Receiver(KEY)
+    assert receiver.accept(encode(frame, KEY)) is None
+    assert receiver.counters.out_of_bounds == 1
+    assert receiver.window.highest() == {}
+
+
 @pytest.mark.parametrize("raw_id", [b"\xff\xfe" + bytes(30), b"ab\0cd" + bytes(27)])
 def test_a_bad_controller_id_is_malformed(raw_id: bytes) -> None:
     payload = struct.pack("<4dQqqQ32s", 0.0, 0.0, 0.0, 9.81, 0, 0, 0, 0, raw_id)
@@ -120,7 +151,7 @@ def test_the_encoder_refuses_frames_no_receiver_would_accept() -> None:
         encode(dataclasses.replace(COMMAND, controller_id="x" * 33), KEY)
     with pytest.raises(ValueError, match="cannot encode"):
         encode(dataclasses.replace(COMMAND, agent_id=-1), KEY)
-    with pytest.raises(ValueError, match="at least 16"):
+    with pytest.raises(ValueError, match="at least 32"):
         encode(COMMAND, b"short")
 
 

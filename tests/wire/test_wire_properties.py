@@ -15,6 +15,7 @@ from udp_proxy.wire import (
     LinkReportFrame,
     OdometryFrame,
     ReplayWindow,
+    bounds,
     decode,
     encode,
 )
@@ -40,6 +41,69 @@ link_report_frames = st.builds(LinkReportFrame, u32, u64, i64, u64, u64, u64, i6
 
 @given(st.one_of(odometry_frames, command_frames, hello_frames, link_report_frames))
 def test_any_valid_frame_round_trips(
+    frame: OdometryFrame | CommandFrame | HelloFrame | LinkReportFrame,
+) -> None:
+    """Any representable frame decodes to itself, or to out_of_bounds exactly when a field
+    lies outside its documented bounds."""
+    expected = frame if bounds.within(frame) else DropReason.OUT_OF_BOUNDS
+    assert decode(encode(frame, KEY), KEY, ReplayWindow()) == expected
+
+
+agent_ids = st.integers(1, bounds.MAX_AGENT_ID)
+sequences = st.integers(0, bounds.MAX_SEQUENCE)
+stamps = st.integers(0, bounds.MAX_STAMP_NS)
+position = st.floats(-bounds.MAX_POSITION, bounds.MAX_POSITION)
+unit = st.floats(-1.0, 1.0)
+quaternions = (
+    st.tuples(unit, unit, unit, unit)
+    .filter(lambda q: sum(c * c for c in q) > 0.5)
+    .map(lambda q: tuple(c / sum(x * x for x in q) ** 0.5 for c in q))
+)
+small = st.floats(-bounds.MAX_VELOCITY, bounds.MAX_VELOCITY)
+tilt = st.floats(-bounds.MAX_TILT, bounds.MAX_TILT)
+in_bounds_frames = st.one_of(
+    st.builds(
+        OdometryFrame,
+        agent_ids,
+        sequences,
+        stamps,
+        st.tuples(position, position, position),
+        st.tuples(small, small, small),
+        quaternions,
+        st.tuples(small, small, small),
+    ),
+    st.builds(
+        CommandFrame,
+        agent_ids,
+        sequences,
+        stamps,
+        tilt,
+        tilt,
+        st.floats(-bounds.MAX_YAW_RATE, bounds.MAX_YAW_RATE),
+        st.floats(0.0, bounds.MAX_THRUST),
+        sequences,
+        stamps,
+        stamps,
+        st.integers(0, bounds.MAX_GENERATION),
+        controller_ids,
+    ),
+    st.builds(HelloFrame, agent_ids, sequences, stamps, st.sampled_from(HelloState)),
+    st.builds(
+        LinkReportFrame,
+        agent_ids,
+        sequences,
+        stamps,
+        st.integers(0, bounds.MAX_COUNT),
+        st.integers(0, bounds.MAX_COUNT),
+        sequences,
+        st.integers(0, bounds.MAX_ROUND_TRIP_NS),
+        st.integers(-bounds.MAX_DOWNLINK_NS, bounds.MAX_DOWNLINK_NS),
+    ),
+)
+
+
+@given(in_bounds_frames)
+def test_any_frame_within_the_bounds_round_trips(
     frame: OdometryFrame | CommandFrame | HelloFrame | LinkReportFrame,
 ) -> None:
     assert decode(encode(frame, KEY), KEY, ReplayWindow()) == frame

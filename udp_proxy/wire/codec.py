@@ -13,6 +13,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 
+from udp_proxy.wire.bounds import within
 from udp_proxy.wire.drops import DropCounters, DropReason
 from udp_proxy.wire.frames import (
     COMMAND,
@@ -52,7 +53,7 @@ def encode(frame: Frame, key: bytes) -> bytes:
 
     Raises ValueError for a frame no receiver would accept (a non-finite float, an integer
     out of range, a controller id longer than 32 UTF-8 bytes) and for a key shorter than
-    16 bytes: those are the sender's bugs, better caught where they happen.
+    32 bytes: those are the sender's bugs, better caught where they happen.
     """
     _check_key(key)
     try:
@@ -146,7 +147,7 @@ def verify(
     proxy only odometry, hello and link reports) and ``agent_id`` the agent a frame must
     concern, so a valid frame reflected to the wrong end is refused before it touches the
     replay window.
-    Never raises on any ``frame`` bytes; raises ValueError only for a key under 16 bytes.
+    Never raises on any ``frame`` bytes; raises ValueError only for a key under 32 bytes.
     """
     _check_key(key)
     data = bytes(frame)
@@ -159,6 +160,8 @@ def verify(
     parsed = _parse(body)
     if isinstance(parsed, DropReason):
         return parsed
+    if not within(parsed):
+        return DropReason.OUT_OF_BOUNDS
     kind = frame_type(parsed)
     if expect is not None and kind not in expect:
         return DropReason.UNEXPECTED_TYPE

@@ -16,6 +16,7 @@ class DropReason(StrEnum):
     BAD_TAG = "bad_tag"
     NON_FINITE = "non_finite"
     MALFORMED = "malformed"
+    OUT_OF_BOUNDS = "out_of_bounds"
     UNEXPECTED_TYPE = "unexpected_type"
     WRONG_AGENT = "wrong_agent"
     REPLAYED = "replayed"
@@ -33,6 +34,7 @@ class DropCounters:
     bad_tag: int = 0
     non_finite: int = 0
     malformed: int = 0
+    out_of_bounds: int = 0
     unexpected_type: int = 0
     wrong_agent: int = 0
     replayed: int = 0

@@ -21,8 +21,9 @@ VERSION = 1
 TAG_SIZE = 16
 """Bytes of HMAC-SHA256 kept: 128 bits, the truncation RFC 2104 and RFC 4868 allow."""
 
-MIN_KEY_BYTES = 16
-"""Shortest accepted link key: 128 bits, the strength of the truncated tag."""
+MIN_KEY_BYTES = 32
+"""Shortest accepted link key: 256 bits, the HMAC-SHA256 block's natural key size (RFC 2104
+asks for at least the output length)."""
 
 CONTROLLER_ID_SIZE = 32
 """Fixed width of the controller id field: UTF-8, NUL-padded."""

@@ -12,8 +12,9 @@ metadata:
     app.kubernetes.io/component: proxy
 type: Opaque
 data:
-  # 32 random bytes, drawn once and kept on upgrades (the robots hold a copy).
-  link.key: {{ if $existing }}{{ index $existing.data "link.key" }}{{ else }}{{ randBytes 32 }}{{ end }}
+  # 32 random bytes as 64 hex digits (the SHA-256 of 32 random bytes), drawn once and kept
+  # on upgrades (the robots hold a copy); passes the proxy's key checks.
+  link.key: {{ if $existing }}{{ index $existing.data "link.key" }}{{ else }}{{ randBytes 32 | sha256sum | b64enc }}{{ end }}
 ---
 {{- end }}
 # The proxy of fleet {{ .Values.fleet.name }} (same settings as deploy/proxy/, udp_proxy/README.md).
@@ -47,7 +48,7 @@ spec:
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
-        fsGroup: 10001  # the Secret's files and the emptyDir belong to this group
+        fsGroup: 10001  # the emptyDir belongs to this group
       containers:
         - name: proxy
           image: {{ include "cnmpc-fleet.image" . }}
@@ -56,7 +57,11 @@ spec:
           env:
             - {name: FLEET_PROXY_LISTEN, value: "0.0.0.0:9000"}
             - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
-            - {name: FLEET_LINK_KEY_FILE, value: /var/run/cnmpc-fleet/link/link.key}
+            # hex in the environment: a Secret volume's files are readable by the fsGroup,
+            # which the proxy refuses for a key file
+            - name: FLEET_LINK_KEY
+              valueFrom:
+                secretKeyRef: {name: {{ include "cnmpc-fleet.linkKeySecret" . }}, key: link.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
             - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
           ports:
@@ -71,15 +76,10 @@ spec:
           resources:
             {{- toYaml .Values.proxy.resources | nindent 12 }}
           volumeMounts:
-            - {name: link-key, mountPath: /var/run/cnmpc-fleet/link, readOnly: true}
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
       volumes:
-        - name: link-key
-          secret:
-            secretName: {{ include "cnmpc-fleet.linkKeySecret" . }}
-            defaultMode: 0440
         - name: state
           emptyDir: {sizeLimit: 1Mi}
 ---
