@@ -76,7 +76,7 @@ class Attacker:
         )
         forged_hello = HelloFrame(1, 10**18 + step, now, HelloState.LEAVE)
         for frame in (forged_odometry, forged_hello):
-            self._send("forged", encode(frame, b"not the fleet's key, 32 bytes.."))
+            self._send("forged", encode(frame, bytes(range(200, 232))))
         corrupted = bytearray(self.captured[-1])
         corrupted[24 + step % (len(corrupted) - 40)] ^= 0x10  # payload: only the tag can tell
         self._send("corrupted", bytes(corrupted))

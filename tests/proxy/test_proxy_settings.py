@@ -103,7 +103,7 @@ def test_the_proxy_deployment_means_what_its_comments_say() -> None:
     pod = manifest["spec"]["template"]["spec"]
     (container,) = pod["containers"]
     assert container["args"][0] == "proxy"
-    environ = {item["name"]: item["value"] for item in container["env"]}
+    environ = {item["name"]: item["value"] for item in container["env"] if "value" in item}
     settings = parse(*container["args"][1:], environ=environ)
     ports = {port["name"]: port["containerPort"] for port in container["ports"]}
     assert settings.listen == ("0.0.0.0", ports["agents"])
@@ -112,9 +112,10 @@ def test_the_proxy_deployment_means_what_its_comments_say() -> None:
     mounts = {mount["name"]: mount["mountPath"] for mount in container["volumeMounts"]}
     assert settings.state_file is not None
     assert str(settings.state_file.parent) == mounts["state"]
-    assert environ["FLEET_LINK_KEY_FILE"].startswith(mounts["link-key"] + "/")
+    key = next(item for item in container["env"] if item["name"] == "FLEET_LINK_KEY")
+    assert key["valueFrom"]["secretKeyRef"] == {"name": "demo-link-key", "key": "link.key"}
     volumes = {volume["name"]: volume for volume in pod["volumes"]}
-    assert "emptyDir" in volumes["state"] and "secret" in volumes["link-key"]
+    assert "emptyDir" in volumes["state"] and "link-key" not in volumes
 
 
 def test_a_state_interval_out_of_range_is_refused() -> None:
