@@ -16,7 +16,7 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/dem
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup demo test lint unit crd clean
+.PHONY: setup demo experiment test lint unit crd clean
 
 # The venv (pip, re-run when pyproject.toml changes), then the ROS 2 interface package
 # cnmpc_fleet_msgs built from the ROS wheels with cmake into the venv: a no-op in well under a
@@ -32,6 +32,11 @@ $(STAMP): pyproject.toml
 
 demo: setup
 	$(BIN)/fleet demo --out results/demo
+
+# The paper's experiment (root): the swarm in its own network namespace over an emulated
+# cloud link, Fig. 5-8 and the checks in results/experiment/.
+experiment: setup
+	$(BIN)/fleet experiment --out results/experiment
 
 lint: setup
 	$(BIN)/ruff check .

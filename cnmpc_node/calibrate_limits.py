@@ -31,9 +31,12 @@ from cnmpc_fleet.spec.model import NmpcSpec, ResourceModel
 from fleet_operator.resources import agent_scale, controller_resources
 
 CGROUP_V1_CPU = Path("/sys/fs/cgroup/cpu")
+CGROUP_V1_CPUACCT = Path("/sys/fs/cgroup/cpuacct")
 CGROUP_V2 = Path("/sys/fs/cgroup")
 CFS_PERIOD_US = 100_000
 """The kubelet's CFS period (100 ms), so a limit of L cores is a quota of L * 100 ms."""
+LOOP = "loop"
+"""What the child prints once its controller is built and the paced loop starts."""
 SEARCH_STEPS = 5
 """Bisection steps per agent count (the limit is then known to 1/32 of the bracket)."""
 
@@ -137,21 +140,52 @@ def core_shortfall(
 class QuotaGroup:
     """A cgroup with a CFS quota, for one child process at a time (root needed)."""
 
-    def __init__(self, cores: float, root: Path | None = None) -> None:
+    def __init__(
+        self, cores: float, root: Path | None = None, request_cores: float | None = None
+    ) -> None:
         self.version = 1 if (root or CGROUP_V1_CPU).joinpath("cpu.cfs_quota_us").exists() else 2
         parent = root or (CGROUP_V1_CPU if self.version == 1 else CGROUP_V2)
-        self.path = parent / f"fleet-calibrate-{uuid.uuid4().hex[:8]}"
+        name = f"fleet-calibrate-{uuid.uuid4().hex[:8]}"
+        self.path = parent / name
         self.path.mkdir()
+        self.accounting: Path | None = None
+        """cgroup v1 keeps CPU usage in the separate cpuacct hierarchy"""
+        if self.version == 1 and CGROUP_V1_CPUACCT.joinpath("cpuacct.usage").exists():
+            self.accounting = CGROUP_V1_CPUACCT / name
+            if not self.accounting.exists():
+                self.accounting.mkdir()
         quota = max(int(cores * CFS_PERIOD_US), 1000)
         if self.version == 1:
             (self.path / "cpu.cfs_period_us").write_text(str(CFS_PERIOD_US))
             (self.path / "cpu.cfs_quota_us").write_text(str(quota))
+            if request_cores is not None:
+                # the kubelet's weight for a request: 1024 shares per core
+                (self.path / "cpu.shares").write_text(str(max(int(request_cores * 1024), 2)))
         else:
             (self.path / "cpu.max").write_text(f"{quota} {CFS_PERIOD_US}")
+            if request_cores is not None:
+                weight = max(1, min(10000, int(1 + (request_cores * 1024 - 2) * 9999 / 262142)))
+                (self.path / "cpu.weight").write_text(str(weight))
 
     def join(self) -> None:
         """Move the calling process into the group (run in the child before exec)."""
-        (self.path / "cgroup.procs").write_text(str(os.getpid()))
+        self.add(os.getpid())
+
+    def add(self, pid: int) -> None:
+        """Move process ``pid`` (all its threads) into the group."""
+        (self.path / "cgroup.procs").write_text(str(pid))
+        if self.accounting is not None:
+            (self.accounting / "cgroup.procs").write_text(str(pid))
+
+    def usage_seconds(self) -> float:
+        """Return the CPU time the group's processes used so far [s]."""
+        if self.accounting is not None:
+            return int((self.accounting / "cpuacct.usage").read_text()) / 1e9
+        for line in (self.path / "cpu.stat").read_text().splitlines():
+            key, _, value = line.partition(" ")
+            if key == "usage_usec":
+                return int(value) / 1e6
+        return 0.0
 
     def throttled(self) -> int:
         """Return the periods in which the group was throttled."""
@@ -164,6 +198,8 @@ class QuotaGroup:
     def close(self) -> None:
         """Remove the group (its process has exited)."""
         self.path.rmdir()
+        if self.accounting is not None:
+            self.accounting.rmdir()
 
 
 def measure_under_quota(agents: int, cores: float, steps: int, horizon: int) -> QuotaRun:
@@ -191,7 +227,9 @@ def _child(argv: Sequence[str]) -> int:
 
     agents, steps, horizon = (int(a) for a in argv)
     spec = NmpcSpec(horizon=horizon)
-    result = simulate(spec, SCENARIOS["lines"](agents), steps, paced=True)
+    result = simulate(
+        spec, SCENARIOS["lines"](agents), steps, paced=True, on_loop=lambda: print(LOOP, flush=True)
+    )
     times = np.asarray(result.solve_times[1:] or result.solve_times)
     print(
         json.dumps(

@@ -146,6 +146,7 @@ def simulate(
     cold_start: str = "hover",
     handover: Plan | None = None,
     paced: bool = False,
+    on_loop: Callable[[], None] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
@@ -153,6 +154,7 @@ def simulate(
     without it the first solve starts cold. ``paced`` waits out each period on the wall
     clock, as a deployed controller does: under a CPU quota only that measures what the
     quota does to a controller (back-to-back solves would exhaust it and stall).
+    ``on_loop`` is called once the controller is built, right before the first period.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -166,6 +168,8 @@ def simulate(
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
+    if on_loop is not None:
+        on_loop()
     started = time.perf_counter()
     for k in range(steps):
         if paced:

@@ -9,6 +9,7 @@ from cnmpc_fleet import __version__
 from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, operator_cmd, plan_cmd
 from cnmpc_fleet.cli.errors import OneLineParser
 from cnmpc_fleet.demo import cli as demo_cli
+from cnmpc_fleet.experiment import cli as experiment_cli
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from mission_planner import cli as planner_cli
@@ -26,6 +27,7 @@ SUBCOMMANDS = (
     sim_cli,
     bench_cmd,
     demo_cli,
+    experiment_cli,
     planner_cli,
 )
 

@@ -88,8 +88,11 @@ class LocalScheduler:
         ready_timeout: float = 120.0,
         handover_grace: float = 1.0,
         progress: Callable[[str], None] = lambda _line: None,
+        on_start: Callable[[ControllerProcess], None] = lambda _controller: None,
     ) -> None:
         self.spec = spec
+        self.on_start = on_start
+        """called with each controller process right after it started (e.g. to cgroup it)"""
         self.fleet = fleet
         self.log_dir = log_dir
         self.ready_timeout = ready_timeout
@@ -185,6 +188,7 @@ class LocalScheduler:
         self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")
         controller = ControllerProcess(name, agents, generation, process, log)
         self.started.append(controller)
+        self.on_start(controller)
         return controller
 
     def _wait_ready(self, controller: ControllerProcess) -> None:

@@ -117,13 +117,13 @@ def delay_stats(record: ExperimentRecord) -> dict[str, dict[str, float | None]]:
 
 
 def controller_stats(record: ExperimentRecord) -> dict[str, dict[str, Any]]:
-    """Return each controller's mean CPU [cores], mean solve [ms] and deadline misses."""
+    """Return each controller's mean CPU [cores], median solve [ms] and deadline misses."""
     return {
         name: {
             "agents": list(trace.agents),
             "cpu_cores_mean": _round(_mean(trace.cpu_cores.values), 3),
             "cpu_limit_cores": trace.cpu_limit_cores,
-            "solve_mean_ms": _round(_mean(trace.solve_mean.values) * 1e3, 3),
+            "solve_median_ms": _round(_quantile(trace.solve_median.values, 0.5) * 1e3, 3),
             "solve_p95_ms": _round(_quantile(trace.solve_p95.values, 0.5) * 1e3, 3),
             "deadline_misses": int(max(_finite(trace.deadline_misses.values), default=0)),
         }
@@ -213,12 +213,12 @@ def fig7_data(record: ExperimentRecord) -> dict[str, Any]:
 
 
 def fig8_data(record: ExperimentRecord) -> dict[str, Any]:
-    """Return Fig. 8: each controller's CPU use [cores] against its mean solve time [ms]."""
+    """Return Fig. 8: each controller's CPU use [cores] against its median solve time [ms]."""
     if not record.controllers:
         raise RecordError("Fig. 8 needs controller traces")
     points = {}
     for name, trace in sorted(record.controllers.items()):
-        by_time = dict(zip(trace.solve_mean.time, trace.solve_mean.values, strict=True))
+        by_time = dict(zip(trace.solve_median.time, trace.solve_median.values, strict=True))
         pairs = [
             (cpu, by_time[t] * 1e3)
             for t, cpu in zip(trace.cpu_cores.time, trace.cpu_cores.values, strict=True)
@@ -233,7 +233,7 @@ def fig8_data(record: ExperimentRecord) -> dict[str, Any]:
     return {
         "title": "CPU use against processing time per controller",
         "xlabel": "CPU use (container cgroup) [cores]",
-        "ylabel": "mean solve time [ms]",
+        "ylabel": "median solve time [ms]",
         "controllers": points,
     }
 

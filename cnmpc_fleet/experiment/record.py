@@ -8,7 +8,7 @@ seconds on one clock for the whole run (mission time: 0 at the first assignment)
 - ``delays``: per agent the proxy's measured ``uplink``, ``downlink`` and ``round_trip`` [s]
   (`/uav<i>/link`), sampled over time;
 - ``controllers``: per controller (name@generation) its CPU use [cores] from its container
-  cgroup's usage counter and its solve times [s] (mean and p95 per status message);
+  cgroup's usage counter and its solve times [s] (median and p95 per status message);
 - ``migrations``: each change of the fleet: its time, the new agent count and the agents
   that changed controller (``from`` not null);
 - ``phases``: each phase's start, end and agent count;
@@ -55,7 +55,7 @@ class ControllerTrace:
 
     agents: list[int] = field(default_factory=list)
     cpu_cores: Series = field(default_factory=Series)
-    solve_mean: Series = field(default_factory=Series)
+    solve_median: Series = field(default_factory=Series)
     solve_p95: Series = field(default_factory=Series)
     deadline_misses: Series = field(default_factory=Series)
     cpu_limit_cores: float | None = None
@@ -144,7 +144,7 @@ class ExperimentRecord:
                         cpu_limit_cores=c.get("cpu_limit_cores"),
                         **{
                             key: Series(**c[key])
-                            for key in ("cpu_cores", "solve_mean", "solve_p95", "deadline_misses")
+                            for key in ("cpu_cores", "solve_median", "solve_p95", "deadline_misses")
                         },
                     )
                     for name, c in data["controllers"].items()

@@ -38,7 +38,7 @@ def synthetic() -> ExperimentRecord:
     one = ControllerTrace(
         agents=[1, 2],
         cpu_cores=Series([1.0, 2.0, 3.0], [0.2, 0.4, 0.6]),
-        solve_mean=Series([1.0, 2.0, 3.0], [0.002, 0.004, 0.006]),
+        solve_median=Series([1.0, 2.0, 3.0], [0.002, 0.004, 0.006]),
         solve_p95=Series([1.0, 2.0, 3.0], [0.003, 0.005, 0.007]),
         deadline_misses=Series([1.0, 2.0, 3.0], [0, 0, 1]),
         cpu_limit_cores=1.2,

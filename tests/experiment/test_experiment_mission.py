@@ -1,0 +1,47 @@
+"""The experiment's mission: phases, crossings that start and end at home, the landing."""
+
+from __future__ import annotations
+
+import pytest
+
+from cnmpc_fleet.experiment.mission import ExperimentMission, MissionError
+
+
+def test_each_phase_starts_and_ends_at_home_and_crosses_in_between() -> None:
+    mission = ExperimentMission(schedule=(4, 7, 10), phase_seconds=30.0)
+    home = mission.formation.hover_points(range(1, 11))
+    for start in (0.0, 30.0, 60.0):
+        for offset in (0.1, 5.9, 24.1, 29.9):
+            targets = mission.targets(start + offset)
+            assert all(targets[a] == home[a] for a in targets), (start, offset)
+    assert mission.targets(7.0)[1] == home[2] and mission.targets(7.0)[2] == home[1]
+    crossed = mission.targets(79.0)
+    assert crossed[6] == home[7] and crossed[8] == home[9] and crossed[1] == home[1]
+
+
+def test_the_fleet_grows_at_the_migration_times_then_lands() -> None:
+    mission = ExperimentMission(schedule=(2, 4), phase_seconds=10.0, land_seconds=5.0)
+    assert mission.migration_times() == [10.0]
+    assert sorted(mission.targets(3.0)) == [1, 2] and sorted(mission.targets(11.0)) == [1, 2, 3, 4]
+    assert mission.duration == 25.0
+    assert all(z == 0.0 for _, _, z in mission.targets(21.0).values())
+
+
+def test_pairs_of_two_controllers_never_cross() -> None:
+    mission = ExperimentMission(schedule=(4,), phase_seconds=30.0)
+    targets = mission.targets(7.0, together=lambda a, b: {a, b} != {1, 2})
+    home = mission.formation.hover_points(range(1, 5))
+    assert targets[1] == home[1] and targets[3] == home[4]
+
+
+@pytest.mark.parametrize(
+    ("mission", "word"),
+    [
+        (ExperimentMission(schedule=()), "--schedule"),
+        (ExperimentMission(phase_seconds=5), "--phase-seconds"),
+        (ExperimentMission(land_seconds=-1), "--land-seconds"),
+    ],
+)
+def test_bad_settings_are_refused_by_flag(mission: ExperimentMission, word: str) -> None:
+    with pytest.raises(MissionError, match=word):
+        mission.validate()
