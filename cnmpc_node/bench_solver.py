@@ -38,11 +38,19 @@ SOLVER_NAMES: tuple[str, ...] = next(
 )
 """The solver names, read from the spec so that registering the command loads no CasADi."""
 DEFAULT_SOLVER = NmpcSpec().solver
+BASELINE_SOLVERS = ("ipopt-warm", "panoc")
+"""Benchmark-only solvers (:data:`cnmpc_node.solver.BASELINE_SOLVERS`, named here so that
+registering the command loads no CasADi)."""
+BENCH_SOLVERS = SOLVER_NAMES + BASELINE_SOLVERS
+DEFAULT_SOLVERS = ("sqp-corridor", "ipopt-warm", "ipopt")
 SCENARIO_NAMES = ("circle", "lines")
 
 Progress = Callable[[int, int, str], None]
 """Called as (runs done, runs in total, what runs next)."""
-BASELINE = "ipopt"
+BASELINE = "ipopt-warm"
+"""The headline baseline: IPOPT tuned and warm-started in the primal and the dual."""
+REFERENCES = ("ipopt-warm", "panoc", "ipopt")
+"""Every solver the default one is compared with, when it ran."""
 MEASURE_BUDGET = 1.0
 """Budget [s] of every closed-loop solve while measuring: long enough for the baseline."""
 COLD_BUDGET = 30.0
@@ -123,22 +131,82 @@ def bench_one(
 
 
 def speedups(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Return the default solver's speed-up over the baseline per (horizon, agents)."""
+    """Return the default solver's speed-up over each reference per (horizon, agents)."""
     found = {(r["horizon"], r["agents"], r["solver"]): r for r in rows if "p95_ms" in r}
     out = []
     for (horizon, agents, solver), fast in found.items():
-        base = found.get((horizon, agents, BASELINE))
-        if solver != DEFAULT_SOLVER or base is None:
+        if solver != DEFAULT_SOLVER:
             continue
+        for reference in REFERENCES:
+            base = found.get((horizon, agents, reference))
+            if base is None:
+                continue
+            out.append(
+                {
+                    "horizon": horizon,
+                    "agents": agents,
+                    "baseline": reference,
+                    "median_speedup": base["median_ms"] / fast["median_ms"],
+                    "p95_speedup": base["p95_ms"] / fast["p95_ms"],
+                }
+            )
+    return out
+
+
+def growth_exponents(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Fit ``p95 = c * agents^k`` (and the median) per solver and horizon, least squares in
+    log-log over the counts from 2 agents on (one agent has no pairs)."""
+    out = []
+    keys = sorted({(r["solver"], r["horizon"]) for r in rows if "p95_ms" in r})
+    for solver, horizon in keys:
+        line = [
+            r
+            for r in rows
+            if r.get("solver") == solver and r.get("horizon") == horizon and "p95_ms" in r
+        ]
+        line = [r for r in line if r["agents"] >= 2]
+        if len(line) < 2:
+            continue
+        x = np.log([r["agents"] for r in line])
+        fit = {
+            name: float(np.polyfit(x, np.log([r[f"{name}_ms"] for r in line]), 1)[0])
+            for name in ("p95", "median")
+        }
         out.append(
             {
+                "solver": solver,
                 "horizon": horizon,
-                "agents": agents,
-                "median_speedup": base["median_ms"] / fast["median_ms"],
-                "p95_speedup": base["p95_ms"] / fast["p95_ms"],
+                "agents": [r["agents"] for r in line],
+                "p95_exponent": fit["p95"],
+                "median_exponent": fit["median"],
             }
         )
     return out
+
+
+def prepare_panoc(sizes: set[tuple[int, int]], say: Callable[[str], None]) -> set[tuple[int, int]]:
+    """Build PANOC for every (agents, horizon) that is not cached; return those ready.
+
+    A missing cargo or opengen is said in one line and nothing is built; a failed build
+    is said in one line and that size is left out. Builds take minutes each.
+    """
+    from cnmpc_node.panoc import PanocUnavailableError, cargo_missing, ensure_built, is_built
+
+    missing = cargo_missing()
+    if missing and not all(is_built(NmpcSpec(horizon=n), a) for a, n in sizes):
+        say(missing)
+        return {(a, n) for a, n in sizes if is_built(NmpcSpec(horizon=n), a)}
+    ready = set()
+    for agents, horizon in sorted(sizes):
+        spec = NmpcSpec(horizon=horizon)
+        if not is_built(spec, agents):
+            say(f"building panoc for {agents} agents, horizon {horizon} (minutes, cached after)")
+        try:
+            ensure_built(spec, agents)
+            ready.add((agents, horizon))
+        except PanocUnavailableError as error:
+            say(str(error))
+    return ready
 
 
 def run(
@@ -150,6 +218,7 @@ def run(
     progress: Progress | None = None,
     scenario: str = "lines",
     budget: float = MEASURE_BUDGET,
+    say: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the benchmark grid, write JSON and PNG into ``out_dir`` and return the report.
 
@@ -157,9 +226,12 @@ def run(
     larger counts of the same horizon (it would only time out); those rows say so.
     """
     report_progress = progress or _quiet
-    unknown = sorted(set(solvers) - set(SOLVER_NAMES))
+    unknown = sorted(set(solvers) - set(BENCH_SOLVERS))
     if unknown:
-        raise ValueError(f"unknown solvers {unknown}; choose from {', '.join(SOLVER_NAMES)}")
+        raise ValueError(f"unknown solvers {unknown}; choose from {', '.join(BENCH_SOLVERS)}")
+    panoc_ready: set[tuple[int, int]] = set()
+    if "panoc" in solvers:
+        panoc_ready = prepare_panoc({(a, n) for a in agents for n in horizons}, say)
     load_before = machine_load()
     rows: list[dict[str, Any]] = []
     total = len(agents) * len(horizons) * len(solvers)
@@ -168,6 +240,16 @@ def run(
         for count in sorted(agents):
             for solver in solvers:
                 report_progress(len(rows), total, f"N={horizon} agents={count} {solver}")
+                if solver == "panoc" and (count, horizon) not in panoc_ready:
+                    rows.append(
+                        {
+                            "horizon": horizon,
+                            "agents": count,
+                            "solver": solver,
+                            "skipped": "panoc not built (see the line above)",
+                        }
+                    )
+                    continue
                 if solver in too_slow:
                     rows.append(
                         {
@@ -193,6 +275,7 @@ def run(
         "machine_busy": machine_was_busy(machine),
         "results": rows,
         "speedup_default_over_baseline": speedups(rows),
+        "growth": growth_exponents(rows),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "bench-solver.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -304,7 +387,7 @@ def add_bench(subparsers: Any) -> None:
     """Register the ``solver`` benchmark on a ``fleet bench`` sub-parser group."""
     parser = subparsers.add_parser(
         "solver",
-        help="time every CNMPC solver on a crossing scenario in closed loop",
+        help="time every CNMPC solver on crossing scenarios or scenario files, closed loop",
         description=__doc__.splitlines()[0] if __doc__ else None,
     )
     parser.add_argument(
@@ -317,22 +400,26 @@ def add_bench(subparsers: Any) -> None:
         "--horizon",
         type=int_list(1, 200),
         default=[20, 40],
-        help="horizons in steps, comma-separated (default 20,40)",
+        help="horizons in steps, comma-separated (default 20,40; the first with --scenario FILE)",
     )
     parser.add_argument(
         "--solvers",
-        type=choice_list(SOLVER_NAMES),
-        default=list(SOLVER_NAMES),
-        help=f"solvers, comma-separated (default {','.join(SOLVER_NAMES)})",
+        type=choice_list(BENCH_SOLVERS),
+        default=list(DEFAULT_SOLVERS),
+        help=f"solvers, comma-separated, from {','.join(BENCH_SOLVERS)} "
+        f"(default {','.join(DEFAULT_SOLVERS)}; panoc is built on first use, minutes)",
     )
     parser.add_argument(
         "--steps", type=bounded_int(2, 100_000), default=80, help="closed-loop steps (default 80)"
     )
     parser.add_argument(
         "--scenario",
-        choices=SCENARIO_NAMES,
-        default="lines",
-        help="crossing scenario (default lines)",
+        action="extend",
+        nargs="+",
+        metavar="FILE",
+        default=None,
+        help="scenario file(s) (YAML, cnmpc_node/README.md; shipped: cnmpc_node/scenarios/), "
+        "repeatable; or the grid's crossing pattern: circle or lines (default lines)",
     )
     parser.add_argument(
         "--time-budget",
@@ -349,11 +436,31 @@ def add_bench(subparsers: Any) -> None:
     parser.set_defaults(func=_main)
 
 
+def _scenario_files(values: list[str]) -> list[Any]:
+    """Load every scenario file; a bad one ends the command with its reason."""
+    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_node.scenario_file import ScenarioError, load
+
+    try:
+        return [load(Path(value), NmpcSpec().r_safe) for value in values]
+    except ScenarioError as error:
+        fail("fleet bench solver", f"--scenario: {error}")
+        raise
+
+
 def _main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress as RichProgress
 
+    from cnmpc_fleet.cli.errors import fail
+
+    values = args.scenario or ["lines"]
+    patterns = [v for v in values if v in SCENARIO_NAMES and not Path(v).exists()]
+    if (patterns and len(patterns) != len(values)) or len(patterns) > 1:
+        fail("fleet bench solver", "--scenario: give scenario files, or one of circle, lines")
     console = Console(width=max(Console().width, 150))
+    if not patterns:
+        return _main_files(args, _scenario_files(values), console)
     with RichProgress(console=console, transient=True) as bar:
         task = bar.add_task("benchmark", total=None)
 
@@ -367,17 +474,76 @@ def _main(args: argparse.Namespace) -> int:
             args.steps,
             args.out,
             progress,
-            scenario=args.scenario,
+            scenario=patterns[0],
             budget=args.time_budget,
+            say=console.print,
         )
     console.print(render_table(report))
     for speedup in report["speedup_default_over_baseline"]:
         console.print(
             f"N={speedup['horizon']} agents={speedup['agents']}: {DEFAULT_SOLVER} is "
-            f"{speedup['median_speedup']:.1f}x faster than {BASELINE} at the median, "
-            f"{speedup['p95_speedup']:.1f}x at p95"
+            f"{speedup['median_speedup']:.1f}x faster than {speedup['baseline']} at the "
+            f"median, {speedup['p95_speedup']:.1f}x at p95"
+        )
+    for fit in report["growth"]:
+        console.print(
+            f"{fit['solver']} N={fit['horizon']}: p95 grows as agents^{fit['p95_exponent']:.2f}"
+            f" (median agents^{fit['median_exponent']:.2f})"
         )
     if report["machine_busy"]:
         console.print(f"[yellow]{BUSY_HINT}[/yellow]")
     console.print(f"wrote {args.out / 'bench-solver.json'} and {args.out / 'bench-solver.png'}")
+    return 0
+
+
+def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int:
+    from rich.progress import Progress as RichProgress
+
+    from cnmpc_node.bench_scenarios import render_table as scenario_table
+    from cnmpc_node.bench_scenarios import run_scenarios
+
+    horizon = args.horizon[0]
+    solvers = list(args.solvers)
+    notes: list[str] = []
+
+    def say(line: str) -> None:
+        console.print(line)
+        notes.append(line)
+
+    ready = {(f.scenario.agents, horizon) for f in files}
+    if "panoc" in solvers:
+        ready = prepare_panoc(ready, say)
+    solvers_by_file = {
+        f.scenario.name: [
+            s for s in solvers if s != "panoc" or (f.scenario.agents, horizon) in ready
+        ]
+        for f in files
+    }
+    with RichProgress(console=console, transient=True) as bar:
+        task = bar.add_task("benchmark", total=None)
+
+        def progress(done: int, total: int, label: str) -> None:
+            bar.update(task, completed=done, total=total, description=label)
+
+        report = run_scenarios(
+            files,
+            solvers_by_file,
+            horizon,
+            args.out,
+            args.time_budget,
+            max(args.time_budget, COLD_BUDGET),
+            progress,
+            notes,
+        )
+    console.print(scenario_table(report))
+    for c in report["comparisons"]:
+        arrival = "-" if c["arrival_ratio"] is None else f"{c['arrival_ratio']:.2f}x"
+        console.print(
+            f"{c['scenario']}: {DEFAULT_SOLVER} p95 {c['p95_speedup']:.1f}x faster than "
+            f"{c['baseline']}, arrival {arrival} its time"
+        )
+    if report["machine_busy"]:
+        console.print(f"[yellow]{BUSY_HINT}[/yellow]")
+    out = args.out
+    console.print(f"wrote {out / 'bench-scenarios.json'} and {out / 'bench-scenarios.png'}")
     return 0

@@ -145,11 +145,13 @@ def simulate(
     reach_tolerance: float = 0.1,
     cold_start: str = "hover",
     handover: Plan | None = None,
+    stop_after_arrival: float | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
     ``handover`` is a plan made at time 0 by another controller (as after a migration);
-    without it the first solve starts cold.
+    without it the first solve starts cold. With ``stop_after_arrival`` [s] the run ends
+    that long after every agent first came within ``reach_tolerance`` of its goal.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -184,6 +186,12 @@ def simulate(
         if result.reach_time is None and error < reach_tolerance:
             result.reach_time = (k + 1) * dt
         result.final_error = error
+        if (
+            stop_after_arrival is not None
+            and result.reach_time is not None
+            and (k + 1) * dt >= result.reach_time + stop_after_arrival
+        ):
+            break
     return result
 
 

@@ -1,9 +1,12 @@
 """IPOPT backends: the joint multiple-shooting NLP of :mod:`cnmpc_node.ocp` through nlpsol.
 
-``ipopt`` is the baseline: IPOPT's defaults (exact Hessian, MUMPS), warm-started from the
-shifted plan (primal values only) on the exact pairwise constraint of Eq. 7. ``ipopt-tuned``
-adds the options the notes measured to help: a looser optimality tolerance with a tight
-constraint tolerance and MUMPS scaling off.
+``ipopt`` is the second reference: IPOPT's defaults (exact Hessian, MUMPS), warm-started from
+the shifted plan (primal values only) on the exact pairwise constraint of Eq. 7.
+``ipopt-tuned`` adds the options the notes measured to help: a looser optimality tolerance
+with a tight constraint tolerance and MUMPS scaling off. ``ipopt-warm`` (the benchmark's
+headline baseline) is ``ipopt-tuned`` warm-started in the primal and the dual: the previous
+solution's ``lam_g``/``lam_x`` are passed back with ``warm_start_init_point``, and a plain
+(cold-dual) solver is used while there are none yet (first solve, after a failure).
 """
 
 from __future__ import annotations
@@ -31,15 +34,38 @@ TUNED_OPTIONS: dict[str, Any] = {
     "max_soc": 0,
 }
 """Options the notes measured to help: looser optimality, tight feasibility, MUMPS tweaks."""
+WARM_OPTIONS: dict[str, Any] = {
+    **TUNED_OPTIONS,
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-6,
+    "warm_start_slack_bound_push": 1e-6,
+    "warm_start_mult_bound_push": 1e-6,
+    "mu_init": 1e-3,
+}
+"""``ipopt-tuned`` plus a primal-dual warm start: the start is kept close to the bounds and the
+barrier starts small, as the previous solution is already near the optimum."""
 _GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 class IpoptBackend:
     """One built IPOPT solver for (spec, agents, options)."""
 
-    def __init__(self, spec: NmpcSpec, agents: int, options: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        spec: NmpcSpec,
+        agents: int,
+        options: dict[str, Any],
+        cold_options: dict[str, Any] | None = None,
+    ) -> None:
+        """Build the solver; with ``cold_options`` also a second one for solves that have no
+        multipliers to start from, and the first one is then warm-started in the dual."""
         self.ocp = build_ocp(spec, agents)
         self.layout = self.ocp.layout
+        self._solver = self._build(spec, options)
+        self._cold = self._build(spec, cold_options) if cold_options is not None else None
+        self._multipliers: tuple[FloatArray, FloatArray] | None = None
+
+    def _build(self, spec: NmpcSpec, options: dict[str, Any]) -> Any:
         ipopt = {
             "print_level": 0,
             "sb": "yes",
@@ -47,7 +73,7 @@ class IpoptBackend:
             "max_wall_time": spec.time_budget,
             **options,
         }
-        self._solver = ca.nlpsol(
+        return ca.nlpsol(
             "cnmpc",
             "ipopt",
             self.ocp.nlp,
@@ -72,18 +98,31 @@ class IpoptBackend:
             "lbg": self.ocp.lbg,
             "ubg": self.ocp.ubg,
         }
-        result = self._solver(**args)
-        stats = self._solver.stats()
+        solver = self._solver
+        if self._cold is not None:
+            if self._multipliers is None:
+                solver = self._cold
+            else:
+                args["lam_g0"], args["lam_x0"] = self._multipliers
+        result = solver(**args)
+        stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         iterations = int(stats.get("iter_count", 0))
         if status not in _GOOD_STATUS:
+            self._multipliers = None
             return BackendResult(None, iterations, status, False)
+        if self._cold is not None:
+            self._multipliers = (
+                np.asarray(result["lam_g"]).ravel(),
+                np.asarray(result["lam_x"]).ravel(),
+            )
         states, inputs = self.layout.unpack_w(np.asarray(result["x"]).ravel(), x0)
         return BackendResult(Plan(states, inputs), iterations, status, True)
 
     def forget(self) -> None:
-        """Keep nothing between solves: the warm start is the primal guess alone.
+        """Drop the multipliers (after a fallback or a cold start): the next solve is cold.
 
-        Warm-starting the multipliers too (``warm_start_init_point``, small ``mu_init``)
-        was measured slower with more deadline misses on the crossing scenarios.
+        ``ipopt`` and ``ipopt-tuned`` keep nothing between solves anyway: their warm start
+        is the primal guess alone.
         """
+        self._multipliers = None

@@ -14,8 +14,8 @@ the paper's way:
 
 The penalty makes safety soft: a non-converged or loosely converged solve may cut a
 corner, which is what the benchmark measures. Settings are the ones the notes measured to
-work best: tolerance 1e-3, initial penalty 1000, the spec's ``timeBudget`` as OpEn's own
-time cap.
+work best: tolerance 1e-3, initial penalty 1000, the default ``timeBudget`` (80 ms) as OpEn's
+own time cap.
 
 A build takes minutes (code generation plus ``cargo build --release``), so it is an
 explicit step (:func:`ensure_built`, run by ``fleet bench solver`` when ``panoc`` is asked
@@ -51,6 +51,9 @@ TOLERANCE = 1e-3
 INITIAL_PENALTY = 1000.0
 DELTA_TOLERANCE = 1e-4
 """Largest ``|F2|`` [m^2] at which the penalty loop stops."""
+TIME_CAP = NmpcSpec().time_budget
+"""OpEn's own time cap [s], compiled in: the default ``timeBudget``, the paper's real-time
+use (a benchmark that gives the other solvers a longer measuring budget does not change it)."""
 _MESSAGE = 1024
 
 
@@ -72,7 +75,8 @@ def cargo_missing() -> str | None:
 def problem_key(spec: NmpcSpec, agents: int) -> str:
     """Return the cache key of one problem: everything compiled into the solver."""
     fields = spec_to_dict(spec)
-    compiled = {k: fields[k] for k in ("horizon", "samplingTime", "rSafe", "timeBudget")}
+    compiled = {k: fields[k] for k in ("horizon", "samplingTime", "rSafe")}
+    compiled["timeBudget"] = TIME_CAP
     compiled.update(
         agents=agents,
         weights=fields["weights"],
@@ -188,7 +192,7 @@ def ensure_built(spec: NmpcSpec, agents: int, log: Path | None = None) -> Path:
         .with_initial_tolerance(TOLERANCE)
         .with_initial_penalty(INITIAL_PENALTY)
         .with_delta_tolerance(DELTA_TOLERANCE)
-        .with_max_duration_micros(int(spec.time_budget * 1e6))
+        .with_max_duration_micros(int(TIME_CAP * 1e6))
         .with_preconditioning(False)
     )
     og.builder.OpEnOptimizerBuilder(problem, meta, build, solver).with_generate_not_build_flag(

@@ -8,9 +8,12 @@ happens, the inputs returned are finite and inside the input bounds.
 
 Solvers (``NmpcSpec.solver``):
 
-* ``ipopt``: baseline. Exact pairwise constraints (Eq. 7 plus a chord condition), IPOPT
+* ``ipopt``: second reference. Exact pairwise constraints (Eq. 7 plus a chord condition), IPOPT
   defaults with exact Hessian and MUMPS, warm-started from the shifted plan.
 * ``ipopt-tuned``: the same problem with the IPOPT options the notes measured to help.
+* ``ipopt-warm`` (benchmark only, the headline baseline): ``ipopt-tuned`` warm-started in the
+  primal and the dual.
+* ``panoc`` (benchmark only): the paper's PANOC through Optimization Engine, penalty method.
 * ``sqp-corridor`` (default): per-agent corridors, Gauss-Newton SQP with one dense DAQP QP
   per agent and a safety check on the exact rollout (:mod:`cnmpc_node.sqp`).
 """
@@ -24,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
-from cnmpc_node.ipopt_solver import TUNED_OPTIONS, IpoptBackend
+from cnmpc_node.ipopt_solver import TUNED_OPTIONS, WARM_OPTIONS, IpoptBackend
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel, hover_input
 from cnmpc_node.ocp import input_bounds
 from cnmpc_node.plan import BackendResult, Plan, hover_guess, line_guess, shifted_plan
@@ -32,6 +35,10 @@ from cnmpc_node.sqp import CorridorSqp
 
 SOLVER_NAMES = ("ipopt", "ipopt-tuned", "sqp-corridor")
 DEFAULT_SOLVER = "sqp-corridor"
+BASELINE_SOLVERS = ("ipopt-warm", "panoc")
+"""Solvers for ``fleet bench solver`` only, not for a Fleet: ``ipopt-warm`` (IPOPT tuned and
+warm-started in the primal and dual, the headline baseline) and ``panoc`` (the paper's
+solver through Optimization Engine, built by the benchmark, :mod:`cnmpc_node.panoc`)."""
 COLD_STARTS = ("hover", "line")
 LINE_GUESS_SPEED = 1.0
 """Speed [m/s] of the straight-line cold-start guess."""
@@ -81,7 +88,14 @@ def build_backend(spec: NmpcSpec, agents: int, solver: str) -> Backend:
         return IpoptBackend(spec, agents, TUNED_OPTIONS)
     if solver == "sqp-corridor":
         return CorridorSqp(spec, agents)
-    raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVER_NAMES)}")
+    if solver == "ipopt-warm":
+        return IpoptBackend(spec, agents, WARM_OPTIONS, cold_options=TUNED_OPTIONS)
+    if solver == "panoc":
+        from cnmpc_node.panoc import PanocBackend
+
+        return PanocBackend(spec, agents)
+    known = ", ".join(SOLVER_NAMES + BASELINE_SOLVERS)
+    raise ValueError(f"unknown solver {solver!r}; choose one of {known}")
 
 
 _BACKENDS: dict[tuple[NmpcSpec, int, str], Backend] = {}

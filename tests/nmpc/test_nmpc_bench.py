@@ -32,3 +32,47 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
         assert row["min_separation_m"] >= 0.8 and row["fallbacks"] == 0
     assert len(report["speedup_default_over_baseline"]) == 2
     assert render_table(report).row_count == 4
+
+
+@pytest.mark.slow
+def test_scenario_files_give_one_entry_per_scenario_and_solver_with_the_promised_fields(
+    tmp_path: Path,
+) -> None:
+    from cnmpc_node.bench_scenarios import run_scenarios
+    from cnmpc_node.scenario_file import load
+
+    path = tmp_path / "stack.yaml"
+    path.write_text(
+        "seconds: 4\nagents:\n"
+        "  - {start: [0, 0, 1], goal: [0, 0, 2]}\n"
+        "  - {start: [0.02, 0, 2], goal: [0.02, 0, 1]}\n"
+    )
+    files = [load(path, 0.8)]
+    report = run_scenarios(
+        files, {"stack": ["sqp-corridor", "ipopt-warm"]}, 10, tmp_path, 1.0, 30.0
+    )
+    written = json.loads((tmp_path / "bench-scenarios.json").read_text())
+    assert written["results"] == report["results"]
+    assert (tmp_path / "bench-scenarios.png").stat().st_size > 0
+    assert [(e["scenario"], e["solver"]) for e in report["results"]] == [
+        ("stack", "sqp-corridor"),
+        ("stack", "ipopt-warm"),
+    ]
+    for entry in report["results"]:
+        assert set(entry["solve_ms"]) == {"median", "p95", "max"}
+        assert entry["min_separation_m"] >= 0.8
+        assert entry["arrival_s"] is not None and entry["arrival_s"] <= 4.0
+        assert entry["deadline_misses"] >= 0 and entry["fallbacks"] == 0
+    (comparison,) = report["comparisons"]
+    assert comparison["baseline"] == "ipopt-warm" and comparison["p95_speedup"] > 0
+
+
+def test_an_unreachable_arrival_is_null(tmp_path: Path) -> None:
+    """One second is too short to swap 3 m: arrival_s stays null, nothing else breaks."""
+    from cnmpc_node.bench_scenarios import bench_file
+    from cnmpc_node.scenario_file import load
+
+    path = tmp_path / "far.yaml"
+    path.write_text("seconds: 0.5\nagents:\n  - {start: [0, 0, 1], goal: [3, 0, 1]}\n")
+    entry = bench_file(load(path, 0.8), "sqp-corridor", 10, 1.0, 30.0)
+    assert entry["arrival_s"] is None and entry["steps"] == 5

@@ -102,3 +102,24 @@ def test_the_benchmark_names_the_same_solvers_without_loading_them() -> None:
 
     assert bench_solver.SOLVER_NAMES == SOLVER_NAMES
     assert bench_solver.DEFAULT_SOLVER == DEFAULT_SOLVER
+
+
+def test_the_benchmark_names_the_baseline_solvers_that_exist() -> None:
+    from cnmpc_node import bench_solver
+    from cnmpc_node.solver import BASELINE_SOLVERS
+
+    assert bench_solver.BASELINE_SOLVERS == BASELINE_SOLVERS
+    assert not set(BASELINE_SOLVERS) & set(SOLVER_NAMES)  # not offered to a Fleet
+
+
+def test_ipopt_warm_passes_its_multipliers_back_and_forgets_them_after_a_fallback() -> None:
+    """Re-solving the same problem from its own primal-dual solution takes a few iterations;
+    the first solve has no multipliers and uses the plain solver."""
+    solver = NmpcSolver(SPEC, 2, "ipopt-warm")
+    x, refs, u_prev = _two_agents()
+    first = solver.solve(x, refs, u_prev)
+    assert first.success and solver.backend._multipliers is not None  # type: ignore[attr-defined]
+    again = solver.solve(x, refs, u_prev, warm_start=first.as_plan())
+    assert again.success and again.iterations <= max(3, first.iterations // 2)
+    solver.reset()
+    assert solver.backend._multipliers is None  # type: ignore[attr-defined]
