@@ -90,6 +90,7 @@ def bench_file(
         "cold_solve_ms": cold["cold_solve_s"] * 1e3,
         "deadline_misses": int(np.sum(times > nominal.time_budget * 1e3)),
         "fallbacks": int(result.fallbacks),
+        "stalls": int(result.stalls),
         "iterations_mean": float(np.mean(result.iterations)),
         "statuses": statuses,
         "worst_final_error_m": float(np.max(final)),

@@ -92,6 +92,8 @@ class ClosedLoopResult:
     reach_time: float | None = None
     positions: list[FloatArray] = field(default_factory=list)
     build_time: float = 0.0
+    stalls: int = 0
+    """Times the controller reported no progress for its window (a jam)."""
 
 
 class Plant:
@@ -186,6 +188,7 @@ def simulate(
         if result.reach_time is None and error < reach_tolerance:
             result.reach_time = (k + 1) * dt
         result.final_error = error
+        result.stalls = controller.progress.stalls
         if (
             stop_after_arrival is not None
             and result.reach_time is not None

@@ -21,6 +21,7 @@ from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.model import NX, FloatArray, hover_input
 from cnmpc_node.plan import Plan, shifted_plan
 from cnmpc_node.predictor import DelayPredictor, SentInput
+from cnmpc_node.progress import ProgressMonitor, ProgressSnapshot
 from cnmpc_node.solver import NmpcSolver, Solution
 from cnmpc_node.stats import SolveStats, StatsSnapshot
 from cnmpc_node.validation import (
@@ -45,6 +46,8 @@ class StepResult:
     missing: tuple[int, ...]
     """Agents without fresh odometry; when not empty no solve ran and the commands are the
     shifted previous plan (or hover)."""
+    progress: ProgressSnapshot | None = None
+    """Whether the agents still get closer to their references (None while holding)."""
 
 
 class CnmpcController:
@@ -68,6 +71,7 @@ class CnmpcController:
             self.solver.warm_up()
         self.predictor = DelayPredictor(self.solver.model)
         self.stats = SolveStats()
+        self.progress = ProgressMonitor()
         self.stale_after = stale_after
         agents = len(self.agent_ids)
         self._states = np.zeros((agents, NX))
@@ -129,7 +133,10 @@ class CnmpcController:
         solution = self.solver.solve(x0, refs, self._last_command, warm_start)
         self.stats.record(solution.solve_time, "deadline" in solution.status, solution.fallback)
         self._send(solution.command, act_at, now)
-        return StepResult(self._commands(solution.command), solution, self.stats.snapshot(), ())
+        progress = self.progress.update(now, self._states[:, :3], refs[:, :3])
+        return StepResult(
+            self._commands(solution.command), solution, self.stats.snapshot(), (), progress
+        )
 
     def _predict(self, now: float, act_at: float) -> FloatArray:
         """Predict every agent from its measurement to ``act_at`` (paper Eq. 4-5, improved).

@@ -193,6 +193,7 @@ class CnmpcNode:
         if self._status is None:
             return
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         self._status.publish(
             ControllerStatus(
                 header=Header(stamp=time_from_seconds(self.clock())),
@@ -207,12 +208,15 @@ class CnmpcNode:
                 deadline_misses=stats.deadline_misses,
                 fallbacks=stats.fallbacks,
                 rejected_inputs=sum(stats.rejected.values()),
+                stalled=progress.stalled,
+                no_progress_seconds=progress.no_progress_seconds,
             )
         )
 
     def metrics(self) -> str:
         """Render Prometheus metrics of the solver and the loop."""
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         label = f'controller="{self.identity.controller}"'
         lines = [
             *histogram_lines(
@@ -272,6 +276,24 @@ class CnmpcNode:
             ),
             *metric_lines(
                 "cnmpc_ready", "1 after the first valid solution", "gauge", {label: int(self.ready)}
+            ),
+            *metric_lines(
+                "cnmpc_stalled",
+                "1 while the agents made no progress towards their references for a window",
+                "gauge",
+                {label: int(progress.stalled)},
+            ),
+            *metric_lines(
+                "cnmpc_no_progress_seconds",
+                "Seconds since the distance still to go last shrank",
+                "gauge",
+                {label: progress.no_progress_seconds},
+            ),
+            *metric_lines(
+                "cnmpc_stalls_total",
+                "Times the controller became stalled",
+                "counter",
+                {label: progress.stalls},
             ),
             *metric_lines(
                 "cnmpc_compensated_delay_seconds",

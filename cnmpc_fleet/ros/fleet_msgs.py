@@ -82,6 +82,8 @@ class ControllerStatus:
     deadline_misses: ros.UInt64 = 0
     fallbacks: ros.UInt64 = 0
     rejected_inputs: ros.UInt64 = 0
+    stalled: bool = False
+    no_progress_seconds: ros.Float64 = 0.0
 
 
 @dataclass(slots=True)

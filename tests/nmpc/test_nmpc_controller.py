@@ -127,3 +127,17 @@ def test_an_agent_without_a_reference_holds_its_position() -> None:
     result = controller.step(0.0)
     assert result.solution is not None
     assert np.allclose(result.solution.plan[-1, 1, :3], [3.0, 2.0, 1.0], atol=0.05)
+
+
+def test_agents_that_never_get_closer_make_the_controller_report_a_stall() -> None:
+    """The plant ignores the commands (a jam, seen from the controller): after the window
+    the step says stalled, while every solve may well have 'converged'."""
+    controller = _controller()
+    for k in range(70):
+        now = 0.1 * k
+        controller.update_odometry(4, _state(0.0), now)
+        controller.update_odometry(9, _state(3.0), now)
+        result = controller.step(now)
+    assert result.progress is not None and result.progress.stalled
+    assert result.progress.no_progress_seconds >= 5.0
+    assert controller.progress.snapshot().stalls == 1

@@ -114,3 +114,6 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
     assert b"# TYPE cnmpc_solve_seconds histogram" in metrics
     assert b'cnmpc_solve_seconds_count{controller="cnmpc-7"}' in metrics
     assert statuses and statuses[-1].controller_id == "cnmpc-7"
+    # agents holding where they are (no references) are not stalled: nothing left to go
+    assert b'cnmpc_stalled{controller="cnmpc-7"} 0' in metrics
+    assert not statuses[-1].stalled and statuses[-1].no_progress_seconds == 0.0

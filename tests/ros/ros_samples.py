@@ -93,6 +93,8 @@ def controller_status() -> fm.ControllerStatus:
         deadline_misses=3,
         fallbacks=1,
         rejected_inputs=2**63,
+        stalled=True,
+        no_progress_seconds=7.5,
     )
 
 

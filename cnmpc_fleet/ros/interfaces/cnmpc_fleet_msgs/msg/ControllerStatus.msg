@@ -16,3 +16,7 @@ uint64 solves
 uint64 deadline_misses
 uint64 fallbacks
 uint64 rejected_inputs
+# true while the agents made no progress towards their references for a window (a jam)
+bool stalled
+# seconds since the distance still to go last shrank (0 when every agent has arrived)
+float64 no_progress_seconds

@@ -1,0 +1,52 @@
+"""No-progress detection on a stepped clock: a jam is reported, a slow approach is not."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cnmpc_node.progress import ProgressMonitor
+
+GOALS = np.array([[0.0, 0.0, 1.0], [5.0, 0.0, 1.0]])
+
+
+def _at(distance_0: float, distance_1: float) -> np.ndarray:
+    return GOALS - np.array([[distance_0, 0.0, 0.0], [distance_1, 0.0, 0.0]])
+
+
+def test_an_agent_held_away_from_its_goal_is_reported_after_the_window() -> None:
+    monitor = ProgressMonitor(window=5.0)
+    for k in range(40):  # agent 0 arrives, agent 1 stays 1.5 m short (the jam of the notes)
+        now = 0.1 * k
+        snapshot = monitor.update(now, _at(max(2.0 - 0.1 * k, 0.0), 1.5), GOALS)
+    assert not snapshot.stalled  # agent 0 kept the sum shrinking until 2 s
+    for k in range(40, 90):
+        snapshot = monitor.update(0.1 * k, _at(0.0, 1.5), GOALS)
+    assert snapshot.stalled and snapshot.stalls == 1
+    assert snapshot.no_progress_seconds >= 5.0 and snapshot.remaining_m == 1.3
+
+
+def test_a_slow_steady_approach_and_an_arrived_swarm_are_not_stalled() -> None:
+    monitor = ProgressMonitor(window=5.0)
+    for k in range(300):  # 3 cm/s: each step is tiny, the window sees 0.15 m
+        snapshot = monitor.update(0.1 * k, _at(10.0 - 0.003 * k, 0.0), GOALS)
+        assert not snapshot.stalled
+    for k in range(300, 500):
+        snapshot = monitor.update(0.1 * k, _at(0.1, 0.05), GOALS)
+    assert not snapshot.stalled and snapshot.no_progress_seconds == 0.0
+
+
+def test_new_references_restart_the_window_and_moving_again_ends_the_stall() -> None:
+    monitor = ProgressMonitor(window=5.0)
+    for k in range(60):
+        snapshot = monitor.update(0.1 * k, _at(1.5, 0.0), GOALS)
+    assert snapshot.stalled
+    moved_goals = GOALS + np.array([[0.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    snapshot = monitor.update(6.1, _at(1.5, 0.0), moved_goals)
+    assert not snapshot.stalled and snapshot.no_progress_seconds == 0.0
+    for k in range(62, 130):
+        snapshot = monitor.update(0.1 * k, _at(1.5, 0.0), moved_goals)
+    assert snapshot.stalled and snapshot.stalls == 2
+    snapshot = monitor.update(
+        13.1, moved_goals - np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]), moved_goals
+    )
+    assert not snapshot.stalled
