@@ -26,6 +26,7 @@ pytestmark = [pytest.mark.dds, pytest.mark.slow]
 def proxy_process(tmp_path: Path, key: bytes) -> Iterator[ProxyProcess]:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     child = ProxyProcess(key_file)
     yield child
     if child.process.poll() is None:
@@ -39,7 +40,7 @@ def test_the_proxy_process_bridges_a_frame_and_reports_itself(
     assert any('"fleet": "t"' in line for line in proxy_process.log), "settings logged at start"
     assert healthz(proxy_process.http) == 200
     received: list[Odometry] = []
-    with open_transport("test_cli_listener", "cyclonedds") as node:
+    with open_transport("test_cli_listener") as node:
         subscription = node.subscribe("/uav5/odometry", Odometry, received.append)
         agent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         agent.bind(("127.0.0.1", 0))

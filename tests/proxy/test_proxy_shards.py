@@ -117,6 +117,7 @@ class Supervisor:
 def supervisor(tmp_path: Path, key: bytes) -> Iterator[Supervisor]:
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
     child = Supervisor(key_file, tmp_path / "state.json")
     yield child
     if child.process.poll() is None:
@@ -185,7 +186,7 @@ def test_two_workers_share_the_port_split_the_agents_and_a_killed_one_comes_back
     ports = {port for _, port, _ in supervisor.ready()}
     assert len(ports) == 1, "one UDP port for every agent"
     (port,) = ports
-    with open_transport("test_shards_controller", "cyclonedds") as node:
+    with open_transport("test_shards_controller") as node:
         node.publisher("/fleet/assignment", Assignment, LATCHED).publish(
             Assignment(1, "s", [ControllerAssignment("c", [1, 2, 3, 4], 1)])
         )
