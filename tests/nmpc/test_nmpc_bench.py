@@ -22,6 +22,7 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
         6,
         tmp_path,
         lambda done, total, label: seen.append((done, total, label)),
+        budget=60.0,  # what the bench runs, not how fast: no machine turns a solve into a miss
     )
     assert seen[0][:2] == (0, 4) and seen[-1] == (4, 4, "done")
     written = json.loads((tmp_path / "bench-solver.json").read_text())

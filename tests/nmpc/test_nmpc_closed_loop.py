@@ -19,8 +19,9 @@ from cnmpc_node.closed_loop import ClosedLoopResult, circle_swap, line_swap, sim
 from cnmpc_node.plan import BackendResult
 from cnmpc_node.sqp import CorridorSqp
 
-SPEC = dataclasses.replace(NmpcSpec(), time_budget=1.0)
-"""Behaviour, not speed: a generous budget so a busy machine cannot turn solves into fallbacks."""
+SPEC = dataclasses.replace(NmpcSpec(), time_budget=60.0)
+"""Behaviour, not speed: a budget no machine misses, so a busy machine cannot turn solves into
+fallbacks (the plant is simulated, so the loop waits for every solve)."""
 REACH_TOLERANCE = 0.1
 """Every agent within this distance [m] of its goal."""
 

@@ -12,7 +12,9 @@ from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.controller import CnmpcController
 from cnmpc_node.model import NX, ModelParameters, hover_input
 
-SPEC = NmpcSpec(horizon=12)
+SPEC = NmpcSpec(horizon=12, time_budget=60.0)
+"""Behaviour, not speed: a budget no machine misses, so a solve is never a fallback here
+(`fleet bench solver` measures how fast solves are)."""
 HOVER = hover_input(ModelParameters.from_spec(SPEC))
 IDS = (4, 9)
 

@@ -13,7 +13,8 @@ from cnmpc_node.model import NX, ModelParameters, hover_input
 from cnmpc_node.plan import Plan
 from cnmpc_node.solver import DEFAULT_SOLVER, SOLVER_NAMES, NmpcSolver, backend_for
 
-SPEC = NmpcSpec(horizon=12)
+SPEC = NmpcSpec(horizon=12, time_budget=60.0)
+"""Behaviour, not speed: a budget no machine misses (the cold first solve included)."""
 HOVER = hover_input(ModelParameters.from_spec(SPEC))
 
 

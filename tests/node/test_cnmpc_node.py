@@ -52,7 +52,7 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
     transports: tuple[Transport, Transport],
 ) -> None:
     node_side, peer = transports
-    spec = NmpcSpec()
+    spec = NmpcSpec(time_budget=60.0)  # behaviour, not speed: no solve becomes a fallback
     controller = CnmpcController(spec, AGENTS)
     node = CnmpcNode(NodeIdentity("cnmpc-7", AGENTS, 3), node_side, controller)
     node.start()
