@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
@@ -32,12 +33,6 @@ from cnmpc_node.stats import BUCKETS, WINDOW, MissReport
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
-STATUS_TOPIC = "/fleet/controller_status"
-
-
-def agent_topic(agent: int, leaf: str) -> str:
-    """Return ``/uav<agent>/<leaf>``."""
-    return f"/uav{agent}/{leaf}"
 
 
 @dataclass(frozen=True)
@@ -88,7 +83,7 @@ class CnmpcNode:
                 ("link", LinkState),
             ):
                 self.transport.subscribe(agent_topic(agent, leaf), kind, self._queue(leaf, agent))
-        self._status = self.transport.publisher(STATUS_TOPIC, ControllerStatus)
+        self._status = self.transport.publisher(CONTROLLER_STATUS_TOPIC, ControllerStatus)
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
         return lambda msg: self.inbox.append((leaf, agent, msg))

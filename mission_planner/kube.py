@@ -7,10 +7,12 @@ from typing import Any, cast
 from kubernetes import client
 from kubernetes.client.exceptions import ApiException
 
-GROUP, VERSION, PLURAL = "cnmpc.io", "v1alpha1", "fleets"
+from cnmpc_fleet.contracts import API_GROUP as GROUP
+from cnmpc_fleet.contracts import API_VERSION as VERSION
+from cnmpc_fleet.contracts import MISSION_ANNOTATION, PLURAL
+
+__all__ = ["MISSION_ANNOTATION", "FleetClient"]
 FIELD_MANAGER = "cnmpc-fleet-planner"
-MISSION_ANNOTATION = "cnmpc.io/mission-state"
-"""Where the planner keeps its mission phase and anchors (JSON) across restarts."""
 
 
 class FleetClient:

@@ -22,6 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from cnmpc_fleet.contracts import (
+    ASSIGNMENT_TOPIC,
+    DESIRED_AGENTS_TOPIC,
+    MISSION_COMMAND_TOPIC,
+    MISSION_STATE_TOPIC,
+    agent_topic,
+)
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
@@ -31,10 +38,6 @@ from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
 
 LOG = logging.getLogger("mission_planner")
-DESIRED_TOPIC = "/fleet/mission/desired_agents"
-COMMAND_TOPIC = "/fleet/mission/command"
-STATE_TOPIC = "/fleet/mission/state"
-ASSIGNMENT_TOPIC = "/fleet/assignment"
 
 
 class Fleets(Protocol):
@@ -82,10 +85,10 @@ class PlannerNode:
         """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
         self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
-        self._state = transport.publisher(STATE_TOPIC, String, LATCHED)
+        self._state = transport.publisher(MISSION_STATE_TOPIC, String, LATCHED)
         self._inputs = [
-            transport.subscribe(DESIRED_TOPIC, UInt32, self._queue("desired")),
-            transport.subscribe(COMMAND_TOPIC, String, self._queue("command")),
+            transport.subscribe(DESIRED_AGENTS_TOPIC, UInt32, self._queue("desired")),
+            transport.subscribe(MISSION_COMMAND_TOPIC, String, self._queue("command")),
         ]
 
     def _queue(self, kind: str, agent_id: int = 0) -> Callable[[Any], None]:
@@ -203,10 +206,10 @@ class PlannerNode:
         """Follow agents 1..agents: their odometry in, their references out."""
         for agent_id in range(self.agents + 1, agents + 1):
             self._references[agent_id] = self.transport.publisher(
-                f"/uav{agent_id}/reference", MultiDOFJointTrajectory
+                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory
             )
             self._odometry[agent_id] = self.transport.subscribe(
-                f"/uav{agent_id}/odometry", Odometry, self._queue("odometry", agent_id)
+                agent_topic(agent_id, "odometry"), Odometry, self._queue("odometry", agent_id)
             )
         for agent_id in range(agents + 1, self.agents + 1):
             self._odometry.pop(agent_id).close()

@@ -208,6 +208,20 @@ class SwarmRunner:
         )
         self._steps += 1
 
+    def receive_commands(self) -> None:
+        """Take in the commands that arrived, without advancing the simulation clock."""
+        self._handle_datagrams(self.swarm.sense())
+
+    def command_silence(self) -> float:
+        """Sim seconds since the last valid command of the agent the cloud flies that heard
+        from it longest ago (0 when the cloud flies none)."""
+        silences = [
+            self.time - agent.failsafe.last_valid
+            for agent in self.agents.values()
+            if agent.mode is Mode.NOMINAL and agent.failsafe.last_valid is not None
+        ]
+        return max(silences, default=0.0)
+
     def run_for(self, seconds: float) -> None:
         """Step as fast as possible for ``seconds`` of simulation time."""
         for _ in range(round(seconds * self.config.physics_rate)):

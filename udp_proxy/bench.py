@@ -48,6 +48,7 @@ from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, write_json
 from cnmpc_fleet.cli.argtypes import bounded_float, choice_list, int_list
+from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
@@ -301,7 +302,7 @@ def _start_echo() -> _Server:
 
 def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     """Answer each odometry message with a hover command, as a CNMPC would (no solving)."""
-    transport.publisher("/fleet/assignment", Assignment, LATCHED).publish(
+    transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED).publish(
         Assignment(
             generation=1,
             fleet="bench",
@@ -310,7 +311,7 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     )
     handles: list[Any] = []
     for agent in range(1, agents + 1):
-        publisher = transport.publisher(f"/uav{agent}/command", AttitudeThrustCommand)
+        publisher = transport.publisher(agent_topic(agent, "command"), AttitudeThrustCommand)
 
         def answer(msg: Odometry, agent: int = agent, publisher: Any = publisher) -> None:
             publisher.publish(
@@ -323,7 +324,7 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
                 )
             )
 
-        handles.append(transport.subscribe(f"/uav{agent}/odometry", Odometry, answer))
+        handles.append(transport.subscribe(agent_topic(agent, "odometry"), Odometry, answer))
     return handles
 
 

@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 from cnmpc_fleet.bench.report import summary
+from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
 from cnmpc_fleet.ros.transport import open_transport
@@ -33,11 +34,11 @@ def measure_dds_baseline(load: Load) -> dict[str, Any]:
 
     with open_transport("bench_dds_driver", "cyclonedds") as transport:
         publishers = [
-            transport.publisher(f"/uav{agent}/odometry", Odometry)
+            transport.publisher(agent_topic(agent, "odometry"), Odometry)
             for agent in range(1, load.agents + 1)
         ]
         for agent in range(1, load.agents + 1):
-            transport.subscribe(f"/uav{agent}/command", AttitudeThrustCommand, on_command)
+            transport.subscribe(agent_topic(agent, "command"), AttitudeThrustCommand, on_command)
         _paced(publishers, load, WARMUP_LIMIT_S, until=lambda: len(answered) >= load.agents)
         _paced(publishers, load, load.warmup)
         cpu = time.process_time()

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import ProbeServer
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
@@ -45,18 +46,11 @@ POLL_S = 0.2
 STALL_S = 5.0
 """/healthz fails once the receive loop has not come round for this long."""
 
-ASSIGNMENT_TOPIC = "/fleet/assignment"
-
 SO_TIMESTAMPNS = 35
 """Linux's socket option for nanosecond arrival stamps (asm-generic/socket.h); Python's
 socket module does not export it."""
 _TIMESPEC = struct.Struct("@ll")
 _ANCILLARY_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
-
-
-def topic(agent_id: int, leaf: str) -> str:
-    """Return ``/uav<i>/<leaf>``."""
-    return f"/uav{agent_id}/{leaf}"
 
 
 class _Endpoints:
@@ -250,16 +244,16 @@ class Proxy:
     def _open_agent(self, agent_id: int) -> _Endpoints:
         """Create the ROS endpoints of an agent heard from for the first time."""
         endpoints = _Endpoints(
-            self._transport.publisher(topic(agent_id, "odometry"), Odometry),
-            self._transport.publisher(topic(agent_id, "link"), LinkState),
+            self._transport.publisher(agent_topic(agent_id, "odometry"), Odometry),
+            self._transport.publisher(agent_topic(agent_id, "link"), LinkState),
         )
         self._endpoints[agent_id] = endpoints
         endpoints.command = self._transport.subscribe(
-            topic(agent_id, "command"),
+            agent_topic(agent_id, "command"),
             AttitudeThrustCommand,
             lambda msg: self._on_command(agent_id, msg),
         )
-        LOG.info("agent %d: heard first frame; %s", agent_id, topic(agent_id, "*"))
+        LOG.info("agent %d: heard first frame; /uav%d/* open", agent_id, agent_id)
         return endpoints
 
     def _on_command(self, agent_id: int, msg: AttitudeThrustCommand) -> None:

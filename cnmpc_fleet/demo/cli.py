@@ -105,6 +105,12 @@ def run(args: argparse.Namespace) -> int:
         ],
     )
     print(f"failsafe events: {len(summary['failsafe_events'])}")
+    lockstep = summary["lockstep"]
+    if lockstep["waits"]:
+        print(
+            f"the simulation waited {lockstep['waits']} time(s), {lockstep['wall_seconds']:.1f} s "
+            "in all, for controllers that fell behind real time (a busy machine)"
+        )
     print(f"summary: {summary['files']['summary']}, plot: {summary['files']['plot']}")
     failed = [name for name, passed in summary["checks"].items() if not passed]
     print("checks: " + ("all passed" if not failed else "FAILED " + ", ".join(failed)))

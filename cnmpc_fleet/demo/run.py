@@ -11,7 +11,16 @@ Every part is the real one, wired as in a cluster but as local processes and thr
   swarm at each phase start, and every agent's reference is published twice a second.
 
 Mission time 0 is when the first controller has taken its agents over (its start-up,
-solver build and first solve come before); the run ends ``scenario.duration`` later.
+solver build and first solve come before); the mission clock stands still while a handover
+is under way (the old controllers keep flying), so each phase is flown for its full length
+by its planned controllers, and the run ends ``scenario.duration`` of mission time later.
+
+The simulation clock waits for the cloud (lockstep): when an agent the cloud flies has
+heard no command for ``LOCKSTEP_LAG`` of sim time, the physics waits, up to
+``LOCKSTEP_TIMEOUT`` of wall time, for its controller to answer. A machine too busy to keep
+up with real time thus flies the same mission slower instead of tripping the failsafe; a
+controller that really stopped still trips it once the wait times out. The summary counts
+the waits.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.demo.scenario import Scenario
 from cnmpc_fleet.demo.scheduler import Handover, LocalScheduler, SchedulerError
 from cnmpc_fleet.demo.summary import PhaseResult, summarise
@@ -48,6 +58,10 @@ REFERENCE_PERIOD = 0.5
 """Simulated seconds between reference messages of each agent."""
 PROGRESS_PERIOD = 2.0
 RECORD_RATE = 50.0
+LOCKSTEP_LAG = 0.25
+"""Sim seconds without a command after which the sim waits for the cloud (holdAfter is 0.5)."""
+LOCKSTEP_TIMEOUT = 20.0
+"""Wall seconds the sim waits at most; after that the failsafe acts as on a real robot."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,12 @@ class _Mission:
         """sim time of mission time 0, stamped by the sim thread once `taken_over` is set"""
         self.taken_over = threading.Event()
         self.phase = 0
+        self.paused_at: float | None = None
+        """sim time at which the mission clock stopped for a handover, while it lasts"""
+        self.paused_total = 0.0
+        """sim seconds the mission clock stood still for handovers before"""
+        self.lockstep_waits = 0
+        self.lockstep_wall_s = 0.0
         self.handovers: list[Handover] = []
         self.error: BaseException | None = None
         self.done = threading.Event()
@@ -119,8 +139,19 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
         worker.join(timeout=settings.ready_timeout)
         if mission.error is not None:
             raise mission.error
+        lockstep = {
+            "waits": mission.lockstep_waits,
+            "wall_seconds": round(mission.lockstep_wall_s, 3),
+        }
         return summarise(
-            settings, runner, recorder, proxy.snapshot(), scheduler, mission.handovers, phases
+            settings,
+            runner,
+            recorder,
+            proxy.snapshot(),
+            scheduler,
+            mission.handovers,
+            phases,
+            lockstep,
         )
     finally:
         if scheduler is not None:
@@ -179,7 +210,13 @@ def _fly(
             if mission.start is None and mission.taken_over.is_set():
                 mission.start = runner.time
                 progress(f"mission time 0 at sim time {runner.time:.1f} s")
-            return None if mission.start is None else runner.time - mission.start
+            if mission.start is None:
+                return None
+            if mission.paused_at is not None and len(mission.handovers) > mission.phase:
+                mission.paused_total += runner.time - mission.paused_at
+                mission.paused_at = None
+            now = runner.time if mission.paused_at is None else mission.paused_at
+            return now - mission.start - mission.paused_total
 
     def between_ticks() -> None:
         nonlocal next_reference, next_progress
@@ -190,7 +227,13 @@ def _fly(
             if phase != mission.phase:
                 phases.append(_phase_result(runner, scenario, mission.phase, time_in))
                 mission.phase = phase
+                mission.paused_at = runner.time
         _resize(runner, scenario.agents(phase))
+        waited = _wait_for_the_cloud(runner)
+        if waited is not None:
+            with mission.lock:
+                mission.lockstep_waits += 1
+                mission.lockstep_wall_s += waited
         if runner.time >= next_reference:
             _publish_references(planner, references, scenario.targets(time_in))
             next_reference = runner.time + REFERENCE_PERIOD
@@ -207,6 +250,21 @@ def _fly(
     if final is not None and final >= scenario.duration:
         phases.append(_phase_result(runner, scenario, len(scenario.schedule) - 1, final))
     return phases
+
+
+def _wait_for_the_cloud(runner: SwarmRunner) -> float | None:
+    """Hold the sim clock while the cloud lags (see the module doc); return the wall seconds
+    waited, or None when it did not wait."""
+    if runner.command_silence() < LOCKSTEP_LAG:
+        return None
+    began = time.monotonic()
+    while runner.command_silence() >= LOCKSTEP_LAG:
+        if time.monotonic() - began > LOCKSTEP_TIMEOUT:
+            LOG.warning("the cloud did not answer for %.0f s of wall time", LOCKSTEP_TIMEOUT)
+            break
+        time.sleep(0.002)
+        runner.receive_commands()
+    return time.monotonic() - began
 
 
 def _resize(runner: SwarmRunner, agents: tuple[int, ...]) -> None:
@@ -227,7 +285,7 @@ def _publish_references(
     for agent_id, target in targets.items():
         if agent_id not in publishers:
             publishers[agent_id] = planner.publisher(
-                f"/uav{agent_id}/reference", MultiDOFJointTrajectory
+                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory
             )
         publishers[agent_id].publish(reference_message(agent_id, target, stamp))
 

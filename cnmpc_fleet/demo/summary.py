@@ -46,8 +46,12 @@ def summarise(
     scheduler: LocalScheduler,
     handovers: list[Handover],
     phases: list[PhaseResult],
+    lockstep: dict[str, float] | None = None,
 ) -> dict[str, Any]:
-    """Write ``demo-summary.json``, ``demo-record.npz`` and ``demo.png``; return the summary."""
+    """Write ``demo-summary.json``, ``demo-record.npz`` and ``demo.png``; return the summary.
+
+    ``lockstep`` says how often, and how long in wall seconds, the simulation waited for the
+    cloud (a busy machine shows here, not as failsafe events)."""
     out = settings.out_dir
     arrays = recorder.arrays()
     r_safe = settings.spec.nmpc.r_safe
@@ -91,6 +95,7 @@ def summarise(
             },
         },
         "controllers": _controllers(scheduler),
+        "lockstep": dict(lockstep or {"waits": 0, "wall_seconds": 0.0}),
         "environment": environment(),
     }
     summary["checks"] = checks(summary, len(settings.scenario.schedule))

@@ -7,14 +7,20 @@ from typing import Any
 
 import yaml
 
+from cnmpc_fleet.contracts import (
+    API_GROUP,
+    API_VERSION,
+    CRD_NAME,
+    KIND,
+    PART_OF,
+    PLURAL,
+    SHORT_NAMES,
+    SINGULAR,
+)
 from cnmpc_fleet.spec.fields import field_info, json_name
 from cnmpc_fleet.spec.model import FleetSpec
-from cnmpc_fleet.spec.parse import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.schema import object_schema
 
-PLURAL = "fleets"
-SINGULAR = "fleet"
-CRD_NAME = f"{PLURAL}.{API_GROUP}"
 CRD_FILE = f"deploy/crds/{CRD_NAME}.yaml"
 FLEET_DESCRIPTION = "A swarm of UAVs controlled by centralized NMPCs in the cloud"
 
@@ -124,7 +130,7 @@ def fleet_crd() -> dict[str, Any]:
             "name": CRD_NAME,
             "labels": {
                 "app.kubernetes.io/name": "cnmpc-fleet",
-                "app.kubernetes.io/part-of": "cnmpc-fleet",
+                "app.kubernetes.io/part-of": PART_OF,
             },
         },
         "spec": {
@@ -134,7 +140,7 @@ def fleet_crd() -> dict[str, Any]:
                 "kind": KIND,
                 "plural": PLURAL,
                 "singular": SINGULAR,
-                "shortNames": ["flt"],
+                "shortNames": list(SHORT_NAMES),
                 "listKind": f"{KIND}List",
             },
             "versions": [

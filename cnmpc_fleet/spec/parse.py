@@ -9,6 +9,7 @@ import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
+from cnmpc_fleet.contracts import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.fields import (
     FieldInfo,
     bound_text,
@@ -19,10 +20,6 @@ from cnmpc_fleet.spec.fields import (
 from cnmpc_fleet.spec.model import CROSS_FIELD_RULES, FleetSpec
 
 T = TypeVar("T")
-
-API_GROUP = "cnmpc.io"
-API_VERSION = "v1alpha1"
-KIND = "Fleet"
 
 
 class SpecError(ValueError):

@@ -22,6 +22,7 @@ from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, summary, write_json
 from cnmpc_fleet.cli.argtypes import bounded_int, int_list
+from cnmpc_fleet.contracts import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.desired import FLEET_LABEL, FleetRef, desired_objects
 from fleet_operator.plan import make_plan
@@ -168,8 +169,8 @@ class Bench:
 
     def set_agents(self, agents: int, agent_max: int) -> None:
         body = {
-            "apiVersion": "cnmpc.io/v1alpha1",
-            "kind": "Fleet",
+            "apiVersion": f"{API_GROUP}/{API_VERSION}",
+            "kind": KIND,
             "metadata": {"name": FLEET_NAME, "namespace": self.namespace},
             "spec": {"agents": agents, "agentMax": agent_max, "resources": BENCH_RESOURCES},
         }

@@ -14,6 +14,9 @@ from typing import Any
 from kubernetes import client
 from kubernetes.client.exceptions import ApiException
 
+from cnmpc_fleet.contracts import API_GROUP as GROUP
+from cnmpc_fleet.contracts import API_VERSION as VERSION
+from cnmpc_fleet.contracts import PLURAL
 from fleet_operator.capacity import NodeCapacity, node_capacity
 from fleet_operator.desired import CONTROLLER_LABEL, FLEET_LABEL, MANAGED_BY
 from fleet_operator.diff import ObjectKey
@@ -21,7 +24,6 @@ from fleet_operator.diff import ObjectKey
 FIELD_MANAGER = "cnmpc-fleet-operator"
 APPLY = "application/apply-patch+yaml"
 JSON_PATCH = "application/json-patch+json"
-GROUP, VERSION, PLURAL = "cnmpc.io", "v1alpha1", "fleets"
 
 
 class FleetApi:

@@ -56,6 +56,7 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
         "separation_kept": True,
         "no_failsafe": True,
     }
+    assert set(summary["lockstep"]) == {"waits", "wall_seconds"}  # a busy machine shows here
     for name in ("demo-summary.json", "demo-record.npz", "demo.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert sorted(p.name for p in (tmp_path / "logs").iterdir()) == [

@@ -13,7 +13,8 @@ from cnmpc_node.plan import hover_guess
 from cnmpc_node.separation import chord_clearance, pair_indices
 from cnmpc_node.solver import NmpcSolver
 
-SPEC = NmpcSpec(horizon=15)
+SPEC = NmpcSpec(horizon=15, time_budget=60.0)
+"""Behaviour, not speed: a budget no machine misses, so every solve here is the solver's."""
 PARAMS = ModelParameters.from_spec(SPEC)
 MODEL = NumericModel(PARAMS, SPEC.sampling_time)
 HOVER = hover_input(PARAMS)
