@@ -16,13 +16,33 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/dem
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup demo test lint unit crd clean
+.PHONY: setup venv build build-ros-msgs build-control-plane demo test lint unit crd clean
 
-# The venv (pip, re-run when pyproject.toml changes), then the ROS 2 interface package
-# cnmpc_fleet_msgs built from the ROS wheels with cmake into the venv: a no-op in well under a
-# second while its inputs are unchanged (cnmpc_fleet/ros/build_msgs.py).
-setup: $(STAMP)
-	$(BIN)/python -m cnmpc_fleet.ros.build_msgs --prefix $(VENV)
+# Every slow build is an explicit setup step with progress lines, run before pytest and never
+# inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
+# (flock), so two runs at once wait for each other instead of building twice. `make build`
+# runs them all; `make test` runs `make build` first.
+SLOW_BUILDS := build-ros-msgs build-control-plane
+
+# The venv with the ROS 2 interface package: enough for `make demo` and most tests.
+setup: venv build-ros-msgs
+
+# The venv (pip, re-run when pyproject.toml changes).
+venv: $(STAMP)
+
+build: $(SLOW_BUILDS)
+
+# The ROS 2 interface package cnmpc_fleet_msgs, built from the ROS wheels with cmake into the
+# venv (cnmpc_fleet/ros/build_msgs.py; about a minute cold, under a second cached).
+build-ros-msgs: venv
+	@echo "[build] ROS 2 interface package cnmpc_fleet_msgs into $(VENV)"
+	flock $(VENV)/.build-ros-msgs.lock $(BIN)/python -m cnmpc_fleet.ros.build_msgs --prefix $(VENV)
+
+# The local Kubernetes control plane from Go modules (deploy/local-cluster/build.sh; 7-14 min
+# cold on 2 cores, seconds cached; it takes its own lock and prints a line per binary).
+build-control-plane: venv
+	@echo "[build] local Kubernetes control plane (etcd, kube-*, kubectl, kwok, helm)"
+	bash deploy/local-cluster/build.sh >/dev/null
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,7 +59,7 @@ lint: setup
 	$(BIN)/mypy $(MYPY_PATHS)
 	$(BIN)/yamllint deploy charts cnmpc_fleet tests
 
-test: lint
+test: lint build
 	$(BIN)/pytest
 
 unit: setup

@@ -5,7 +5,11 @@
 #
 # Idempotent: a binary that is already present and answers its version flag
 # is skipped. Only the module proxy is used (no Docker, no release downloads).
-# Prints the bin dir as the last line of output.
+# Prints the bin dir as the last line of output. Runs under a lock in the
+# cache dir, so concurrent builds wait for each other instead of colliding.
+#
+#   build.sh           build what is missing (progress lines on stderr)
+#   build.sh --check   build nothing; exit 3 naming what is missing
 set -euo pipefail
 
 K8S_VERSION="v1.35.4"
@@ -91,8 +95,25 @@ build_one() {
     mv "${tmp}" "${BIN_DIR}/${name}"
 }
 
+check() {
+    local name missing=()
+    for name in "${BINARIES[@]}"; do
+        is_runnable "${name}" || missing+=("${name}")
+    done
+    if ((${#missing[@]})); then
+        echo "missing in ${BIN_DIR}: ${missing[*]}; build them with: make build-control-plane" >&2
+        return 3
+    fi
+    printf '%s\n' "${BIN_DIR}"
+}
+
 main() {
     mkdir -p "${BIN_DIR}"
+    exec 9>"${BIN_DIR}/.build.lock"
+    if ! flock -n 9; then
+        log "another build holds ${BIN_DIR}/.build.lock; waiting for it"
+        flock 9
+    fi
     log "$(go version), bin dir ${BIN_DIR}"
     local i=0 name step_start
     for name in "${BINARIES[@]}"; do
@@ -111,4 +132,8 @@ main() {
     printf '%s\n' "${BIN_DIR}"
 }
 
-main "$@"
+if [[ "${1:-}" == "--check" ]]; then
+    check
+else
+    main "$@"
+fi

@@ -2,12 +2,15 @@
 
 A cluster already running in the state dir is reused and left running. One the
 fixture started is torn down at the end of the session unless
-CNMPC_FLEET_KEEP_CLUSTER=1.
+CNMPC_FLEET_KEEP_CLUSTER=1. The fixture never builds: the binaries are a setup
+step (`make build-control-plane`, part of `make test`), since a cold build takes
+longer than any test timeout.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 from collections.abc import Iterator
 
@@ -28,6 +31,14 @@ def kube_cluster(pytestconfig: pytest.Config) -> Iterator[KubeCluster]:
     Output capture is suspended while it starts, so a first (cold) build shows
     its progress lines instead of minutes of silence.
     """
+    check = subprocess.run(
+        ["bash", str(local.LOCAL_CLUSTER_DIR / "build.sh"), "--check"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if check.returncode != 0:
+        pytest.fail(check.stderr.strip() or "control-plane binaries missing", pytrace=False)
     capture = pytestconfig.pluginmanager.getplugin("capturemanager")
     with capture.global_and_fixture_disabled():
         info = local.up(progress=_show)
