@@ -50,6 +50,7 @@ LAYERS: dict[str, int] = {
 COMPONENT_USES = {
     ("sim", "udp_proxy"),  # the agent end of the tunnel speaks the proxy's wire codec
     ("fleet_operator", "cnmpc_fleet.cluster"),  # `fleet bench reconcile` runs on it
+    ("cnmpc_node", "fleet_operator"),  # `fleet calibrate --limits` checks Eq. 1-2's limits
 }
 """The only imports between components: each a decision, not an accident."""
 
