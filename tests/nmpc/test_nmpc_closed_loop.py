@@ -62,11 +62,8 @@ def test_a_round_trip_delay_is_compensated_by_the_predictor() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["ipopt", "ipopt-tuned"])
 def test_the_ipopt_solvers_fly_the_same_swap_safely(solver: str) -> None:
-    # IPOPT's first solve from hover takes seconds on a loaded machine: 1 s was seen to
-    # turn every solve into a fallback at a load of 13 on 2 cores
-    patient = dataclasses.replace(SPEC, time_budget=20.0)
-    result = simulate(patient, line_swap(4), steps=60, solver=solver)
-    _assert_safe_and_done(result, patient, 6.0)
+    result = simulate(SPEC, line_swap(4), steps=60, solver=solver)
+    _assert_safe_and_done(result, SPEC, 6.0)
 
 
 @pytest.mark.slow
