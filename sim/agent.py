@@ -22,6 +22,7 @@ from sim.position import AttitudeCommand, PositionGains, track
 from udp_proxy.wire import (
     DEFAULT_WINDOW,
     CommandFrame,
+    FailsafeFrame,
     FrameType,
     HelloFrame,
     HelloState,
@@ -73,6 +74,9 @@ class AgentStats:
     stale_echo: int = 0
     """Echoing no odometry this agent sent since it joined: a replay from an earlier session,
     which the fresh replay window of a (re)joined agent cannot recognise on its own."""
+    stale_answer: int = 0
+    """Answering odometry older than ``max_command_age`` on arrival: computed from a state
+    the vehicle has long left (a dead uplink, a stalled cloud), so not valid."""
 
 
 @dataclass
@@ -133,7 +137,7 @@ class Agent:
         self._clock_ns = clock_ns or time.time_ns
         self.receiver = Receiver(
             key,
-            expect=frozenset({FrameType.COMMAND}),
+            expect=frozenset({FrameType.COMMAND, FrameType.FAILSAFE}),
             agent_id=agent_id,
             window=ReplayWindow(self.config.replay_window),
         )
@@ -141,6 +145,8 @@ class Agent:
         self.stats = AgentStats()
         self.downlink = DownlinkMeter(self.config.replay_window)
         self.command: CommandFrame | None = None
+        self.failsafe_updates = 0
+        """Times the proxy's failsafe frame changed this agent's failsafe settings."""
         self._sequence = SequenceCounter(initial_sequence(self._clock_ns()))
         self._session_start = self._sequence.next_value
 
@@ -185,11 +191,17 @@ class Agent:
 
         Returns the command if the agent took it over, and the failsafe transition that
         caused (back to NOMINAL). Only a verified command that answers odometry of this
-        session, is newer than the one being flown and of no older generation counts as
-        valid for the failsafe; the downlink meter counts every verified command of this
-        session, flown or not, since each one crossed the link.
+        session, is newer than the one being flown, of no older generation and answers
+        odometry at most ``max_command_age`` old (on this agent's own clock, no sync needed)
+        counts as valid for the failsafe; a failsafe frame replaces the failsafe settings.
+        The downlink meter counts every verified command of this session, flown or not,
+        since each one crossed the link.
         """
         frame = self.receiver.verify(datagram)
+        if isinstance(frame, FailsafeFrame):
+            self.receiver.commit(frame)
+            self._take_failsafe(frame)
+            return None, None
         if not isinstance(frame, CommandFrame) or not self._of_this_session(frame):
             return None, None
         self.receiver.commit(frame)
@@ -198,12 +210,28 @@ class Agent:
         self.downlink.on_command(frame.sequence, round_trip, arrival_ns - frame.sent_ns)
         if not self._fresh(frame):
             return None, None
+        if arrival_ns - frame.odom_sent_ns > self.failsafe.spec.max_command_age * 1e9:
+            self.stats.stale_answer += 1
+            return None, None
         self.command = frame
         transition = self.failsafe.on_valid_command(now)
         applied = AppliedCommand(
             now, frame, round_trip * 1e-9, (arrival_ns - frame.odom_sent_ns) * 1e-9
         )
         return applied, transition
+
+    def _take_failsafe(self, frame: FailsafeFrame) -> None:
+        """Fly from now on with the fleet's failsafe settings the proxy sent (verified,
+        within the spec's bounds); the timers keep running, only the limits change."""
+        spec = FailsafeSpec(
+            hold_after=frame.hold_after,
+            land_after=frame.land_after,
+            descent_rate=frame.descent_rate,
+            max_command_age=frame.max_command_age,
+        )
+        if spec != self.failsafe.spec:
+            self.failsafe.spec = spec
+            self.failsafe_updates += 1
 
     def _of_this_session(self, frame: CommandFrame) -> bool:
         if self._session_start <= frame.odom_sequence < self._sequence.next_value:
@@ -251,7 +279,7 @@ class Agent:
         hold = self.failsafe.hold_point or position
         if mode is Mode.LAND:
             target: Vector3 = (hold[0], hold[1], position[2])
-            target_velocity: Vector3 = (0.0, 0.0, -self.config.failsafe.descent_rate)
+            target_velocity: Vector3 = (0.0, 0.0, -self.failsafe.spec.descent_rate)
         else:
             target, target_velocity = hold, (0.0, 0.0, 0.0)
         return track(

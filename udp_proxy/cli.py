@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.cli.errors import OneLineParser, fail
+from cnmpc_fleet.cli.spec_args import add_spec_arguments
 from cnmpc_fleet.ros.transport import open_transport
 from udp_proxy.link_state import LinkWindows
 from udp_proxy.proxy import Proxy
@@ -144,6 +145,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds between saves of the state file",
     )
+    add_spec_arguments(parser, sections=("failsafe",))
     add(
         "--log-level",
         default="INFO",

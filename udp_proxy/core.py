@@ -17,6 +17,7 @@ from enum import StrEnum
 
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
+from cnmpc_fleet.spec.model import FailsafeSpec
 from udp_proxy.link_state import Address, AgentLink, LinkEstimate, LinkWindows, OdometryRecord
 from udp_proxy.routing import AssignmentStats, CommandDrop, Pair, Router
 from udp_proxy.translate import (
@@ -30,7 +31,10 @@ from udp_proxy.translate import (
 from udp_proxy.wire import (
     DEFAULT_WINDOW,
     CommandFrame,
+    FailsafeFrame,
     FrameType,
+    HelloFrame,
+    HelloState,
     OdometryFrame,
     Receiver,
     ReplayWindow,
@@ -49,6 +53,10 @@ class UplinkDrop(StrEnum):
     takes only the ids a fleet can have."""
 
 
+FAILSAFE_PERIOD_NS = 1_000_000_000
+"""The proxy re-sends each agent the fleet's failsafe settings this often (and on a join)."""
+
+
 @dataclass(frozen=True)
 class CoreConfig:
     """What the core needs from the proxy's settings."""
@@ -57,6 +65,8 @@ class CoreConfig:
     max_agent_id: int = 100_000
     windows: LinkWindows = field(default_factory=LinkWindows)
     replay_window: int = DEFAULT_WINDOW
+    failsafe: FailsafeSpec | None = None
+    """The Fleet's ``spec.failsafe``, sent to every agent; None: agents keep their own."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,8 @@ class Heard:
     agent_id: int
     odometry: Odometry | None
     """Publish this on ``/uav<i>/odometry``."""
+    reply: tuple[Address, bytes] | None = None
+    """Send this datagram (the fleet's failsafe settings) to this address."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +102,8 @@ class CoreStats:
     """commands sent, by controller"""
     dropped: Counter[str] = field(default_factory=Counter)
     """commands not sent, by `CommandDrop`"""
+    failsafe_sent: int = 0
+    """failsafe frames sent to agents"""
 
 
 @dataclass(frozen=True)
@@ -130,7 +144,7 @@ class ProxyCore:
         if not 1 <= frame.agent_id <= self.config.max_agent_id:
             self.stats.uplink_drops[UplinkDrop.AGENT_OUT_OF_RANGE] += 1
             return None
-        if isinstance(frame, CommandFrame):  # excluded by the receiver; narrows the type
+        if isinstance(frame, CommandFrame | FailsafeFrame):  # excluded by the receiver
             return None
         self.receiver.commit(frame)
         link = self.links.get(frame.agent_id)
@@ -141,7 +155,32 @@ class ProxyCore:
         link.on_frame(frame, address, now_ns)
         self.stats.accepted[frame_type(frame).name.lower()] += 1
         odometry = odometry_message(frame) if isinstance(frame, OdometryFrame) else None
-        return Heard(frame.agent_id, odometry)
+        joined = isinstance(frame, HelloFrame) and frame.state is HelloState.JOIN
+        return Heard(frame.agent_id, odometry, self._failsafe_reply(link, now_ns, joined))
+
+    def _failsafe_reply(
+        self, link: AgentLink, now_ns: int, joined: bool
+    ) -> tuple[Address, bytes] | None:
+        """The fleet's failsafe settings for an agent that joined or was not told for a
+        while; a lost one is re-sent a period later."""
+        spec = self.config.failsafe
+        if spec is None or link.address is None:
+            return None
+        last = link.failsafe_sent_ns
+        if not joined and last is not None and now_ns - last < FAILSAFE_PERIOD_NS:
+            return None
+        link.failsafe_sent_ns = now_ns
+        frame = FailsafeFrame(
+            link.agent_id,
+            link.failsafe_sequence.take(),
+            now_ns,
+            spec.hold_after,
+            spec.land_after,
+            spec.descent_rate,
+            spec.max_command_age,
+        )
+        self.stats.failsafe_sent += 1
+        return link.address, encode(frame, self._key)
 
     def on_command(
         self, agent_id: int, msg: AttitudeThrustCommand, now_ns: int
@@ -204,6 +243,7 @@ class ProxyCore:
             Counter(self.stats.uplink_drops),
             Counter(self.stats.forwarded),
             Counter(self.stats.dropped),
+            self.stats.failsafe_sent,
         )
         router = self.router
         return Snapshot(

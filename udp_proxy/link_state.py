@@ -245,6 +245,9 @@ class AgentLink:
         self.commands = SequenceCounter(initial_sequence(now_ns))
         """The proxy's numbering of its commands to this agent: consecutive, so the agent
         can count the gaps (lost commands) it reports."""
+        self.failsafe_sequence = SequenceCounter(initial_sequence(now_ns))
+        """Numbering of the failsafe frames to this agent (its own replay window there)."""
+        self.failsafe_sent_ns: int | None = None
 
     def on_frame(self, frame: UplinkFrame, address: Address, received_ns: int) -> None:
         """Account for one authenticated uplink frame from ``address``."""
@@ -272,6 +275,7 @@ class AgentLink:
 
     def _new_session(self) -> None:
         """Start the windows afresh: a (re)joined agent numbers from its clock again."""
+        self.failsafe_sent_ns = None
         self.uplink_loss = SequenceLoss(self.windows.loss)
         self.uplink_delay.clear()
         self.reports.reset()

@@ -246,6 +246,8 @@ class Proxy:
             endpoints = self._open_agent(heard.agent_id)
         if heard.odometry is not None:
             endpoints.odometry.publish(heard.odometry)
+        if heard.reply is not None:
+            self._send_datagram(heard.agent_id, *heard.reply)
 
     def _open_agent(self, agent_id: int) -> _Endpoints:
         """Create the ROS endpoints of an agent heard from for the first time."""
@@ -270,10 +272,13 @@ class Proxy:
             self._send(outgoing)
 
     def _send(self, outgoing: Outgoing) -> None:
+        self._send_datagram(outgoing.agent_id, outgoing.address, outgoing.datagram)
+
+    def _send_datagram(self, agent_id: int, address: Address, datagram: bytes) -> None:
         try:
-            self._socket.sendto(outgoing.datagram, outgoing.address)
+            self._socket.sendto(datagram, address)
         except OSError as error:
-            self._count("send_errors", "agent %d: send failed: %s", outgoing.agent_id, error)
+            self._count("send_errors", "agent %d: send failed: %s", agent_id, error)
             return
         with self._counter_lock:
             self._counters["sent"] += 1

@@ -14,6 +14,9 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from cnmpc_fleet.cli.spec_args import spec_from_args
+from cnmpc_fleet.spec.model import FailsafeSpec
+from cnmpc_fleet.spec.parse import SpecError
 from udp_proxy.core import CoreConfig
 from udp_proxy.link_state import Address, LinkWindows
 from udp_proxy.shards import MAX_WORKERS
@@ -60,6 +63,8 @@ class ProxySettings:
     the only ones a restart could let through once more)."""
     workers: int = 1
     """Proxy processes sharing the UDP port, each agent steered to one (`shards`)."""
+    failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
+    """The Fleet's ``spec.failsafe`` (``--spec`` or ``--failsafe-*``), sent to every agent."""
     log_level: str = "INFO"
 
     def validate(self) -> None:
@@ -97,7 +102,9 @@ class ProxySettings:
 
     def core(self) -> CoreConfig:
         """Return the part of the settings the pure core uses."""
-        return CoreConfig(self.fleet, self.max_agent_id, self.windows, self.replay_window)
+        return CoreConfig(
+            self.fleet, self.max_agent_id, self.windows, self.replay_window, self.failsafe
+        )
 
     def describe(self) -> str:
         """Return the settings as one line of JSON, for the start log."""
@@ -116,6 +123,10 @@ class ProxySettings:
         workers, workers_source = _pick(args.workers, environ, ENV_WORKERS, "1")
         if not workers.isdigit():
             raise SettingsError(f"{workers_source}: must be an integer, got {workers!r}")
+        try:
+            failsafe = spec_from_args(args, fixed={"agents": 0}).failsafe
+        except SpecError as error:
+            raise SettingsError(str(error)) from error
         settings = cls(
             listen=parse_address(listen_text, listen_source),
             key_file=args.key,
@@ -136,6 +147,7 @@ class ProxySettings:
             state_file=Path(state) if state else None,
             state_interval=args.state_interval,
             workers=int(workers),
+            failsafe=failsafe,
             log_level=args.log_level,
         )
         settings.validate()

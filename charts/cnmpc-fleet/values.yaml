@@ -129,3 +129,5 @@ fleet:
       landAfter: 3.0
       # Vertical speed of a failsafe landing [m/s]
       descentRate: 0.5
+      # A command answering odometry older than this is not valid (a dead uplink holds too) [s]
+      maxCommandAge: 0.3

@@ -87,7 +87,9 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
     try:
         proxy_node = open_transport("demo_proxy")
         transports.append(proxy_node)
-        proxy_settings = ProxySettings(("127.0.0.1", 0), None, None, FLEET)
+        proxy_settings = ProxySettings(
+            ("127.0.0.1", 0), None, None, FLEET, failsafe=settings.spec.failsafe
+        )
         proxy = Proxy(proxy_settings, key, proxy_node).start()
         planner = open_transport("demo_planner")
         transports.append(planner)

@@ -267,6 +267,13 @@ class FailsafeSpec:
         minimum=0.05,
         maximum=5.0,
     )
+    max_command_age: float = spec_field(
+        0.3,
+        "A command answering odometry older than this is not valid (a dead uplink holds too)",
+        unit="s",
+        minimum=0.02,
+        maximum=60.0,
+    )
 
 
 @dataclass(frozen=True)

@@ -24,11 +24,13 @@ from proxy_samples import (
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Time
 from cnmpc_fleet.ros.odometry import rotate, world_velocity
+from cnmpc_fleet.spec.model import FailsafeSpec
 from udp_proxy.core import CoreConfig, ProxyCore, UplinkDrop
 from udp_proxy.routing import CommandDrop, Pair
 from udp_proxy.translate import odometry_message
 from udp_proxy.wire import (
     CommandFrame,
+    FailsafeFrame,
     FrameType,
     HelloState,
     Receiver,
@@ -204,6 +206,24 @@ def test_a_command_outside_the_wire_bounds_is_not_forwarded() -> None:
     core = ready_core()
     out = core.on_command(1, command(thrust=500.0), T0)
     assert out is CommandDrop.OUT_OF_BOUNDS
+
+
+def test_the_fleet_failsafe_goes_to_each_agent_on_join_and_once_a_second() -> None:
+    """F4: the Fleet's spec.failsafe reaches the robots in authenticated failsafe frames."""
+    spec = FailsafeSpec(hold_after=0.4, land_after=2.0, max_command_age=0.25)
+    core = ProxyCore(KEY, CoreConfig(fleet="demo", failsafe=spec))
+    joined = core.on_datagram(encode(hello(99), KEY), AGENT, T0)
+    assert joined is not None and joined.reply is not None
+    address, datagram = joined.reply
+    frame = Receiver(KEY, expect=frozenset({FrameType.FAILSAFE}), agent_id=1).accept(datagram)
+    assert address == AGENT and isinstance(frame, FailsafeFrame)
+    assert (frame.hold_after, frame.land_after, frame.max_command_age) == (0.4, 2.0, 0.25)
+    soon = core.on_datagram(encode(odometry(100, T0), KEY), AGENT, T0 + 500 * MS)
+    assert soon is not None and soon.reply is None
+    later = core.on_datagram(encode(odometry(101, T0), KEY), AGENT, T0 + 1000 * MS)
+    assert later is not None and later.reply is not None
+    assert core.snapshot().stats.failsafe_sent == 2
+    assert ProxyCore(KEY).on_datagram(encode(hello(99), KEY), AGENT, T0).reply is None  # type: ignore[union-attr]
 
 
 def test_link_states_are_published_for_reachable_agents_only() -> None:

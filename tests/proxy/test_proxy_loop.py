@@ -43,12 +43,17 @@ def test_an_agent_hovers_and_moves_under_a_ros_controller(
     metrics = scrape(cloud.metrics)
     commands = runner.recorder.arrays()["commands"] if runner.recorder else np.empty((0, 10))
     assert len(commands) >= 11 * 50 - 2, "every odometry answered"
-    assert metrics['fleet_proxy_commands_forwarded_total{controller="cnmpc-1"}'] == len(commands)
+    # a command answering odometry over maxCommandAge old on arrival (the first ones, while
+    # DDS discovery completes on a busy host) arrives and is counted, but is not flown
+    stale = runner.agents[1].stats.stale_answer
+    assert stale <= 10
+    forwarded = metrics['fleet_proxy_commands_forwarded_total{controller="cnmpc-1"}']
+    assert forwarded == len(commands) + stale
     assert metrics['fleet_proxy_frames_accepted_total{type="odometry"}'] >= 11 * 50
     assert metrics['fleet_proxy_agent_loss_up_ratio{agent="1"}'] == 0.0
     assert metrics['fleet_proxy_agent_loss_down_ratio{agent="1"}'] == 0.0
     wait_until(
-        lambda: bool(cloud.links) and cloud.links[-1].packets_down == len(commands),
+        lambda: bool(cloud.links) and cloud.links[-1].packets_down == forwarded,
         "a LinkState on /uav1/link counting every command",
     )
     link = cloud.links[-1]

@@ -100,8 +100,8 @@ def _replays(metrics: dict[str, float]) -> float:
 def test_on_a_cut_the_agent_holds_then_lands_and_recovers_when_the_link_returns(
     make_cloud: Callable[..., Cloud], make_runner: RunnerFactory, make_relay: Callable[..., Relay]
 ) -> None:
-    spec = FailsafeSpec()
-    cloud = make_cloud()
+    spec = FailsafeSpec(hold_after=0.4, land_after=2.5, descent_rate=0.6)
+    cloud = make_cloud(failsafe=spec)  # the Fleet's spec.failsafe, given to the proxy only
     cloud.controller("cnmpc-1", 1, [1])
     cloud.assign(1, {"cnmpc-1": ([1], 1)})
     relay = make_relay(cloud.address)
@@ -110,6 +110,7 @@ def test_on_a_cut_the_agent_holds_then_lands_and_recovers_when_the_link_returns(
     fly(runner, 4.0)
     agent = runner.agents[1]
     assert agent.mode is Mode.NOMINAL
+    assert agent.failsafe.spec == spec, "F4: the proxy's failsafe frames reached the agent"
     assert cloud.proxy.snapshot().links[0].address in relay.upstream_addresses()
 
     relay.cut()

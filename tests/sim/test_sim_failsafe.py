@@ -9,7 +9,7 @@ import pytest
 from cnmpc_fleet.spec.model import FailsafeSpec
 from sim.agent import Agent
 from sim.failsafe import Failsafe, Mode, Transition
-from udp_proxy.wire import CommandFrame, HelloState, encode
+from udp_proxy.wire import CommandFrame, FailsafeFrame, HelloState, encode
 
 AIR = (1.0, 2.0, 1.0)
 
@@ -127,3 +127,40 @@ def test_setpoint_by_mode(key: bytes) -> None:
     agent.update(3.1, AIR)
     land = agent.setpoint(AIR, (0.0, 0.0, 0.0), 0.0)
     assert land is not None and land.thrust < 9.81, "LAND starts the descent"
+
+
+def test_commands_answering_old_odometry_trip_the_failsafe_like_silence(key: bytes) -> None:
+    """F4: with the uplink dead the cloud keeps answering the last odometry it got; those
+    answers grow old on the agent's own clock and stop counting as valid after
+    ``max_command_age``, so the agent holds as it would on a dead downlink."""
+    clock = {"ns": SESSION_ECHO * 1000}
+    agent = Agent(1, key, clock_ns=lambda: clock["ns"])
+    agent.hello(HelloState.JOIN)
+    odometry_sent = clock["ns"]
+    spec = agent.failsafe.spec
+    for step in range(100):  # 2 s of commands at 50 Hz, all answering the same odometry
+        now = step * 0.02
+        clock["ns"] = odometry_sent + int(now * 1e9) + 5_000_000
+        frame = CommandFrame(
+            1, 10 + step, clock["ns"], 0.0, 0.0, 0.0, 9.81, SESSION_ECHO, odometry_sent,
+            odometry_sent, 1, "c",
+        )  # fmt: skip
+        agent.receive(encode(frame, key), now=now)
+        agent.update(now, AIR)
+    assert agent.failsafe.last_valid is not None
+    assert agent.failsafe.last_valid <= spec.max_command_age
+    assert agent.mode is Mode.LAND or agent.mode is Mode.HOLD
+    assert agent.stats.stale_answer > 80
+
+
+def test_the_proxy_failsafe_frame_sets_the_agent_failsafe(key: bytes) -> None:
+    agent = joined(key)
+    frame = FailsafeFrame(1, 3, time.time_ns(), 0.2, 1.0, 1.0, 0.1)
+    assert agent.receive(encode(frame, key), now=0.0) == (None, None)
+    assert agent.failsafe.spec == FailsafeSpec(
+        hold_after=0.2, land_after=1.0, descent_rate=1.0, max_command_age=0.1
+    )
+    bad = FailsafeFrame(1, 4, time.time_ns(), 2.0, 1.0, 1.0, 0.1)  # hold after land
+    agent.receive(encode(bad, key), now=0.0)
+    assert agent.receiver.counters.out_of_bounds == 1
+    assert agent.failsafe.spec.hold_after == 0.2

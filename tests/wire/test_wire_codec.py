@@ -45,6 +45,7 @@ def test_frame_sizes_match_the_documented_layout() -> None:
         FrameType.COMMAND: 136,
         FrameType.HELLO: 48,
         FrameType.LINK_REPORT: 80,
+        FrameType.FAILSAFE: 72,
     }
     for frame in SAMPLES:
         assert len(encode(frame, KEY)) == FRAME_SIZES[frame_type(frame)]

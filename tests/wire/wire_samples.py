@@ -6,6 +6,7 @@ import struct
 
 from udp_proxy.wire import (
     CommandFrame,
+    FailsafeFrame,
     HelloFrame,
     HelloState,
     LinkReportFrame,
@@ -53,7 +54,16 @@ LINK_REPORT = LinkReportFrame(
     round_trip_ns=41_000_000,
     downlink_ns=-3_000_000,
 )
-SAMPLES = (ODOMETRY, COMMAND, HELLO, LINK_REPORT)
+FAILSAFE = FailsafeFrame(
+    agent_id=7,
+    sequence=77,
+    sent_ns=1_700_000_000_400_000_000,
+    hold_after=0.5,
+    land_after=3.0,
+    descent_rate=0.5,
+    max_command_age=0.3,
+)
+SAMPLES = (ODOMETRY, COMMAND, HELLO, LINK_REPORT, FAILSAFE)
 
 
 def signed(

@@ -9,9 +9,19 @@ state. The bounds are generous: a factor of ten or more beyond what a quadrotor 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
-from udp_proxy.wire.frames import CommandFrame, Frame, HelloFrame, LinkReportFrame, OdometryFrame
+from cnmpc_fleet.spec.fields import field_info
+from cnmpc_fleet.spec.model import FailsafeSpec
+from udp_proxy.wire.frames import (
+    CommandFrame,
+    FailsafeFrame,
+    Frame,
+    HelloFrame,
+    LinkReportFrame,
+    OdometryFrame,
+)
 
 NS_PER_S = 1_000_000_000
 
@@ -48,6 +58,20 @@ MAX_DOWNLINK_NS = 60 * NS_PER_S
 """|downlink| of a link report, which needs synced clocks and may be negative by the offset"""
 
 
+FAILSAFE_FIELDS = ("hold_after", "land_after", "descent_rate", "max_command_age")
+
+
+def _spec_range(name: str) -> tuple[float, float]:
+    info = field_info(next(f for f in dataclasses.fields(FailsafeSpec) if f.name == name))
+    assert info.minimum is not None and info.maximum is not None
+    return float(info.minimum), float(info.maximum)
+
+
+FAILSAFE_RANGES = {name: _spec_range(name) for name in FAILSAFE_FIELDS}
+"""A failsafe frame's fields: each within the Fleet spec's bounds of the same field
+(`FailsafeSpec`), and hold_after below land_after, as the CRD demands."""
+
+
 def within(frame: Frame) -> bool:
     """Return whether every numeric field of ``frame`` lies within its documented bounds."""
     if not (
@@ -62,7 +86,16 @@ def within(frame: Frame) -> bool:
         return _command_within(frame)
     if isinstance(frame, LinkReportFrame):
         return _report_within(frame)
+    if isinstance(frame, FailsafeFrame):
+        return _failsafe_within(frame)
     return isinstance(frame, HelloFrame)
+
+
+def _failsafe_within(frame: FailsafeFrame) -> bool:
+    for name, (low, high) in FAILSAFE_RANGES.items():
+        if not low <= getattr(frame, name) <= high:
+            return False
+    return frame.hold_after < frame.land_after
 
 
 def _odometry_within(frame: OdometryFrame) -> bool:

@@ -18,6 +18,7 @@ from udp_proxy.wire.drops import DropCounters, DropReason
 from udp_proxy.wire.frames import (
     COMMAND,
     CONTROLLER_ID_SIZE,
+    FAILSAFE,
     FRAME_SIZES,
     HEADER,
     HELLO,
@@ -28,6 +29,7 @@ from udp_proxy.wire.frames import (
     TAG_SIZE,
     VERSION,
     CommandFrame,
+    FailsafeFrame,
     Frame,
     FrameType,
     HelloFrame,
@@ -83,6 +85,10 @@ def _pack_payload(frame: Frame) -> bytes:
             frame.generation,
             _pack_controller_id(frame.controller_id),
         )
+    if isinstance(frame, FailsafeFrame):
+        settings = (frame.hold_after, frame.land_after, frame.descent_rate, frame.max_command_age)
+        _check_finite(settings, "failsafe")
+        return FAILSAFE.pack(*settings)
     if isinstance(frame, LinkReportFrame):
         return LINK_REPORT.pack(
             frame.commands_received,
@@ -200,6 +206,11 @@ def _parse(body: bytes) -> Frame | DropReason:
         return _parse_command(body, offset, agent_id, sequence, sent_ns)
     if kind == FrameType.LINK_REPORT:
         return LinkReportFrame(agent_id, sequence, sent_ns, *LINK_REPORT.unpack_from(body, offset))
+    if kind == FrameType.FAILSAFE:
+        values = FAILSAFE.unpack_from(body, offset)
+        if not all(map(math.isfinite, values)):
+            return DropReason.NON_FINITE
+        return FailsafeFrame(agent_id, sequence, sent_ns, *values)
     state, reserved = HELLO.unpack_from(body, offset)
     if state not in HelloState._value2member_map_ or reserved != _HELLO_RESERVED:
         return DropReason.MALFORMED

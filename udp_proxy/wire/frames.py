@@ -49,13 +49,19 @@ of the command that arrived last, its round trip [ns, no clock sync needed] and 
 delay [ns, needs synced clocks]."""
 
 
+FAILSAFE = struct.Struct("<4d")
+"""hold after [s], land after [s], descent rate [m/s], max command age [s]: the Fleet's
+``spec.failsafe``, sent down by the proxy so it reaches every agent."""
+
+
 class FrameType(IntEnum):
-    """The frame-type byte; it also fixes the direction (all but command go up)."""
+    """The frame-type byte; it also fixes the direction (command and failsafe go down)."""
 
     ODOMETRY = 1
     COMMAND = 2
     HELLO = 3
     LINK_REPORT = 4
+    FAILSAFE = 5
 
 
 class HelloState(IntEnum):
@@ -70,12 +76,13 @@ PAYLOADS: dict[FrameType, struct.Struct] = {
     FrameType.COMMAND: COMMAND,
     FrameType.HELLO: HELLO,
     FrameType.LINK_REPORT: LINK_REPORT,
+    FrameType.FAILSAFE: FAILSAFE,
 }
 
 FRAME_SIZES: dict[FrameType, int] = {
     kind: HEADER.size + payload.size + TAG_SIZE for kind, payload in PAYLOADS.items()
 }
-"""Total length of each frame type in bytes (144, 136, 48 and 80)."""
+"""Total length of each frame type in bytes (144, 136, 48, 80 and 72)."""
 
 Vector3 = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]
@@ -151,13 +158,28 @@ class LinkReportFrame:
     downlink_ns: int
 
 
-Frame = OdometryFrame | CommandFrame | HelloFrame | LinkReportFrame
+@dataclass(frozen=True)
+class FailsafeFrame:
+    """The fleet's onboard failsafe settings (``spec.failsafe``), sent by the proxy to each
+    agent when it joins and once a second, so the Fleet's section reaches the robots."""
+
+    agent_id: int
+    sequence: int
+    sent_ns: int
+    hold_after: float
+    land_after: float
+    descent_rate: float
+    max_command_age: float
+
+
+Frame = OdometryFrame | CommandFrame | HelloFrame | LinkReportFrame | FailsafeFrame
 
 FRAME_TYPES: dict[type[Frame], FrameType] = {
     OdometryFrame: FrameType.ODOMETRY,
     CommandFrame: FrameType.COMMAND,
     HelloFrame: FrameType.HELLO,
     LinkReportFrame: FrameType.LINK_REPORT,
+    FailsafeFrame: FrameType.FAILSAFE,
 }
 
 

@@ -431,6 +431,13 @@ spec:
                     maximum: 5.0
                     default: 0.5
                     description: Vertical speed of a failsafe landing [m/s]
+                  maxCommandAge:
+                    type: number
+                    minimum: 0.02
+                    maximum: 60.0
+                    default: 0.3
+                    description: A command answering odometry older than this is not valid (a dead uplink
+                      holds too) [s]
                 x-kubernetes-validations:
                 - rule: self.holdAfter < self.landAfter
                   message: holdAfter must be below landAfter
@@ -438,6 +445,7 @@ spec:
                   holdAfter: 0.5
                   landAfter: 3.0
                   descentRate: 0.5
+                  maxCommandAge: 0.3
                 description: Onboard failsafe timings
             required:
             - agents

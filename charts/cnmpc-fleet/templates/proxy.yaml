@@ -53,7 +53,15 @@ spec:
         - name: proxy
           image: {{ include "cnmpc-fleet.image" . }}
           imagePullPolicy: {{ .Values.image.pullPolicy }}
-          args: ["proxy", "--fleet", {{ .Values.fleet.name | quote }}]
+          {{- $failsafe := .Values.fleet.spec.failsafe }}
+          # The Fleet's spec.failsafe: the proxy sends it to every agent (failsafe frames).
+          args:
+            - proxy
+            - --fleet={{ .Values.fleet.name }}
+            - --failsafe-hold-after={{ $failsafe.holdAfter }}
+            - --failsafe-land-after={{ $failsafe.landAfter }}
+            - --failsafe-descent-rate={{ $failsafe.descentRate }}
+            - --failsafe-max-command-age={{ $failsafe.maxCommandAge }}
           env:
             - {name: FLEET_PROXY_LISTEN, value: "0.0.0.0:9000"}
             - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
