@@ -14,6 +14,9 @@ from typing import Any
 from kubernetes import client
 from kubernetes.client.exceptions import ApiException
 
+from cnmpc_fleet.contracts import API_GROUP as GROUP
+from cnmpc_fleet.contracts import API_VERSION as VERSION
+from cnmpc_fleet.contracts import PLURAL
 from fleet_operator.capacity import NodeCapacity, node_capacity
 from fleet_operator.desired import CONTROLLER_LABEL, FLEET_LABEL, MANAGED_BY
 from fleet_operator.diff import ObjectKey
@@ -21,7 +24,6 @@ from fleet_operator.diff import ObjectKey
 FIELD_MANAGER = "cnmpc-fleet-operator"
 APPLY = "application/apply-patch+yaml"
 JSON_PATCH = "application/json-patch+json"
-GROUP, VERSION, PLURAL = "cnmpc.io", "v1alpha1", "fleets"
 
 
 class FleetApi:
@@ -102,6 +104,15 @@ class FleetApi:
                     controller = pod["metadata"].get("labels", {}).get(CONTROLLER_LABEL, "?")
                     stuck[controller] = cond.get("message") or cond.get("reason", "")
         return stuck
+
+    def all_pods(self) -> list[dict[str, Any]]:
+        """Return every pod of the cluster (the adaptive loop sums requests per node)."""
+        response = self.core.list_pod_for_all_namespaces(_preload_content=False)
+        return list(json.loads(response.data)["items"])
+
+    def resize_pod(self, namespace: str, name: str, patch: dict[str, Any]) -> None:
+        """Change a pod's container resources in place (the ``resize`` subresource)."""
+        self.core.patch_namespaced_pod_resize(name, namespace, patch)
 
     def get_fleet(self, namespace: str, name: str) -> dict[str, Any] | None:
         """Return one Fleet, or None if it is gone."""
