@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
@@ -35,14 +36,8 @@ from cnmpc_node.validation import Rejection
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
-STATUS_TOPIC = "/fleet/controller_status"
 READY_LOST_AFTER = 5
 """Consecutive steps without a valid solution after which ``/readyz`` turns false."""
-
-
-def agent_topic(agent: int, leaf: str) -> str:
-    """Return ``/uav<agent>/<leaf>``."""
-    return f"/uav{agent}/{leaf}"
 
 
 @dataclass(frozen=True)
@@ -95,7 +90,7 @@ class CnmpcNode:
                 ("link", LinkState),
             ):
                 self.transport.subscribe(agent_topic(agent, leaf), kind, self._queue(leaf, agent))
-        self._status = self.transport.publisher(STATUS_TOPIC, ControllerStatus)
+        self._status = self.transport.publisher(CONTROLLER_STATUS_TOPIC, ControllerStatus)
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
         return lambda msg: self.inbox.append((leaf, agent, msg))
@@ -212,6 +207,7 @@ class CnmpcNode:
         if self._status is None:
             return
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         self._status.publish(
             ControllerStatus(
                 header=Header(stamp=time_from_seconds(self.clock())),
@@ -226,12 +222,15 @@ class CnmpcNode:
                 deadline_misses=stats.deadline_misses,
                 fallbacks=stats.fallbacks,
                 rejected_inputs=sum(stats.rejected.values()),
+                stalled=progress.stalled,
+                no_progress_seconds=progress.no_progress_seconds,
             )
         )
 
     def metrics(self) -> str:
         """Render Prometheus metrics of the solver and the loop."""
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         label = f'controller="{self.identity.controller}"'
         lines = [
             *histogram_lines(
@@ -291,6 +290,24 @@ class CnmpcNode:
             ),
             *metric_lines(
                 "cnmpc_ready", "1 while solutions are valid", "gauge", {label: int(self.ready)}
+            ),
+            *metric_lines(
+                "cnmpc_stalled",
+                "1 while the agents made no progress towards their references for a window",
+                "gauge",
+                {label: int(progress.stalled)},
+            ),
+            *metric_lines(
+                "cnmpc_no_progress_seconds",
+                "Seconds since the distance still to go last shrank",
+                "gauge",
+                {label: progress.no_progress_seconds},
+            ),
+            *metric_lines(
+                "cnmpc_stalls_total",
+                "Times the controller became stalled",
+                "counter",
+                {label: progress.stalls},
             ),
             *metric_lines(
                 "cnmpc_compensated_delay_seconds",

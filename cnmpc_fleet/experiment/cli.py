@@ -35,19 +35,51 @@ def add_subcommand(subparsers: Any) -> None:
         "experiment-summary.json; exit 1 when a check fails. Root needed; runs itself in a "
         "private network namespace when started in the host's.",
     )
-    parser.add_argument("--schedule", default="4,7,10", metavar="N,N,...")
+    parser.add_argument(
+        "--schedule",
+        default="4,7,10",
+        metavar="N,N,...",
+        help="agents flying in each phase (default 4,7,10, the paper's)",
+    )
     parser.add_argument("--with-21", action="store_true", help="append a fourth phase of 21 agents")
-    parser.add_argument("--phase-seconds", type=float, default=30.0, metavar="S")
-    parser.add_argument("--land-seconds", type=float, default=10.0, metavar="S")
+    parser.add_argument(
+        "--phase-seconds",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="length of each phase, cut into five crossing steps (default 30)",
+    )
+    parser.add_argument(
+        "--land-seconds",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="time given to the landing after the last phase (default 10)",
+    )
     for direction in ("uplink", "downlink"):
         default = Direction()
         parser.add_argument(
-            f"--{direction}-delay", type=float, default=default.delay_ms, metavar="MS"
+            f"--{direction}-delay",
+            type=float,
+            default=default.delay_ms,
+            metavar="MS",
+            help=f"mean one-way {direction} delay added (default {default.delay_ms:g} ms)",
         )
         parser.add_argument(
-            f"--{direction}-jitter", type=float, default=default.jitter_ms, metavar="MS"
+            f"--{direction}-jitter",
+            type=float,
+            default=default.jitter_ms,
+            metavar="MS",
+            help=f"{direction} delay spread: uniform within +- this (default "
+            f"{default.jitter_ms:g} ms)",
         )
-        parser.add_argument(f"--{direction}-loss", type=float, default=default.loss, metavar="P")
+        parser.add_argument(
+            f"--{direction}-loss",
+            type=float,
+            default=default.loss,
+            metavar="P",
+            help=f"fraction of {direction} packets lost, 0..1 (default {default.loss:g})",
+        )
     parser.add_argument(
         "--bench-steps",
         type=int,
@@ -55,8 +87,20 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="N",
         help="paced steps per controller of the Fig. 5 bench (0: skip it)",
     )
-    parser.add_argument("--ready-timeout", type=float, default=180.0, metavar="S")
-    parser.add_argument("--out", type=Path, default=Path("results/experiment"), metavar="DIR")
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=180.0,
+        metavar="S",
+        help="how long a new controller may take to become ready (default 180)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results/experiment"),
+        metavar="DIR",
+        help="output folder (default results/experiment)",
+    )
     add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources"))
     parser.set_defaults(func=run)
 
