@@ -43,12 +43,19 @@ _NODE_SELECTOR = {
 }
 
 
+NUMERIC_STRING = r"^[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?$"
+"""What `helm --set` leaves a decimal as: it types integers and booleans but keeps ``0.3`` a
+string. The schema takes such strings for number fields and the chart's `cnmpc-fleet.typed`
+helper turns them into numbers, so ``--set fleet.spec.nmpc.samplingTime=0.2`` works."""
+
+
 def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
     """Translate a structural OpenAPI 3.0 schema into JSON Schema draft 7.
 
     OpenAPI's boolean ``exclusiveMinimum`` becomes draft 7's bound; CEL rules
     (``x-kubernetes-validations``) are dropped, the apiserver still enforces them; objects
-    refuse unknown properties.
+    refuse unknown properties; a number field also takes a decimal string
+    (:data:`NUMERIC_STRING`), whose range the apiserver checks once the chart typed it.
     """
     schema = copy.deepcopy(openapi)
     for bound, flag in (("minimum", "exclusiveMinimum"), ("maximum", "exclusiveMaximum")):
@@ -60,6 +67,12 @@ def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
         schema["additionalProperties"] = False
     if "items" in schema:
         schema["items"] = to_json_schema(schema["items"])
+    if schema.get("type") == "number":
+        described = {k: schema.pop(k) for k in ("description", "default") if k in schema}
+        schema = {
+            **described,
+            "anyOf": [schema, {"type": "string", "pattern": NUMERIC_STRING}],
+        }
     return schema
 
 

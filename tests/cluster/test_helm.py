@@ -83,14 +83,81 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
         agents = next(p for p in service["spec"]["ports"] if p["name"] == "agents")
         assert (agents["protocol"], agents["nodePort"]) == ("UDP", 30900)
 
-        cluster.helm(
-            "upgrade", *install[:2], "-n", NAMESPACE, "--reuse-values",
-            "--set", "fleet.spec.agents=7",
+        # The planner scales the fleet (its own field manager, as `fleet planner` patches);
+        # an upgrade then applies the chart server-side without a conflict on spec.agents and
+        # keeps the planner's count, while the chart's other changes land.
+        cluster.kubectl(
+            "-n", NAMESPACE, "patch", "fleet", "demo", "--type", "merge",
+            "-p", '{"spec": {"agents": 9}}', "--field-manager", "cnmpc-fleet-planner",
         )  # fmt: skip
-        assert cluster.kubectl_json("-n", NAMESPACE, "get", "fleet", "demo")["spec"]["agents"] == 7
+        upgrade = cluster.helm(
+            "upgrade", *install[:2], "-n", NAMESPACE, "--reuse-values",
+            "--set", "fleet.spec.nmpc.samplingTime=0.2", "--set", "fleet.spec.agents=4",
+            check=False,
+        )  # fmt: skip
+        assert upgrade.returncode == 0, upgrade.stderr
+        spec = cluster.kubectl_json("-n", NAMESPACE, "get", "fleet", "demo")["spec"]
+        assert spec["agents"] == 9, "the live count wins over the chart's initial one"
+        assert spec["nmpc"]["samplingTime"] == 0.2, "a decimal --set reaches the Fleet"
         assert _link_key(cluster) == key, "the robots' key survives an upgrade"
     finally:
         cluster.helm("uninstall", "fleet-a", "-n", NAMESPACE, "--wait", check=False)
     remaining = cluster.kubectl_json("-n", NAMESPACE, "get", "deployments,services,secrets")
     assert [item["metadata"]["name"] for item in remaining["items"]] == []
     cluster.kubectl("delete", "namespace", NAMESPACE, "--wait=false", check=False)
+
+
+def _fleet_doc(rendered: str) -> dict[str, Any]:
+    (fleet,) = [d for d in yaml.safe_load_all(rendered) if d and d["kind"] == "Fleet"]
+    return fleet
+
+
+def test_decimal_fields_can_be_set_with_set(kube_cluster: KubeCluster, tmp_path: Path) -> None:
+    """`helm --set` keeps 0.3 a string; the chart makes it the number the CRD wants."""
+    rendered = kube_cluster.helm(
+        "template", "t", CHART, "--set", "fleet.create=true",
+        "--set", "fleet.spec.resources.horizonFactor=0.3",
+        "--set", "fleet.spec.nmpc.samplingTime=0.2", "--set", "fleet.spec.nmpc.timeBudget=0.15",
+        "--set", "fleet.spec.nmpc.weights.Qdu={5,5,1.5}",
+    ).stdout  # fmt: skip
+    fleet = _fleet_doc(rendered)
+    assert fleet["spec"]["resources"]["horizonFactor"] == 0.3
+    assert fleet["spec"]["nmpc"]["samplingTime"] == 0.2
+    assert fleet["spec"]["nmpc"]["weights"]["Qdu"] == [5, 5, 1.5]
+    assert fleet["spec"]["nmpc"]["solver"] == "sqp-corridor", "strings stay strings"
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    manifest = tmp_path / "fleet.yaml"
+    manifest.write_text(yaml.safe_dump({**fleet, "metadata": {"name": "decimals"}}))
+    kube_cluster.kubectl("apply", "--dry-run=server", "-n", "default", "-f", str(manifest))
+    refused = kube_cluster.helm(
+        "template", "t", CHART, "--set", "fleet.spec.nmpc.samplingTime=fast", check=False
+    )
+    assert refused.returncode != 0 and "/fleet/spec/nmpc/samplingTime" in refused.stderr
+
+
+def test_an_existing_link_key_secret_keeps_rendered_manifests_stable(
+    kube_cluster: KubeCluster,
+) -> None:
+    """GitOps renders with `helm template`, where the chart's own random key changes every
+    time; naming an existing Secret renders no key at all, the same manifests every time."""
+
+    def secrets_in(rendered: str) -> list[dict[str, Any]]:
+        return [d for d in yaml.safe_load_all(rendered) if d and d["kind"] == "Secret"]
+
+    generated = [kube_cluster.helm("template", "t", CHART).stdout for _ in range(2)]
+    assert [len(secrets_in(text)) for text in generated] == [1, 1]
+    assert generated[0] != generated[1], "a fresh random key each render"
+    pinned = [
+        kube_cluster.helm("template", "t", CHART, "--set", "proxy.linkKeySecret=robots").stdout
+        for _ in range(2)
+    ]
+    assert pinned[0] == pinned[1] and secrets_in(pinned[0]) == []
+    (proxy,) = [
+        d
+        for d in yaml.safe_load_all(pinned[0])
+        if d and d["kind"] == "Deployment" and d["metadata"]["name"] == "t-proxy"
+    ]
+    env = proxy["spec"]["template"]["spec"]["containers"][0]["env"]
+    refs = [e["valueFrom"]["secretKeyRef"]["name"] for e in env if "valueFrom" in e]
+    assert refs == ["robots"]

@@ -63,7 +63,9 @@ def test_the_values_schema_refuses_bad_values(path: tuple[str, ...], value: obje
 
 def test_openapi_exclusive_bounds_become_draft7_bounds() -> None:
     openapi = {"type": "number", "minimum": 0.0, "exclusiveMinimum": True, "maximum": 1.0}
-    assert to_json_schema(openapi) == {"type": "number", "exclusiveMinimum": 0.0, "maximum": 1.0}
+    number, decimal_string = to_json_schema(openapi)["anyOf"]
+    assert number == {"type": "number", "exclusiveMinimum": 0.0, "maximum": 1.0}
+    assert decimal_string["type"] == "string"  # what `helm --set` makes of 0.3
     nested = {"type": "object", "properties": {"a": openapi}, "x-kubernetes-validations": []}
     translated = to_json_schema(nested)
     assert translated["additionalProperties"] is False

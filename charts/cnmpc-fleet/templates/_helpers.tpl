@@ -28,3 +28,30 @@ allowPrivilegeEscalation: false
 readOnlyRootFilesystem: true
 capabilities: {drop: ["ALL"]}
 {{- end -}}
+
+{{/* A value as JSON, a decimal string made a number: `helm --set` keeps 0.3 a string
+(values.schema.json lets such strings through for number fields only). */}}
+{{- define "cnmpc-fleet.json" -}}
+{{- if and (kindIs "string" .) (regexMatch "^[-+]?([0-9]+\\.?[0-9]*|\\.[0-9]+)([eE][-+]?[0-9]+)?$" .) -}}
+{{- float64 . | toJson -}}
+{{- else -}}
+{{- toJson . -}}
+{{- end -}}
+{{- end -}}
+
+{{/* A copy of a values map (the Fleet spec) with every decimal string made a number. */}}
+{{- define "cnmpc-fleet.typed" -}}
+{{- $out := dict -}}
+{{- range $key, $value := . -}}
+{{- if kindIs "map" $value -}}
+{{- $_ := set $out $key (include "cnmpc-fleet.typed" $value | fromYaml) -}}
+{{- else if kindIs "slice" $value -}}
+{{- $parts := list -}}
+{{- range $value }}{{ $parts = append $parts (include "cnmpc-fleet.json" .) }}{{ end -}}
+{{- $_ := set $out $key (printf "[%s]" (join "," $parts) | fromJsonArray) -}}
+{{- else -}}
+{{- $_ := set $out $key (printf "[%s]" (include "cnmpc-fleet.json" $value) | fromJsonArray | first) -}}
+{{- end -}}
+{{- end -}}
+{{- toYaml $out -}}
+{{- end -}}

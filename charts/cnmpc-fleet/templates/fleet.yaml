@@ -7,6 +7,14 @@ metadata:
     {{- include "cnmpc-fleet.labels" . | nindent 4 }}
     app.kubernetes.io/name: cnmpc-fleet
     app.kubernetes.io/component: fleet
+{{- /* Typed, so `--set` decimals are numbers; once the Fleet exists its spec.agents belongs
+to whoever scales it (the planner, `kubectl scale`): an upgrade keeps the live count, so its
+server-side apply never conflicts with their field manager. */}}
+{{- $spec := include "cnmpc-fleet.typed" .Values.fleet.spec | fromYaml }}
+{{- $live := lookup "cnmpc.io/v1alpha1" "Fleet" .Release.Namespace .Values.fleet.name }}
+{{- if and $live $live.spec }}
+{{- $_ := set $spec "agents" $live.spec.agents }}
+{{- end }}
 spec:
-  {{- toYaml .Values.fleet.spec | nindent 2 }}
+  {{- toYaml $spec | nindent 2 }}
 {{- end }}
