@@ -135,6 +135,8 @@ fleet:
       landAfter: 3.0
       # Vertical speed of a failsafe landing [m/s]
       descentRate: 0.5
+      # A command answering odometry older than this is not valid (a dead uplink holds too) [s]
+      maxCommandAge: 0.3
     # Adaptive scheduling from measured solve times (beyond the paper)
     adaptive:
       # Adapt each CNMPC's CPU (or agentMax) to its measured solve-time p95
