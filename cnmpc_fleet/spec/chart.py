@@ -68,7 +68,9 @@ def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
     if "items" in schema:
         schema["items"] = to_json_schema(schema["items"])
     if schema.get("type") == "number":
-        described = {k: schema.pop(k) for k in ("description", "default") if k in schema}
+        described: dict[str, Any] = {
+            k: schema.pop(k) for k in ("description", "default") if k in schema
+        }
         schema = {
             **described,
             "anyOf": [schema, {"type": "string", "pattern": NUMERIC_STRING}],
