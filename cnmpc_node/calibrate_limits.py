@@ -137,21 +137,62 @@ def core_shortfall(
     return notes
 
 
+def _weight_v2(shares: int) -> int:
+    """Convert cgroup v1 shares to a v2 weight (the kubelet's formula)."""
+    return max(1, min(10000, 1 + (shares - 2) * 9999 // 262142))
+
+
+class NodeGroup:
+    """The parent of a node's pod cgroups, weighted like the kubelet's ``kubepods``.
+
+    The kubelet puts every pod under one cgroup whose CPU weight is the node's allocatable
+    CPU (1024 shares per core): together the pods get that weight against everything else on
+    the machine, and each pod's own weight (its request) splits it among them.
+    """
+
+    def __init__(self, cores: float, prefix: str = "fleet-kubepods-") -> None:
+        self.name = f"{prefix}{uuid.uuid4().hex[:8]}"
+        self.version = 1 if CGROUP_V1_CPU.joinpath("cpu.cfs_quota_us").exists() else 2
+        shares = max(int(cores * 1024), 2)
+        if self.version == 1:
+            self.paths = [CGROUP_V1_CPU / self.name]
+            if CGROUP_V1_CPUACCT.joinpath("cpuacct.usage").exists():
+                self.paths.append(CGROUP_V1_CPUACCT / self.name)
+            for path in self.paths:
+                path.mkdir()
+            (self.paths[0] / "cpu.shares").write_text(str(shares))
+        else:
+            self.paths = [CGROUP_V2 / self.name]
+            self.paths[0].mkdir()
+            (self.paths[0] / "cpu.weight").write_text(str(_weight_v2(shares)))
+            (self.paths[0] / "cgroup.subtree_control").write_text("+cpu")
+
+    def close(self) -> None:
+        """Remove the group (its children first)."""
+        for path in self.paths:
+            path.rmdir()
+
+
 class QuotaGroup:
     """A cgroup with a CFS quota, for one child process at a time (root needed)."""
 
     def __init__(
-        self, cores: float, root: Path | None = None, request_cores: float | None = None
+        self,
+        cores: float,
+        request_cores: float | None = None,
+        parent: NodeGroup | None = None,
+        prefix: str = "fleet-calibrate-",
     ) -> None:
-        self.version = 1 if (root or CGROUP_V1_CPU).joinpath("cpu.cfs_quota_us").exists() else 2
-        parent = root or (CGROUP_V1_CPU if self.version == 1 else CGROUP_V2)
-        name = f"fleet-calibrate-{uuid.uuid4().hex[:8]}"
-        self.path = parent / name
+        self.version = 1 if CGROUP_V1_CPU.joinpath("cpu.cfs_quota_us").exists() else 2
+        top = CGROUP_V1_CPU if self.version == 1 else CGROUP_V2
+        name = f"{prefix}{uuid.uuid4().hex[:8]}"
+        relative = Path(parent.name, name) if parent else Path(name)
+        self.path = top / relative
         self.path.mkdir()
         self.accounting: Path | None = None
         """cgroup v1 keeps CPU usage in the separate cpuacct hierarchy"""
         if self.version == 1 and CGROUP_V1_CPUACCT.joinpath("cpuacct.usage").exists():
-            self.accounting = CGROUP_V1_CPUACCT / name
+            self.accounting = CGROUP_V1_CPUACCT / relative
             if not self.accounting.exists():
                 self.accounting.mkdir()
         quota = max(int(cores * CFS_PERIOD_US), 1000)
@@ -164,7 +205,7 @@ class QuotaGroup:
         else:
             (self.path / "cpu.max").write_text(f"{quota} {CFS_PERIOD_US}")
             if request_cores is not None:
-                weight = max(1, min(10000, int(1 + (request_cores * 1024 - 2) * 9999 / 262142)))
+                weight = _weight_v2(max(int(request_cores * 1024), 2))
                 (self.path / "cpu.weight").write_text(str(weight))
 
     def join(self) -> None:

@@ -7,7 +7,8 @@ What runs where:
   packet through the emulated cloud link (`robotnet.py`, `link.py`);
 * the **cloud side**, in this process's (private) namespace: the proxy, and one `fleet cnmpc`
   process per planned controller, each in its own cgroup whose CPU quota is the limit Eq. 1
-  gives it (what the kubelet would set for a pod). Controllers are started by the local
+  gives it and the weight of its request, all under one parent weighted by this machine's
+  cores (what the kubelet sets up for a node's pods). Controllers are started by the local
   scheduler (`cnmpc_fleet/demo/scheduler.py`: the operator's own plan and generations,
   make-before-break); the real-node cluster, where the operator's pods fly the swarm, is not
   part of this runner yet;
@@ -53,7 +54,7 @@ from cnmpc_fleet.experiment.scheduling_bench import run_bench
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
 from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
-from cnmpc_node.calibrate_limits import QuotaGroup
+from cnmpc_node.calibrate_limits import NodeGroup, QuotaGroup
 from fleet_operator.resources import controller_resources
 from mission_planner.references import reference_message
 from udp_proxy.proxy import Proxy
@@ -89,6 +90,8 @@ class _Cloud:
         self.scheduler: LocalScheduler | None = None
         self.recorder: ExperimentRecorder | None = None
         self.groups: dict[tuple[str, int], QuotaGroup] = {}
+        self.node = NodeGroup(float(os.cpu_count() or 1))
+        """the node's pods' parent cgroup, weighted by all of this machine's cores"""
 
     def close(self) -> None:
         if self.recorder is not None:
@@ -108,6 +111,10 @@ class _Cloud:
                     time.sleep(0.1)
             else:
                 LOG.warning("cgroup %s still busy; remove it with rmdir", group.path)
+        try:
+            self.node.close()
+        except OSError:
+            LOG.warning("cgroup %s still busy; remove it with rmdir", self.node.name)
 
 
 def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]) -> dict[str, Any]:
@@ -200,7 +207,12 @@ def _cgroup(controller: ControllerProcess, spec: FleetSpec, cloud: _Cloud) -> No
     """Put a new controller process into a cgroup with its Eq. 1 limit and watch its CPU."""
     resources = controller_resources(len(controller.agents), spec.resources)
     limit = resources.limits.millicores / 1000
-    group = QuotaGroup(limit, request_cores=resources.requests.millicores / 1000)
+    group = QuotaGroup(
+        limit,
+        request_cores=resources.requests.millicores / 1000,
+        parent=cloud.node,
+        prefix="fleet-pod-",
+    )
     group.add(controller.process.pid)
     cloud.groups[(controller.name, controller.generation)] = group
     if cloud.recorder is not None:

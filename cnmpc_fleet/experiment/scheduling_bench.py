@@ -2,7 +2,8 @@
 
 Each controller is a paced closed loop (one solve per samplingTime, `cnmpc_node.closed_loop`)
 in a child process inside its own cgroup whose CFS quota is the limit Eq. 1 gives its agent
-count, as the kubelet would set for a CNMPC pod; CPU use is read from each cgroup's usage
+count and whose weight is its request, under a parent weighted by this machine's cores, as
+the kubelet sets up a node's pods; CPU use is read from each cgroup's usage
 counter twice a second, from the moment each controller's loop starts (imports and solver
 builds are not control steps). The two layouts fly the same 21 agents one after the other in the
 same run, so they meet the same machine. Root needed (cgroups).
@@ -14,6 +15,7 @@ runs it as part of the paper's experiment and records it for Fig. 5.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -22,7 +24,8 @@ from dataclasses import dataclass
 
 from cnmpc_fleet.experiment.record import BenchConfiguration
 from cnmpc_fleet.spec.model import ResourceModel
-from cnmpc_node.calibrate_limits import LOOP, QuotaGroup, limit_cores
+from cnmpc_node.calibrate_limits import LOOP, NodeGroup, QuotaGroup
+from fleet_operator.resources import controller_resources
 
 SAMPLE_PERIOD = 0.5
 
@@ -50,7 +53,18 @@ def run_layout(
     progress: Callable[[str], None],
 ) -> BenchConfiguration:
     """Run every controller of ``layout`` at once, each in its cgroup; return what it used."""
-    groups = [QuotaGroup(limit_cores(count, resources)) for count in layout.counts]
+    node = NodeGroup(float(os.cpu_count() or 1))
+    groups = []
+    for count in layout.counts:
+        planned = controller_resources(count, resources)
+        groups.append(
+            QuotaGroup(
+                planned.limits.millicores / 1000,
+                request_cores=planned.requests.millicores / 1000,
+                parent=node,
+                prefix="fleet-pod-",
+            )
+        )
     children: list[subprocess.Popen[str]] = []
     result = BenchConfiguration(layout.label, len(layout.counts), layout.counts[0])
     try:
@@ -95,6 +109,7 @@ def run_layout(
                 child.wait()
         for group in groups:
             group.close()
+        node.close()
 
 
 def run_bench(

@@ -84,4 +84,4 @@ def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: P
     assert not [p for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")]
     cgroups = Path("/sys/fs/cgroup/cpu")
     if cgroups.exists():
-        assert not [p for p in cgroups.iterdir() if p.name.startswith("fleet-calibrate-")]
+        assert not [p for p in cgroups.iterdir() if p.name.startswith("fleet-kubepods-")]

@@ -27,4 +27,4 @@ def test_each_layout_is_measured_from_its_cgroups_and_they_are_removed_after() -
         assert configuration.cpu_cores.values and min(configuration.cpu_cores.values) >= 0
     assert bench["scheduled"].controllers == 2 and len(lines) == 2
     root = CGROUP_V1_CPU if CGROUP_V1_CPU.exists() else CGROUP_V2
-    assert not [p for p in Path(root).iterdir() if p.name.startswith("fleet-calibrate-")]
+    assert not [p for p in Path(root).iterdir() if p.name.startswith("fleet-kubepods-")]
