@@ -149,6 +149,7 @@ def simulate(
     handover: Plan | None = None,
     stop_after_arrival: float | None = None,
     paced: bool = False,
+    late_commands: bool = False,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
@@ -157,7 +158,10 @@ def simulate(
     that long after every agent first came within ``reach_tolerance`` of its goal.
     ``paced`` waits out each period on the wall clock, as a deployed controller does: under
     a CPU quota only that measures what the quota does to a controller (back-to-back solves
-    would exhaust it and stall).
+    would exhaust it and stall). With ``late_commands`` each command acts when its solve has
+    ended (``solve_time`` after its planned time, the previous command holding until then),
+    as on a vehicle that applies what it receives: a slow or starved solve then moves the
+    plant, and the controller knows it (:attr:`CnmpcController.count_solve_time`).
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -165,6 +169,7 @@ def simulate(
     result = ClosedLoopResult(scenario.name, controller.solver.name)
     result.build_time = time.perf_counter() - built
     controller.delay = delay
+    controller.count_solve_time = late_commands
     if handover is not None:
         controller.handover(handover, 0.0)
     plant = Plant(spec, scenario.start, plant_rate)
@@ -172,6 +177,7 @@ def simulate(
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
     started = time.perf_counter()
+    acts = 0.0
     for k in range(steps):
         if paced:
             time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
@@ -188,7 +194,9 @@ def simulate(
             step.solution.status,
             step.solution.fallback,
         )
-        plant.command(now + delay / 2, np.stack([step.commands[a] for a in ids]))
+        late = step.solution.solve_time if late_commands else 0.0
+        acts = max(acts, now + delay / 2 + late)  # published in order: never overtakes
+        plant.command(acts, np.stack([step.commands[a] for a in ids]))
         result.min_separation = min(result.min_separation, plant.advance(now + dt))
         result.positions.append(plant.x[:, POSITION].copy())
         error = float(np.max(np.linalg.norm(plant.x[:, POSITION] - scenario.goals, axis=1)))

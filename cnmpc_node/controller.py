@@ -87,6 +87,11 @@ class CnmpcController:
         self.uplink_share = 0.5
         """Share of the round trip spent before the controller (measurement age)."""
         self.use_stamps = use_stamps
+        self.count_solve_time = False
+        """When True, a command acts ``solve_time`` after its planned time (a shell that
+        publishes when the solve ends, on a vehicle that applies what it receives): the
+        solver re-checks its answer from where the agents will be then, and the predictor
+        knows the previous command stayed on that much longer."""
 
     def update_odometry(self, agent_id: int, state: npt.ArrayLike, stamp: float) -> bool:
         """Store an agent's state (p, v, roll, pitch) measured at ``stamp``; False if rejected."""
@@ -130,8 +135,13 @@ class CnmpcController:
         x0 = self._predict(now, act_at)
         refs = self._references()
         warm_start = self._take_handover(now, x0)
-        solution = self.solver.solve(x0, refs, self._last_command, warm_start)
+        late = None
+        if self.count_solve_time:
+            late = lambda elapsed: self._predict(now, act_at + elapsed)  # noqa: E731
+        solution = self.solver.solve(x0, refs, self._last_command, warm_start, late)
         self.stats.record(solution.solve_time, "deadline" in solution.status, solution.fallback)
+        if self.count_solve_time:
+            act_at += solution.solve_time
         self._send(solution.command, act_at, now)
         progress = self.progress.update(now, self._states[:, :3], refs[:, :3])
         return StepResult(

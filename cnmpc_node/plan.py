@@ -92,3 +92,40 @@ def line_guess(x0: FloatArray, goals: FloatArray, N: int, dt: float, speed: floa
     inputs = np.zeros((N, agents, NU))
     inputs[..., 2] = GRAVITY
     return Plan(states, inputs)
+
+
+BRAKE_TIME = 0.25
+"""Time constant [s] of the braking fallback: it asks for ``-v / BRAKE_TIME``."""
+
+
+def brake_plan(
+    model: NumericModel,
+    x0: FloatArray,
+    N: int,
+    lower: FloatArray,
+    upper: FloatArray,
+    roll_gain: float,
+    pitch_gain: float,
+) -> Plan:
+    """Return a plan that brings every agent to rest where it is, as fast as the bounds let.
+
+    A velocity loop on the model: ask for ``-v / BRAKE_TIME``, tilt by the small-angle
+    inverse of Eq. 3 (``a_x = T sin(pitch)``, ``a_y = -T sin(roll)``) and set the thrust for
+    the vertical part, clipped to the input bounds. It is the fallback's second candidate
+    when the shifted plan no longer clears every pair (a disturbance, a late command).
+    """
+    g = model.params.gravity
+    states = [x0]
+    inputs = []
+    x = x0
+    for _ in range(N):
+        want = -x[:, 3:6] / BRAKE_TIME
+        thrust = (g + want[:, 2]) / np.maximum(np.cos(x[:, 6]) * np.cos(x[:, 7]), 0.5)
+        pitch = np.arcsin(np.clip(want[:, 0] / np.maximum(thrust, 1e-3), -0.9, 0.9))
+        roll = np.arcsin(np.clip(-want[:, 1] / np.maximum(thrust, 1e-3), -0.9, 0.9))
+        u = np.stack([roll / roll_gain, pitch / pitch_gain, thrust], axis=1)
+        u = np.clip(u, lower, upper)
+        x = model.step(x, u)
+        inputs.append(u)
+        states.append(x)
+    return Plan(np.stack(states), np.stack(inputs))

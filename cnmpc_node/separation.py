@@ -136,6 +136,26 @@ def chord_clearance(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray]) ->
     return float(np.min(stagewise_clearance(states, pairs)))
 
 
+RECOVERY_SPEED = 0.5
+"""Rate [m/s] at which agents found closer than ``R`` must open their distance again."""
+
+
+def required_clearance(
+    states: FloatArray, pairs: tuple[np.ndarray, np.ndarray], radius: float, dt: float
+) -> FloatArray:
+    """Return the clearance each pair's chords must keep (intervals, pairs), in 3D.
+
+    ``radius`` (``rSafe`` plus the margin) where the pair starts that far apart; a pair that
+    starts closer (after a disturbance) must not get closer and regains ``radius`` at
+    :data:`RECOVERY_SPEED`, instead of making every plan unsafe.
+    """
+    d = relative_positions(states[:1], pairs)[0]
+    now = np.linalg.norm(d, axis=-1)
+    intervals = states.shape[0] - 1
+    recovery = now[None, :] + RECOVERY_SPEED * dt * np.arange(intervals)[:, None]
+    return np.asarray(np.minimum(radius, recovery))
+
+
 def min_pair_distance(positions: FloatArray) -> float:
     """Return the smallest distance [m] between any two agents in (agents, 3) positions."""
     if positions.shape[0] < 2:

@@ -21,6 +21,7 @@ Solvers (``NmpcSpec.solver``):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -30,7 +31,20 @@ from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.ipopt_solver import TUNED_OPTIONS, WARM_OPTIONS, IpoptBackend
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel, hover_input
 from cnmpc_node.ocp import input_bounds
-from cnmpc_node.plan import BackendResult, Plan, hover_guess, line_guess, shifted_plan
+from cnmpc_node.plan import (
+    BackendResult,
+    Plan,
+    brake_plan,
+    hover_guess,
+    line_guess,
+    shifted_plan,
+)
+from cnmpc_node.separation import (
+    between_sample_margin,
+    pair_indices,
+    required_clearance,
+    stagewise_clearance,
+)
 from cnmpc_node.sqp import CorridorSqp
 
 SOLVER_NAMES = ("ipopt", "ipopt-tuned", "sqp-corridor")
@@ -125,6 +139,8 @@ class NmpcSolver:
         self.backend = backend_for(spec, agents, self.name)
         self.u_lower, self.u_upper = input_bounds(spec)
         self.last: Solution | None = None
+        self.pairs = pair_indices(agents)
+        self.radius = spec.r_safe + between_sample_margin(spec)
 
     def warm_up(self) -> None:
         """Run one throw-away solve so that the first real one pays no first-call costs.
@@ -153,6 +169,7 @@ class NmpcSolver:
         refs: FloatArray,
         u_prev: FloatArray,
         warm_start: Plan | None = None,
+        state_after: Callable[[float], FloatArray] | None = None,
     ) -> Solution:
         """Solve from the (delay-predicted) state ``x0`` (agents, 8) towards ``refs``.
 
@@ -160,6 +177,11 @@ class NmpcSolver:
         (agents, 3) is the input last applied. ``warm_start`` (a plan handed over by another
         controller, already aligned to now) overrides the shifted previous solution; with
         neither, the solve starts from the cold-start guess.
+
+        ``state_after(elapsed)``, when given, says where the agents will be when a command
+        sent after ``elapsed`` seconds of solving acts (the previous inputs hold meanwhile):
+        the answer is rolled out again from there and checked, and a fallback starts from
+        there too, so a slow or starved solve is not flown as if it had been on time.
         """
         start = time.perf_counter()
         deadline = start + self.spec.time_budget
@@ -169,23 +191,44 @@ class NmpcSolver:
             guess = self._cold_guess(x0, refs)
         result = self.backend.solve(x0, refs, u_prev, guess, deadline)
         elapsed = time.perf_counter() - start
-        if result.success and result.plan is not None and elapsed <= self.spec.time_budget:
-            solution = self._accept(result.plan, result, elapsed)
+        in_time = elapsed <= self.spec.time_budget
+        plan = result.plan if result.success and in_time else None
+        status = result.status if in_time else "deadline"
+        if state_after is not None:
+            x0 = state_after(elapsed)
+            if plan is not None:
+                plan = Plan(self.model.rollout(x0, plan.inputs), plan.inputs)
+                if self._worst_margin(plan) < 0.0:
+                    plan, status = None, "late-unsafe"
+        if plan is not None:
+            solution = self._accept(plan, result, elapsed)
         else:
-            status = result.status if elapsed <= self.spec.time_budget else "deadline"
             self.backend.forget()
             solution = self.fallback(x0, status, result.iterations, start)
         self.last = solution
         return solution
 
     def fallback(self, x0: FloatArray, status: str, iterations: int, start: float) -> Solution:
-        """Return the shifted previous plan, else hover, flagged as a fallback."""
+        """Return a stopping plan that keeps every pair apart, flagged as a fallback.
+
+        Candidates, in order: the shifted previous plan (it ends at rest and was checked when
+        it was made), then a braking plan from the current state (:func:`brake_plan`). The
+        first whose rollout from ``x0`` keeps every pair's chords at the required 3D
+        clearance (``R``, or recovering towards it) is sent; when none does, the one with
+        the larger worst margin. Without a previous plan the braking plan is the first.
+        """
+        candidates: list[tuple[str, Plan]] = []
         if self.last is not None:
-            plan = shifted_plan(self.model, self.last.as_plan(), x0)
-            reason = "shifted"
-        else:
-            plan = hover_guess(self.model, x0, self.spec.horizon)
-            reason = "hover"
+            candidates.append(("shifted", shifted_plan(self.model, self.last.as_plan(), x0)))
+        lower, upper = self.u_lower, self.u_upper
+        m = self.spec.model
+        brake = brake_plan(
+            self.model, x0, self.spec.horizon, lower, upper, m.roll_gain, m.pitch_gain
+        )
+        candidates.append(("brake" if self.last is not None else "hover", brake))
+        reason, plan = max(candidates, key=lambda c: self._worst_margin(c[1]) >= 0.0)
+        if self._worst_margin(plan) < 0.0:
+            reason, plan = max(candidates, key=lambda c: self._worst_margin(c[1]))
         inputs = self._safe_inputs(plan.inputs)
         states = np.where(np.isfinite(plan.states), plan.states, x0[None])
         return Solution(
@@ -197,6 +240,15 @@ class NmpcSolver:
             f"fallback:{reason}:{status}",
             fallback=True,
         )
+
+    def _worst_margin(self, plan: Plan) -> float:
+        """Return the smallest clearance minus the required one over the plan [m]."""
+        if self.pairs[0].size == 0:
+            return np.inf
+        if not np.all(np.isfinite(plan.states)):
+            return -np.inf
+        need = required_clearance(plan.states, self.pairs, self.radius, self.spec.sampling_time)
+        return float(np.min(stagewise_clearance(plan.states, self.pairs) - need))
 
     def _accept(self, plan: Plan, result: BackendResult, elapsed: float) -> Solution:
         inputs = self._safe_inputs(plan.inputs)

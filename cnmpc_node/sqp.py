@@ -49,6 +49,7 @@ from cnmpc_node.separation import (
     corridor_rows,
     pair_indices,
     relative_positions,
+    required_clearance,
     split_planes,
     stagewise_clearance,
 )
@@ -71,8 +72,6 @@ SOFT_PENALTY = (1e6, 1e4)
 """Linear [1/m] and quadratic [1/m^2] cost of the QP's one slack on the rows its start point
 already violates: the QP is never infeasible, and an iterate that needed the slack fails
 the safety check instead, so the slack only ever buys a best effort towards safety."""
-RECOVERY_SPEED = 0.5
-"""Rate [m/s] at which agents found closer than ``R`` must open their distance again."""
 TRUST_REGION = np.array([0.4, 0.4, 8.0])
 """Largest change of (roll, pitch [rad], thrust [m/s^2]) one QP may make to any input. Each
 agent's region is scaled by its own factor, halved when the rollout's cost disagrees with
@@ -152,9 +151,22 @@ class CorridorSqp:
                 status = "deadline" if best is None else status
                 break
             states, G = self.rollout(x0, inputs)
-            target, solved = self._step(
-                x0, refs, u_prev, inputs, states, G, d_goal, radius + PLAN_BAND, tie_break
+            stepped = self._step(
+                x0,
+                refs,
+                u_prev,
+                inputs,
+                states,
+                G,
+                d_goal,
+                radius + PLAN_BAND,
+                tie_break,
+                deadline,
             )
+            if stepped is None:
+                status = "deadline" if best is None else status
+                break
+            target, solved = stepped
             step = self._safe_step(x0, inputs, target, radius)
             last_duration = time.perf_counter() - started
             if step is None:
@@ -192,16 +204,9 @@ class CorridorSqp:
         return bool(np.all(clearance >= radius - SAFETY_TOLERANCE))
 
     def _radius(self, states: FloatArray) -> FloatArray:
-        """Return the required clearance per interval and pair (intervals, pairs).
-
-        Agents that already start closer than ``R`` (after a disturbance) must not get
-        closer and regain ``R`` at a bounded rate instead of making the problem infeasible.
-        The distance is the 3D one, the geometry of the planes and of the safety check.
-        """
-        d = relative_positions(states[:1], self.pairs)[0]
-        now = np.linalg.norm(d, axis=-1)
-        recovery = now[None, :] + RECOVERY_SPEED * self.dt * np.arange(self.N)[:, None]
-        return np.asarray(np.minimum(self.radius, recovery))
+        """Return the required clearance per interval and pair (intervals, pairs), in 3D
+        (:func:`cnmpc_node.separation.required_clearance`)."""
+        return required_clearance(states, self.pairs, self.radius, self.dt)
 
     def _step(
         self,
@@ -214,12 +219,14 @@ class CorridorSqp:
         d_goal: FloatArray,
         radius: FloatArray,
         tie_break: float,
-    ) -> tuple[FloatArray, bool]:
+        deadline: float = float("inf"),
+    ) -> tuple[FloatArray, bool] | None:
         """Solve every agent's corridor QP once; agents whose QP fails keep their inputs.
 
-        Returns the inputs and whether every QP was solved. The safety check on the combined
-        rollout decides what may be kept: an agent whose QP failed flies its previous plan,
-        which is what the fallback would make it do anyway.
+        Returns the inputs and whether every QP was solved, or None when the deadline passed
+        between two agents' QPs (a starved process overruns by one QP, not one iteration).
+        The safety check on the combined rollout decides what may be kept: an agent whose
+        QP failed flies its previous plan, which is what the fallback would make it do.
         """
         planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
         rows = corridor_rows(planes, self.pairs, self.slots, radius)
@@ -236,6 +243,8 @@ class CorridorSqp:
         predicted = np.zeros(self.agents)
         solved = True
         for agent in range(self.agents):
+            if time.perf_counter() > deadline:
+                return None
             u = inputs[:, agent].ravel()
             du = self._agent_qp(
                 H[agent],

@@ -10,7 +10,7 @@ import pytest
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.model import NX, ModelParameters, hover_input
-from cnmpc_node.plan import Plan
+from cnmpc_node.plan import Plan, shifted_plan
 from cnmpc_node.solver import DEFAULT_SOLVER, SOLVER_NAMES, NmpcSolver, backend_for
 
 SPEC = NmpcSpec(horizon=12, time_budget=60.0)
@@ -124,3 +124,22 @@ def test_ipopt_warm_passes_its_multipliers_back_and_forgets_them_after_a_fallbac
     assert again.success and again.iterations <= max(3, first.iterations // 2)
     solver.reset()
     assert solver.backend._multipliers is None  # type: ignore[attr-defined]
+
+
+def test_the_fallback_brakes_when_the_shifted_plan_no_longer_clears_a_pair() -> None:
+    """A disturbance pushed the agents onto the previous plan's path of each other: the
+    shifted plan would bring them closer, the braking plan stops them where they are."""
+    solver = NmpcSolver(SPEC, 2, "sqp-corridor")
+    x, refs, u_prev = _two_agents()
+    solver.solve(x, refs, u_prev)
+    pushed = x.copy()
+    pushed[:, :3] = [[0.7, 0.0, 1.0], [2.3, 0.0, 1.0]]  # 1.6 m apart, flying head-on
+    pushed[:, 3:6] = [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+    shifted = shifted_plan(solver.model, solver.last.as_plan(), pushed)  # type: ignore[union-attr]
+    gap = np.linalg.norm(shifted.states[:, 0, :3] - shifted.states[:, 1, :3], axis=1)
+    assert np.min(gap) < SPEC.r_safe  # flying the old plan from here would collide
+    fallback = solver.fallback(pushed, "test", 0, 0.0)
+    assert fallback.fallback and "brake" in fallback.status
+    gap = np.linalg.norm(fallback.plan[:, 0, :3] - fallback.plan[:, 1, :3], axis=1)
+    assert np.min(gap) >= SPEC.r_safe
+    assert np.all(np.abs(fallback.plan[-1, :, 3:6]) < 0.3)  # about at rest at the end
