@@ -150,6 +150,7 @@ def simulate(
     stop_after_arrival: float | None = None,
     paced: bool = False,
     late_commands: bool = False,
+    on_loop: Callable[[], None] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
@@ -162,6 +163,7 @@ def simulate(
     ended (``solve_time`` after its planned time, the previous command holding until then),
     as on a vehicle that applies what it receives: a slow or starved solve then moves the
     plant, and the controller knows it (:attr:`CnmpcController.count_solve_time`).
+    ``on_loop`` is called once the controller is built, right before the first period.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -176,6 +178,8 @@ def simulate(
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
+    if on_loop is not None:
+        on_loop()
     started = time.perf_counter()
     acts = 0.0
     for k in range(steps):
