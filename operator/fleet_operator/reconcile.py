@@ -124,6 +124,7 @@ def reconcile(
     adopt(objects)
     observed = _observed(view, generations, spec)
     step = changes(objects, view.live)
+    step = _defer_donors(step, plan, view.live, observed, spec.replicas)
     step = _defer_deletions(step, plan, observed, spec.replicas)
     report = fleet_status(
         plan=plan,
@@ -178,6 +179,48 @@ def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> O
         count = min(int(state.get("readyReplicas", 0)), int(state.get("updatedReplicas", 0)))
         ready[controller] = count if rolled and count >= 0 else 0
     return Observed(ready_replicas=ready, unschedulable=dict(view.unschedulable))
+
+
+def _live_agents(manifest: Mapping[str, Any]) -> list[int]:
+    text = (manifest["metadata"].get("annotations") or {}).get(AGENTS_ANNOTATION, "")
+    return [int(a) for a in text.split(",") if a.strip().isdigit()]
+
+
+def _defer_donors(
+    step: Changes,
+    plan: FleetPlan,
+    live: Mapping[ObjectKey, Mapping[str, Any]],
+    observed: Observed,
+    replicas: int,
+) -> Changes:
+    """Replace a controller that hands agents over only once their new controllers are ready.
+
+    Make-before-break across controllers: while agent 6 migrates from cnmpc-1 to a cnmpc-2
+    that is not ready yet, cnmpc-1's pods at the old generation keep flying it (the proxy
+    forwards the active controller's commands until the new owner's first one), so cnmpc-1's
+    Deployment keeps its old template until cnmpc-2 is ready at its generation. Then its
+    rolling update is surge-first, so its own agents stay flown too.
+    """
+    owner = {agent: c.name for c in plan.controllers for agent in c.agents}
+    waiting: set[str] = set()
+    for (kind, _), manifest in live.items():
+        controller = (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        if kind != "Deployment" or controller is None:
+            continue
+        receivers = {
+            owner[a] for a in _live_agents(manifest) if owner.get(a, controller) != controller
+        }
+        if any(observed.ready_replicas.get(r, 0) < replicas for r in receivers):
+            waiting.add(controller)
+    if not waiting:
+        return step
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if manifest["kind"] != "Deployment"
+        or manifest["metadata"]["labels"].get(CONTROLLER_LABEL) not in waiting
+    )
+    return Changes(kept, step.delete)
 
 
 def _defer_deletions(step: Changes, plan: FleetPlan, observed: Observed, replicas: int) -> Changes:

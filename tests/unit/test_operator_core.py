@@ -158,3 +158,26 @@ def parse_spec_with(spec: FleetSpec, changes: dict[str, Any]) -> FleetSpec:
     for section, values in changes.items():
         data[section].update(values)
     return parse_spec(data)
+
+
+def test_a_controller_handing_agents_over_waits_for_their_new_controller() -> None:
+    """Growing 7 -> 10 moves agents 6, 7 from cnmpc-1 to a new cnmpc-2: cnmpc-1 keeps its old
+    pods (which fly 6 and 7) until cnmpc-2 is ready, then rolls."""
+    raw7 = {"agents": 7, "agentMax": 7}
+    raw10 = {"agents": 10, "agentMax": 7}
+    small = reconcile(FLEET, raw7, 1, {}, ClusterView(live={}, nodes=NODES), "t0")
+    live = live_from(list(small.changes.apply))
+    grow = reconcile(FLEET, raw10, 2, small.status, ClusterView(live=live, nodes=NODES), "t1")
+    assert sorted(key_of(o) for o in grow.changes.apply) == [
+        ("Deployment", "demo-cnmpc-2"),
+        ("Service", "demo-cnmpc-2"),
+    ]
+    assert [c["agents"] for c in grow.status["controllers"]] == [[1, 2, 3, 4, 5], [6, 7, 8, 9, 10]]
+    live.update(live_from(list(grow.changes.apply), ready=False))
+    starting = reconcile(FLEET, raw10, 2, grow.status, ClusterView(live=live, nodes=NODES), "t2")
+    assert starting.changes.apply == (), "cnmpc-2 not ready yet: cnmpc-1 keeps flying 6, 7"
+    live.update(live_from(list(grow.changes.apply)))
+    ready = reconcile(FLEET, raw10, 2, starting.status, ClusterView(live=live, nodes=NODES), "t3")
+    (rolled,) = ready.changes.apply
+    assert key_of(rolled) == ("Deployment", "demo-cnmpc-1")
+    assert rolled["metadata"]["annotations"]["cnmpc.io/agents"] == "1,2,3,4,5"
