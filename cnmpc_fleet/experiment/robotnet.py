@@ -44,7 +44,8 @@ class RobotNetConfig:
     name: str = "fleet-robots"
     """the robots' network namespace (``/run/netns/<name>``)"""
     cluster_netns: str | None = None
-    """the cluster's named namespace; None: the caller's own"""
+    """the cluster's namespace: a name under /run/netns, a path (``/proc/PID/ns/net`` of a
+    process in it, as the local cluster's namespace holder), or None: the caller's own"""
     cluster_address: str = "10.77.0.1"
     robot_address: str = "10.77.0.2"
     prefix: int = 30
@@ -62,6 +63,8 @@ class RobotNetConfig:
 
     def validate(self) -> None:
         """Raise RobotNetworkError for a name the kernel or ``ip`` would refuse."""
+        if self.cluster_netns is not None and not netns_path(self.cluster_netns).exists():
+            raise RobotNetworkError(f"the cluster's namespace {self.cluster_netns} does not exist")
         if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
             raise RobotNetworkError(f"namespace name {self.name!r}: use letters, digits, - or _")
         if self.cluster_netns == self.name:
@@ -69,11 +72,16 @@ class RobotNetConfig:
         self.profile.validate()
 
 
+def netns_path(name: str) -> Path:
+    """Return the file of a namespace given by name (under /run/netns) or by path."""
+    return Path(name) if name.startswith("/") else NETNS_DIR / name
+
+
 def in_netns(name: str | None, argv: Sequence[str]) -> list[str]:
-    """Return ``argv`` run inside the named namespace (unchanged for None: the caller's)."""
+    """Return ``argv`` run inside the namespace (by name or path; None: the caller's own)."""
     if name is None:
         return list(argv)
-    return ["nsenter", f"--net={NETNS_DIR / name}", *argv]
+    return ["nsenter", f"--net={netns_path(name)}", *argv]
 
 
 def setup_commands(config: RobotNetConfig) -> list[list[str]]:

@@ -119,3 +119,26 @@ def test_a_name_in_use_is_refused_and_left_alone(cluster_netns: str) -> None:
         assert (NETNS_DIR / net.config.name).exists()
     finally:
         subprocess.run(["ip", "netns", "del", net.config.name], check=False)
+
+
+def test_the_cluster_side_can_be_a_process_namespace_by_path() -> None:
+    holder = subprocess.Popen(["unshare", "-n", "sleep", "60"])
+    try:
+        path = f"/proc/{holder.pid}/ns/net"
+        deadline = 50
+        while deadline and os.readlink(path) == os.readlink("/proc/self/ns/net"):
+            deadline -= 1
+            subprocess.run(["sleep", "0.1"], check=True)
+        subprocess.run(in_netns(path, ["ip", "link", "set", "lo", "up"]), check=True)
+        config = RobotNetConfig(name=f"t-rob-{uuid.uuid4().hex[:6]}", cluster_netns=path)
+        with RobotNetwork(config) as net:
+            links = subprocess.run(
+                in_netns(path, ["ip", "-o", "link"]), capture_output=True, text=True, check=True
+            ).stdout
+            assert f"{config.cluster_veth}@" in links
+        assert net.leftovers() == []
+    finally:
+        holder.kill()
+        holder.wait()
+    with pytest.raises(RobotNetworkError, match="does not exist"):
+        RobotNetwork(RobotNetConfig(cluster_netns="/proc/999999999/ns/net"))
