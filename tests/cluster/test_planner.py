@@ -21,6 +21,7 @@ from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
+from mission_planner.formation import Crossing
 from mission_planner.kube import FleetClient
 from mission_planner.mission import Mission, Phase
 from mission_planner.node import PlannerNode
@@ -189,3 +190,48 @@ def test_a_garbled_mission_annotation_is_ignored_and_replaced(
         "annotations"
     ]
     assert json.loads(annotations["cnmpc.io/mission-state"]) == {"anchors": {}, "phase": "grounded"}
+
+
+def test_with_crossing_row_neighbours_trade_places_only_within_one_controller(
+    kube_cluster: KubeCluster, namespace: str, tmp_path: Path
+) -> None:
+    """agentMax 1: every agent has its own controller, so nobody may cross; agentMax 7: 1<->2."""
+    cluster = kube_cluster
+    apply_fleet(cluster, namespace, FLEET, {"agents": 2, "agentMax": 1})
+    operator = OperatorProcess(cluster.kubeconfig, namespace, tmp_path / "operator.log").start()
+    api = config.new_client_from_config(config_file=str(cluster.kubeconfig))
+    planner_transport = open_transport("test_crossing_planner")
+    user_transport = open_transport("test_crossing_user")
+    mission = Mission(altitude=1.0, crossing=Crossing(step_seconds=2.0))
+    planner = PlannerNode(planner_transport, FleetClient(namespace, FLEET, api), mission, rate=5.0)
+    thread = threading.Thread(target=planner.run, daemon=True)
+    thread.start()
+    try:
+        user = User(user_transport)
+        wait_until(lambda: user.assignments and len(user.assignments[-1].controllers) == 2, 60,
+                   "two one-agent controllers")  # fmt: skip
+        ground = {1: (0.0, 0.0, 0.02), 2: (1.5, 0.0, 0.02)}
+        user.send_until(
+            lambda: (user.report(ground), user.command.publish(String("takeoff"))),
+            lambda: user.target(1) and user.target(2),
+            "references after takeoff",
+        )
+        seen_apart: set[tuple[float, float, float] | None] = set()
+        for _ in range(50):  # 10 s: every step of the crossing, apart
+            seen_apart.add(user.target(1))
+            threading.Event().wait(0.2)
+        assert seen_apart == {(0.0, 0.0, 1.0)}, "two controllers' agents never cross"
+
+        apply_fleet(cluster, namespace, FLEET, {"agents": 2, "agentMax": 7})
+        wait_until(lambda: len(user.assignments[-1].controllers) == 1, 60, "one controller")
+        wait_until(lambda: user.target(1) == pytest.approx((1.5, 0.0, 1.0)), 30,
+                   "agent 1 sent to agent 2's place")  # fmt: skip
+        wait_until(lambda: user.target(1) == pytest.approx((0.0, 0.0, 1.0)), 30,
+                   "and back home")  # fmt: skip
+    finally:
+        planner.stop()
+        thread.join(timeout=10)
+        planner.close()
+        planner_transport.close()
+        user_transport.close()
+        operator.stop()
