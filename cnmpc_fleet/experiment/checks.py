@@ -78,16 +78,26 @@ def failsafe_events(arrays: dict[str, NDArray[Any]]) -> list[dict[str, Any]]:
 
 def checks(
     record: ExperimentRecord,
-    phases_planned: int,
+    schedule: Sequence[int],
+    flown: Sequence[tuple[int, float]],
     min_distance: float,
     r_safe: float,
     failsafe: list[dict[str, Any]],
     migration_misses: list[int],
 ) -> dict[str, bool]:
-    """Return each check's verdict."""
+    """Return each check's verdict.
+
+    ``flown`` is (agents, mission time) of every change the controllers completed: a phase
+    was flown when its agent count was taken over before the phase ended.
+    """
     arrived = arrivals(record)
+    ends = [phase.end for phase in record.phases]
     return {
-        "every_phase_flown": len(record.phases) == phases_planned,
+        "every_phase_flown": len(flown) == len(schedule)
+        and all(
+            agents == count and at < end
+            for (agents, at), count, end in zip(flown, schedule, ends, strict=False)
+        ),
         "every_agent_arrived": bool(arrived)
         and all(
             math.isfinite(e) and e <= ARRIVAL_TOLERANCE_M

@@ -5,7 +5,8 @@ What runs where:
 * the **robots**: `fleet sim` (MuJoCo, the agent end of the tunnel, the onboard failsafe) in
   their own network namespace, reaching the proxy at the cluster's end of the veth, every
   packet through the emulated cloud link (`robotnet.py`, `link.py`);
-* the **cloud side**, in this process's (private) namespace: the proxy, and one `fleet cnmpc`
+* the **cloud side**, in this process's (private) namespace: the proxy (`fleet proxy`, its
+  own process, two workers past 10 agents), and one `fleet cnmpc`
   process per planned controller, each in its own cgroup whose CPU quota is the limit Eq. 1
   gives it and the weight of its request, all under one parent weighted by this machine's
   cores (what the kubelet sets up for a node's pods). Controllers are started by the local
@@ -57,8 +58,6 @@ from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_node.calibrate_limits import NodeGroup, QuotaGroup
 from fleet_operator.resources import controller_resources
 from mission_planner.references import reference_message
-from udp_proxy.proxy import Proxy
-from udp_proxy.settings import ProxySettings
 
 LOG = logging.getLogger("fleet.experiment")
 FLEET = "experiment"
@@ -86,7 +85,7 @@ class _Cloud:
 
     def __init__(self) -> None:
         self.transports: list[Transport] = []
-        self.proxy: Proxy | None = None
+        self.proxy: subprocess.Popen[bytes] | None = None
         self.scheduler: LocalScheduler | None = None
         self.recorder: ExperimentRecorder | None = None
         self.groups: dict[tuple[str, int], QuotaGroup] = {}
@@ -98,8 +97,13 @@ class _Cloud:
             self.recorder.close()
         if self.scheduler is not None:
             self.scheduler.close()
-        if self.proxy is not None:
-            self.proxy.close()
+        if self.proxy is not None and self.proxy.poll() is None:
+            self.proxy.send_signal(signal.SIGTERM)
+            try:
+                self.proxy.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proxy.kill()
+                self.proxy.wait()
         for transport in self.transports:
             transport.close()
         for group in self.groups.values():
@@ -139,11 +143,8 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
             f"link {json.dumps(settings.link.as_dict())}"
         )
         try:
-            proxy_node = open_transport("experiment_proxy")
-            cloud.transports.append(proxy_node)
             listen = (net_config.cluster_address, PROXY_PORT)
-            proxy_settings = ProxySettings(listen, None, None, FLEET, failsafe=spec.failsafe)
-            cloud.proxy = Proxy(proxy_settings, key, proxy_node).start()
+            cloud.proxy = _start_proxy(settings, listen, key_file)
             planner = open_transport("experiment_planner")
             cloud.transports.append(planner)
             cloud.recorder = ExperimentRecorder(planner, mission)
@@ -178,6 +179,23 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         bench = run_bench(spec.resources, settings.bench_steps, spec.nmpc.horizon, progress)
     assert cloud.recorder is not None
     return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress)
+
+
+def _start_proxy(
+    settings: ExperimentSettings, listen: tuple[str, int], key_file: Path
+) -> subprocess.Popen[bytes]:
+    """Run `fleet proxy` as its own process (as its pod would), two workers past 10 agents."""
+    failsafe = settings.spec.failsafe
+    workers = 2 if max(settings.mission.schedule) > 10 else 1
+    argv = [sys.executable, "-m", "cnmpc_fleet.cli.main", "proxy"]
+    argv += ["--listen", f"{listen[0]}:{listen[1]}", "--key", str(key_file), "--fleet", FLEET]
+    argv += ["--metrics", "off", "--workers", str(workers)]
+    argv += ["--failsafe-hold-after", str(failsafe.hold_after)]
+    argv += ["--failsafe-land-after", str(failsafe.land_after)]
+    argv += ["--failsafe-descent-rate", str(failsafe.descent_rate)]
+    argv += ["--failsafe-max-command-age", str(failsafe.max_command_age)]
+    log = (settings.out_dir / "proxy.log").open("wb")
+    return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
 
 
 def _sim_argv(settings: ExperimentSettings, proxy: str, key_file: Path) -> list[str]:
@@ -375,6 +393,7 @@ def _finish(
         "link_emulator": link_stats,
         "agent_max": spec.agent_max,
         "handover_seconds": [round(h.seconds, 3) for _, h in handovers],
+        "changes_completed_at": [[h.agents, round(at, 2)] for at, h in handovers],
     }
     (out / "experiment-record.json").write_text(json.dumps(record.to_dict()) + "\n")
     arrays = dict(np.load(out / "sim-record.npz", allow_pickle=False))
@@ -396,8 +415,9 @@ def _finish(
         "settings": record.settings,
         "environment": environment(),
     }
+    flown = [(h.agents, at) for at, h in handovers]
     summary["checks"] = checks(
-        record, len(mission.schedule), min_distance, spec.nmpc.r_safe, failsafe, misses
+        record, mission.schedule, flown, min_distance, spec.nmpc.r_safe, failsafe, misses
     )
     (out / "experiment-summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     progress(f"checks: {summary['checks']}")

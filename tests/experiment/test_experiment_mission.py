@@ -45,3 +45,17 @@ def test_pairs_of_two_controllers_never_cross() -> None:
 def test_bad_settings_are_refused_by_flag(mission: ExperimentMission, word: str) -> None:
     with pytest.raises(MissionError, match=word):
         mission.validate()
+
+
+def test_a_phase_whose_controllers_came_too_late_or_never_was_not_flown() -> None:
+    from cnmpc_fleet.experiment.checks import checks
+    from cnmpc_fleet.experiment.record import ExperimentRecord, Phase
+
+    record = ExperimentRecord(phases=[Phase(0, 10, 2), Phase(10, 20, 4), Phase(20, 30, 6)])
+
+    def flown(changes: list[tuple[int, float]]) -> bool:
+        return checks(record, (2, 4, 6), changes, 1.0, 0.8, [], [])["every_phase_flown"]
+
+    assert flown([(2, 0.0), (4, 12.0), (6, 25.0)])
+    assert not flown([(2, 0.0), (4, 21.0), (6, 25.0)]), "4 agents only after their phase"
+    assert not flown([(2, 0.0), (6, 25.0)]), "the 4-agent phase skipped"
