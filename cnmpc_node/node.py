@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from cnmpc_fleet.http.probes import metric_lines
-from cnmpc_fleet.ros import Publisher, Transport
+from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
+from cnmpc_fleet.ros.topics import agent_topic
 from cnmpc_node.controller import CnmpcController, StepResult
 from cnmpc_node.ros_messages import (
     command_message,
@@ -31,12 +32,12 @@ from cnmpc_node.ros_messages import (
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
-STATUS_TOPIC = "/fleet/controller_status"
-
-
-def agent_topic(agent: int, leaf: str) -> str:
-    """Return ``/uav<agent>/<leaf>``."""
-    return f"/uav{agent}/{leaf}"
+STATUS_TOPIC = topics.CONTROLLER_STATUS
+QOS_OF = {
+    "odometry": topics.STREAM_SUBSCRIBER,
+    "reference": topics.REFERENCE_QOS,
+    "link": topics.STREAM_SUBSCRIBER,
+}
 
 
 @dataclass(frozen=True)
@@ -78,15 +79,17 @@ class CnmpcNode:
         """Create the publishers and subscriptions of every agent."""
         for agent in self.identity.agents:
             self._publishers[agent] = self.transport.publisher(
-                agent_topic(agent, "command"), AttitudeThrustCommand
+                agent_topic(agent, "command"), AttitudeThrustCommand, topics.STREAM_PUBLISHER
             )
             for leaf, kind in (
                 ("odometry", Odometry),
                 ("reference", MultiDOFJointTrajectory),
                 ("link", LinkState),
             ):
-                self.transport.subscribe(agent_topic(agent, leaf), kind, self._queue(leaf, agent))
-        self._status = self.transport.publisher(STATUS_TOPIC, ControllerStatus)
+                self.transport.subscribe(
+                    agent_topic(agent, leaf), kind, self._queue(leaf, agent), QOS_OF[leaf]
+                )
+        self._status = self.transport.publisher(STATUS_TOPIC, ControllerStatus, topics.STATUS_QOS)
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
         return lambda msg: self.inbox.append((leaf, agent, msg))

@@ -13,9 +13,6 @@ from cnmpc_fleet.ros.dds_env import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-LOOPBACK_DDS_CONFIG = ROOT / "cnmpc_fleet/ros/config/cyclonedds-loopback.xml"
-
-os.environ["CYCLONEDDS_URI"] = LOOPBACK_DDS_CONFIG.as_uri()
 # Fast DDS (rclpy): the shipped loopback profile, whatever the developer's shell has set.
 os.environ[PROFILES_ENV] = str(LOOPBACK_PROFILE)
 os.environ[RANGE_ENV] = "SYSTEM_DEFAULT"

@@ -48,9 +48,10 @@ from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, write_json
 from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
-from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
+from cnmpc_fleet.ros.transport import Transport, open_transport
 from udp_proxy.bench_agents import BENCH_KEY, Load, agent_side
 from udp_proxy.bench_dds import measure_dds_baseline
 from udp_proxy.link_state import Address
@@ -218,7 +219,7 @@ def _start_server(mode: str, load: Load) -> _Server:
         transport = LoopbackTransport("bench_proxy")
         _echo_controller(transport, load.agents)
     else:
-        transport = open_transport("bench_proxy", "cyclonedds")
+        transport = open_transport("bench_proxy")
     proxy = Proxy(settings, BENCH_KEY, transport).start()
 
     def close() -> None:
@@ -301,7 +302,7 @@ def _start_echo() -> _Server:
 
 def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     """Answer each odometry message with a hover command, as a CNMPC would (no solving)."""
-    transport.publisher("/fleet/assignment", Assignment, LATCHED).publish(
+    transport.publisher(topics.ASSIGNMENT, Assignment, topics.ASSIGNMENT_QOS).publish(
         Assignment(
             generation=1,
             fleet="bench",
@@ -310,7 +311,9 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     )
     handles: list[Any] = []
     for agent in range(1, agents + 1):
-        publisher = transport.publisher(f"/uav{agent}/command", AttitudeThrustCommand)
+        publisher = transport.publisher(
+            topics.agent_topic(agent, "command"), AttitudeThrustCommand, topics.STREAM_PUBLISHER
+        )
 
         def answer(msg: Odometry, agent: int = agent, publisher: Any = publisher) -> None:
             publisher.publish(
@@ -323,13 +326,17 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
                 )
             )
 
-        handles.append(transport.subscribe(f"/uav{agent}/odometry", Odometry, answer))
+        handles.append(
+            transport.subscribe(
+                topics.agent_topic(agent, "odometry"), Odometry, answer, topics.STREAM_SUBSCRIBER
+            )
+        )
     return handles
 
 
 def dds_echo_controller(agents: int) -> None:
     """Child process of the ``dds`` mode: the echo controller as a DDS node of its own."""
-    with open_transport("bench_echo_controller", "cyclonedds") as transport:
+    with open_transport("bench_echo_controller") as transport:
         _echo_controller(transport, agents)
         threading.Event().wait()
 

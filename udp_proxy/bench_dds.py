@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 from cnmpc_fleet.bench.report import summary
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
 from cnmpc_fleet.ros.transport import open_transport
@@ -31,13 +32,20 @@ def measure_dds_baseline(load: Load) -> dict[str, Any]:
         with lock:
             answered[msg.odometry_stamp.to_ns()] = arrival
 
-    with open_transport("bench_dds_driver", "cyclonedds") as transport:
+    with open_transport("bench_dds_driver") as transport:
         publishers = [
-            transport.publisher(f"/uav{agent}/odometry", Odometry)
+            transport.publisher(
+                topics.agent_topic(agent, "odometry"), Odometry, topics.STREAM_PUBLISHER
+            )
             for agent in range(1, load.agents + 1)
         ]
         for agent in range(1, load.agents + 1):
-            transport.subscribe(f"/uav{agent}/command", AttitudeThrustCommand, on_command)
+            transport.subscribe(
+                topics.agent_topic(agent, "command"),
+                AttitudeThrustCommand,
+                on_command,
+                topics.STREAM_SUBSCRIBER,
+            )
         _paced(publishers, load, WARMUP_LIMIT_S, until=lambda: len(answered) >= load.agents)
         _paced(publishers, load, load.warmup)
         cpu = time.process_time()

@@ -31,7 +31,7 @@ class LoopbackTransport(Transport):
     backend: ClassVar[str] = "loopback"
 
     def __init__(self, node_name: str = "loopback") -> None:
-        super().__init__(TransportSettings(node_name, self.backend, 0))
+        super().__init__(TransportSettings(node_name, 0))
         self._callbacks: dict[str, list[Callable[[Any], None]]] = {}
         self._latched: dict[str, Any] = {}
         self._publishers: dict[str, int] = {}

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.http.probes import ProbeServer
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
@@ -45,7 +46,7 @@ POLL_S = 0.2
 STALL_S = 5.0
 """/healthz fails once the receive loop has not come round for this long."""
 
-ASSIGNMENT_TOPIC = "/fleet/assignment"
+ASSIGNMENT_TOPIC = topics.ASSIGNMENT
 
 SO_TIMESTAMPNS = 35
 """Linux's socket option for nanosecond arrival stamps (asm-generic/socket.h); Python's
@@ -55,8 +56,8 @@ _ANCILLARY_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 def topic(agent_id: int, leaf: str) -> str:
-    """Return ``/uav<i>/<leaf>``."""
-    return f"/uav{agent_id}/{leaf}"
+    """Return ``uav<i>/<leaf>`` (relative: in the node's namespace)."""
+    return topics.agent_topic(agent_id, leaf)
 
 
 class _Endpoints:
@@ -250,14 +251,17 @@ class Proxy:
     def _open_agent(self, agent_id: int) -> _Endpoints:
         """Create the ROS endpoints of an agent heard from for the first time."""
         endpoints = _Endpoints(
-            self._transport.publisher(topic(agent_id, "odometry"), Odometry),
-            self._transport.publisher(topic(agent_id, "link"), LinkState),
+            self._transport.publisher(
+                topic(agent_id, "odometry"), Odometry, topics.STREAM_PUBLISHER
+            ),
+            self._transport.publisher(topic(agent_id, "link"), LinkState, topics.STREAM_PUBLISHER),
         )
         self._endpoints[agent_id] = endpoints
         endpoints.command = self._transport.subscribe(
             topic(agent_id, "command"),
             AttitudeThrustCommand,
             lambda msg: self._on_command(agent_id, msg),
+            topics.STREAM_SUBSCRIBER,
         )
         LOG.info("agent %d: heard first frame; %s", agent_id, topic(agent_id, "*"))
         return endpoints

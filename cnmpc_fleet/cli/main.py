@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
 from cnmpc_fleet import __version__
@@ -41,8 +42,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one `fleet` subcommand and return its exit code."""
-    args = build_parser().parse_args(argv)
+    """Run one `fleet` subcommand and return its exit code.
+
+    `--ros-args ... [--]` anywhere on the line is ROS's, not ours: it is split off before
+    argparse and given to every ROS node the command opens (remapping, `-p name:=value`).
+    """
+    from cnmpc_fleet.ros.transport import split_ros_args, use_ros_args
+
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    use_ros_args(ros_args)
+    args = build_parser().parse_args(own)
     return int(args.func(args))
 
 

@@ -1,7 +1,7 @@
-"""Give the fleet's ROS 2 nodes one transport with two backends (rclpy, cyclonedds).
+"""Give the fleet's ROS 2 nodes one transport on rclpy (ROS 2 Jazzy, Fast DDS).
 
 Node logic imports the message dataclasses (`msgs`, `fleet_msgs`) and this package's
-transport API; only the backend modules import rclpy or cyclonedds.
+transport API; only `backend_rclpy` imports rclpy.
 """
 
 from cnmpc_fleet.ros.transport import (
@@ -9,6 +9,7 @@ from cnmpc_fleet.ros.transport import (
     LATCHED,
     SENSOR_DATA,
     Durability,
+    Parameter,
     Publisher,
     Qos,
     Reliability,
@@ -16,6 +17,8 @@ from cnmpc_fleet.ros.transport import (
     Transport,
     TransportSettings,
     open_transport,
+    split_ros_args,
+    use_ros_args,
 )
 
 __all__ = [
@@ -23,6 +26,7 @@ __all__ = [
     "LATCHED",
     "SENSOR_DATA",
     "Durability",
+    "Parameter",
     "Publisher",
     "Qos",
     "Reliability",
@@ -30,4 +34,6 @@ __all__ = [
     "Transport",
     "TransportSettings",
     "open_transport",
+    "split_ros_args",
+    "use_ros_args",
 ]

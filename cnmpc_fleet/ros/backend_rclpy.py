@@ -1,13 +1,21 @@
-"""Implement Transport on rclpy, for the deployment container (ROS 2 Jazzy).
+"""Implement Transport on rclpy (ROS 2 Jazzy, rmw_fastrtps_cpp), the fleet's one ROS stack.
 
-Standard messages come from their ROS packages and ours from `cnmpc_fleet_msgs`, which the
-container builds from `interfaces/cnmpc_fleet_msgs`. Node logic keeps the plain dataclasses;
-this module copies field by field along the layout (`schema.fields_of`) the DDS backend uses,
-coercing scalars because rclpy's setters refuse e.g. an `int` for a `float64` field.
+Each Transport is one rclpy node in a context of its own: `rclpy.init` gets the process's
+`--ros-args` (remapping, `__ns`, `__node`, `-p name:=value`), so a ROS user steers our nodes the
+way they steer any other. Standard messages are their ROS packages' types and ours are
+`cnmpc_fleet_msgs`, built into the venv by `python -m cnmpc_fleet.ros.build_msgs`.
+
+Messages cross the rclpy boundary as serialized CDR (`publish(bytes)`, `raw=True` subscriptions)
+encoded and decoded by `cdr.py` from the node logic's dataclasses. Measured on the 2-core
+machine, building an rclpy `nav_msgs/Odometry` from a dataclass field by field took 380-540 us
+(rclpy's setters, numpy covariance arrays) against 18 us for `cdr.encode`; at the proxy's
+5000 odometry messages a second that is the difference between two cores and a tenth of one.
+The bytes are rmw_fastrtps_cpp's own: `tests/ros/test_ros_wire.py` checks them against rclpy's
+`serialize_message`/`deserialize_message`.
 
 Threading: each transport spins a SingleThreadedExecutor on a thread of its own, so callbacks
-run there one at a time, as with the DDS backend. A callback that raises is logged and the
-message dropped; unhandled, the exception would end the executor's spin and all delivery.
+run there one at a time. A callback that raises is logged and the message dropped; unhandled,
+the exception would end the executor's spin and all delivery.
 """
 
 from __future__ import annotations
@@ -16,20 +24,28 @@ import contextlib
 import importlib
 import logging
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.context import Context
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterException,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from cnmpc_fleet.ros.naming import resolve_topic
-from cnmpc_fleet.ros.schema import FieldSpec, fields_of, per_class, ros_type_of
+from cnmpc_fleet.ros import cdr
+from cnmpc_fleet.ros.schema import per_class, ros_type_of
 from cnmpc_fleet.ros.transport import (
     DEFAULT,
     Durability,
     M,
+    Parameter,
+    ParameterValue,
     Publisher,
     Qos,
     Reliability,
@@ -40,8 +56,6 @@ from cnmpc_fleet.ros.transport import (
 
 log = logging.getLogger(__name__)
 
-_FLOATS = frozenset({"float32", "float64"})
-
 
 @per_class
 def ros_class(cls: type[Any]) -> Any:
@@ -50,55 +64,7 @@ def ros_class(cls: type[Any]) -> Any:
     return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
-def _scalar(value: Any, primitive: str) -> Any:
-    """Coerce one primitive value to the Python type rclpy's setters insist on."""
-    if primitive in _FLOATS:
-        return float(value)
-    if primitive == "bool":
-        return bool(value)
-    if primitive == "string":
-        return str(value)
-    return int(value)
-
-
-def _plain(spec: FieldSpec, value: Any) -> Any:
-    """Copy one primitive field (scalar, array or sequence) into plain Python values."""
-    assert spec.primitive is not None
-    if spec.length is not None or spec.sequence:
-        return [_scalar(v, spec.primitive) for v in value]
-    return _scalar(value, spec.primitive)
-
-
-def to_ros(msg: object) -> Any:
-    """Copy a message dataclass into a new rclpy message."""
-    cls = type(msg)
-    out = ros_class(cls)()
-    for spec in fields_of(cls):
-        value = getattr(msg, spec.name)
-        if spec.message is not None:
-            value = [to_ros(v) for v in value] if spec.sequence else to_ros(value)
-        else:
-            value = _plain(spec, value)
-        setattr(out, spec.name, value)
-    return out
-
-
-def from_ros(ros_msg: Any, cls: type[M]) -> M:
-    """Copy an rclpy message into a new message dataclass of type `cls`."""
-    values: dict[str, Any] = {}
-    for spec in fields_of(cls):
-        value = getattr(ros_msg, spec.name)
-        if spec.message is not None:
-            sub = spec.message
-            values[spec.name] = (
-                [from_ros(v, sub) for v in value] if spec.sequence else from_ros(value, sub)
-            )
-        else:
-            values[spec.name] = _plain(spec, value)
-    return cls(**values)
-
-
-def ros_qos(qos: Qos) -> Any:
+def ros_qos(qos: Qos) -> QoSProfile:
     """Translate a transport Qos into an rclpy QoSProfile."""
     return QoSProfile(  # type: ignore[no-untyped-call]
         history=HistoryPolicy.KEEP_LAST,
@@ -116,25 +82,51 @@ def ros_qos(qos: Qos) -> Any:
     )
 
 
-class RclpyPublisher(Publisher[M]):
-    """Publish message dataclasses through an rclpy publisher."""
+def descriptor_of(parameter: Parameter) -> ParameterDescriptor:
+    """Build the ROS descriptor `ros2 param describe` shows for `parameter`."""
+    descriptor = ParameterDescriptor(
+        name=parameter.name,
+        description=parameter.description,
+        additional_constraints=parameter.constraints,
+        read_only=parameter.read_only,
+    )
+    if parameter.minimum is not None and parameter.maximum is not None:
+        if isinstance(parameter.default, float):
+            descriptor.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(parameter.minimum), to_value=float(parameter.maximum), step=0.0
+                )
+            ]
+        elif isinstance(parameter.default, int) and not isinstance(parameter.default, bool):
+            descriptor.integer_range = [
+                IntegerRange(
+                    from_value=int(parameter.minimum), to_value=int(parameter.maximum), step=1
+                )
+            ]
+    return descriptor
 
-    def __init__(self, publisher: Any, topic: str, msg_type: type[M]) -> None:
+
+class RclpyPublisher(Publisher[M]):
+    """Publish message dataclasses through an rclpy publisher, serialized by `cdr`."""
+
+    def __init__(self, owner: RclpyTransport, publisher: Any, topic: str, msg_type: type[M]):
         self.topic = topic
+        self._owner = owner
         self._publisher = publisher
         self._msg_type = msg_type
 
     def publish(self, msg: M) -> None:
         if type(msg) is not self._msg_type:
             raise TypeError(f"{self.topic} carries {self._msg_type.__name__}, got {type(msg)!r}")
-        self._publisher.publish(to_ros(msg))
+        self._owner.check_open()
+        self._publisher.publish(cdr.encode(msg))
 
     def subscription_count(self) -> int:
         return int(self._publisher.get_subscription_count())
 
 
 class RclpySubscription(Subscription):
-    """Deliver rclpy messages as dataclasses until closed."""
+    """Deliver serialized messages as dataclasses until closed."""
 
     def __init__(
         self,
@@ -144,7 +136,6 @@ class RclpySubscription(Subscription):
         callback: Callable[[M], None],
         qos: Qos,
     ) -> None:
-        self.topic = topic
         self._node = node
         self._msg_type: type[Any] = msg_type
         self._callback: Callable[[Any], None] = callback
@@ -153,15 +144,16 @@ class RclpySubscription(Subscription):
         self._lock = threading.RLock()
         self._closed = False
         self._subscription = node.create_subscription(
-            ros_class(msg_type), topic, self._deliver, ros_qos(qos)
+            ros_class(msg_type), topic, self._deliver, ros_qos(qos), raw=True
         )
+        self.topic = str(self._subscription.topic_name)
 
-    def _deliver(self, ros_msg: Any) -> None:
+    def _deliver(self, data: bytes) -> None:
         with self._lock:
             if self._closed:
                 return
             try:
-                self._callback(from_ros(ros_msg, self._msg_type))
+                self._callback(cdr.decode(data, self._msg_type))
             except Exception:
                 log.exception("callback for %s raised; message dropped", self.topic)
 
@@ -184,32 +176,72 @@ class RclpyTransport(Transport):
     def __init__(self, settings: TransportSettings) -> None:
         super().__init__(settings)
         self._context = Context()
-        rclpy.init(context=self._context, domain_id=settings.domain_id)
-        self._node = rclpy.create_node(settings.node_name, context=self._context)
+        rclpy.init(
+            args=["fleet", "--ros-args", *settings.ros_args] if settings.ros_args else None,
+            context=self._context,
+            domain_id=settings.domain_id,
+        )
+        self._node = rclpy.create_node(
+            settings.node_name, namespace=settings.namespace, context=self._context
+        )
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
         self._subscriptions: list[RclpySubscription] = []
+        self._topic_types: dict[str, type[Any]] = {}
         self._closed = False
         self._thread = threading.Thread(
             target=self._spin, name=f"rclpy-executor-{settings.node_name}", daemon=True
         )
         self._thread.start()
 
+    @property
+    def name(self) -> str:
+        return str(self._node.get_fully_qualified_name())
+
     def _spin(self) -> None:
         with contextlib.suppress(ExternalShutdownException):
             self._executor.spin()
 
+    def check_open(self) -> None:
+        """Raise RuntimeError once the transport is closed."""
+        if self._closed:
+            raise RuntimeError(f"transport {self.settings.node_name!r} is closed")
+
+    def _claim(self, topic: str, msg_type: type[Any]) -> None:
+        """Refuse a second message type on one topic of this node (DDS would not match it)."""
+        known = self._topic_types.setdefault(topic, msg_type)
+        if known is not msg_type:
+            raise TypeError(f"{topic} already carries {ros_type_of(known)}")
+
     def publisher(self, topic: str, msg_type: type[M], qos: Qos = DEFAULT) -> Publisher[M]:
-        name = resolve_topic(topic)
-        publisher = self._node.create_publisher(ros_class(msg_type), name, ros_qos(qos))
-        return RclpyPublisher(publisher, name, msg_type)
+        self.check_open()
+        self._claim(self._node.resolve_topic_name(topic), msg_type)
+        publisher = self._node.create_publisher(ros_class(msg_type), topic, ros_qos(qos))
+        return RclpyPublisher(self, publisher, str(publisher.topic_name), msg_type)
 
     def subscribe(
         self, topic: str, msg_type: type[M], callback: Callable[[M], None], qos: Qos = DEFAULT
     ) -> Subscription:
-        subscription = RclpySubscription(self._node, resolve_topic(topic), msg_type, callback, qos)
+        self.check_open()
+        self._claim(self._node.resolve_topic_name(topic), msg_type)
+        subscription = RclpySubscription(self._node, topic, msg_type, callback, qos)
         self._subscriptions.append(subscription)
         return subscription
+
+    def declare_parameters(self, parameters: Sequence[Parameter]) -> dict[str, ParameterValue]:
+        self.check_open()
+        values: dict[str, ParameterValue] = {}
+        for parameter in parameters:
+            try:
+                declared = self._node.declare_parameter(
+                    parameter.name, parameter.default, descriptor_of(parameter)
+                )
+            except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+                raise ValueError(f"ROS parameter {parameter.name}: {error}") from None
+            except ParameterException as error:
+                raise ValueError(f"ROS parameter {parameter.name}: {error}") from None
+            values[parameter.name] = declared.value
+        return values
 
     def close(self) -> None:
         if self._closed:

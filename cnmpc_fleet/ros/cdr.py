@@ -219,13 +219,15 @@ def layout_of(cls: type[Any]) -> _Layout:
 
 
 def encode(msg: object) -> bytes:
-    """Serialise `msg` as XCDR1 little endian with its encapsulation header, padded to 4."""
+    """Serialise `msg` as XCDR1 little endian with its encapsulation header.
+
+    No trailing padding: the length is what rmw_fastrtps_cpp's serializer produces.
+    """
     parts = [CDR_LE_HEADER]
     try:
-        position = _encode_into(msg, 0, parts)
+        _encode_into(msg, 0, parts)
     except (struct.error, TypeError, AttributeError, UnicodeError) as error:
         raise CdrError(f"cannot encode {type(msg).__name__}: {error}") from error
-    parts.append(b"\0" * _padding(position, 4))
     return b"".join(parts)
 
 

@@ -1,38 +1,39 @@
-"""Publish and subscribe to ROS 2 topics through one small interface with two backends.
+"""Publish and subscribe to ROS 2 topics through one small interface, on rclpy.
 
-Node logic is written against `Transport` and the plain message dataclasses, so the same node
-runs on rclpy in the deployment container and on the pure cyclonedds backend here (where rclpy
-cannot be installed); both speak the ROS 2 wire protocol, so either meets real ROS nodes.
+Node logic is written against `Transport` and the plain message dataclasses (pure, testable
+without DDS); `backend_rclpy` is the one implementation on real ROS 2 (rclpy, Fast DDS), and
+`udp_proxy.loopback_transport` an in-process stand-in for benchmarks of the proxy's own work.
+
+Names follow ROS: a relative topic (`uav7/odometry`) resolves in the node's namespace (set by
+`--ros-args -r __ns:=/fleet_a` or `namespace=`), an absolute one (`/uav7/odometry`) does not.
 
 Threading: each Transport delivers its callbacks on one backend thread of its own (rclpy: an
-executor thread; cyclonedds: a dispatcher thread waiting on a DDS waitset), never on the thread
-that subscribed and never two at once for the same Transport. A callback that blocks delays the
-other callbacks of its Transport, so callbacks should hand work to the core or a queue.
-`publish` may be called from any thread, callbacks included.
+executor thread), never on the thread that subscribed and never two at once for the same
+Transport. A callback that blocks delays the other callbacks of its Transport, so callbacks
+should hand work to the core or a queue. `publish` may be called from any thread.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import logging
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
 from typing import ClassVar, Generic, TypeVar
 
 from cnmpc_fleet.ros.dds_env import confine_to_loopback
-from cnmpc_fleet.ros.naming import validate_node_name
+from cnmpc_fleet.ros.naming import validate_namespace, validate_node_name
 
 log = logging.getLogger(__name__)
 
 M = TypeVar("M")
-BACKENDS = ("rclpy", "cyclonedds")
-BACKEND_ENV = "FLEET_ROS_BACKEND"
 DOMAIN_ENV = "ROS_DOMAIN_ID"
 MAX_DOMAIN_ID = 232
+ParameterValue = bool | int | float | str
+_process_ros_args: tuple[str, ...] = ()
 
 
 class Reliability(StrEnum):
@@ -65,6 +66,24 @@ class Qos:
 DEFAULT = Qos()
 LATCHED = Qos(durability=Durability.TRANSIENT_LOCAL, depth=1)
 SENSOR_DATA = Qos(reliability=Reliability.BEST_EFFORT, depth=5)
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """Declare one ROS parameter of a node: its default, what it means and its bounds.
+
+    Read-only parameters are set at start (`--ros-args -p name:=value`) and shown by
+    `ros2 param get/describe`; bounds become the descriptor's range, so ROS refuses a value
+    outside them with the parameter's name.
+    """
+
+    name: str
+    default: ParameterValue
+    description: str
+    read_only: bool = True
+    minimum: float | None = None
+    maximum: float | None = None
+    constraints: str = ""
 
 
 class Publisher(ABC, Generic[M]):
@@ -113,6 +132,20 @@ class Transport(ABC):
     ) -> Subscription:
         """Call `callback(msg)` on the backend thread for every message received on `topic`."""
 
+    @property
+    def name(self) -> str:
+        """Return the node's fully qualified name (`/fleet_a/cnmpc_1`)."""
+        namespace = self.settings.namespace.rstrip("/")
+        return f"{namespace}/{self.settings.node_name}"
+
+    def declare_parameters(self, parameters: Sequence[Parameter]) -> dict[str, ParameterValue]:
+        """Declare `parameters` on the node and return their values (overrides applied).
+
+        Raises ValueError naming the parameter when an override is out of range or of the wrong
+        type. Transports without ROS parameters return the defaults.
+        """
+        return {parameter.name: parameter.default for parameter in parameters}
+
     @abstractmethod
     def close(self) -> None:
         """Release the node, its endpoints and its thread (idempotent)."""
@@ -134,26 +167,56 @@ class TransportSettings:
     """Hold what a Transport needs, read from arguments and environment in one place."""
 
     node_name: str
-    backend: str
     domain_id: int
+    namespace: str = ""
+    ros_args: tuple[str, ...] = ()
 
     @classmethod
     def resolve(
         cls,
         node_name: str,
-        backend: str | None = None,
+        namespace: str = "",
+        ros_args: Sequence[str] | None = None,
         environ: Mapping[str, str] | None = None,
-        rclpy_available: bool | None = None,
     ) -> TransportSettings:
-        """Pick the backend (argument, then $FLEET_ROS_BACKEND, then rclpy if importable)."""
+        """Validate the names; take the domain from $ROS_DOMAIN_ID and the process's ROS args."""
         env = os.environ if environ is None else environ
-        if rclpy_available is None:
-            rclpy_available = importlib.util.find_spec("rclpy") is not None
-        chosen = backend or env.get(BACKEND_ENV) or ("rclpy" if rclpy_available else "cyclonedds")
-        if chosen not in BACKENDS:
-            source = "backend argument" if backend else BACKEND_ENV
-            raise ValueError(f"{source} must be one of {', '.join(BACKENDS)}; got {chosen!r}")
-        return cls(validate_node_name(node_name), chosen, domain_id_from(env))
+        args = _process_ros_args if ros_args is None else tuple(ros_args)
+        return cls(
+            validate_node_name(node_name), domain_id_from(env), validate_namespace(namespace), args
+        )
+
+
+def use_ros_args(ros_args: Sequence[str]) -> None:
+    """Give every Transport this process opens from now on these ROS arguments.
+
+    `ros_args` are the tokens after `--ros-args` (as `split_ros_args` returns them), applied to
+    each node's context as ROS applies them: remapping (`-r from:=to`, `-r __ns:=/fleet_a`,
+    `-r __node:=name`), parameters (`-p name:=value`, `--params-file FILE`), logging options.
+    """
+    global _process_ros_args
+    _process_ros_args = tuple(ros_args)
+
+
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split a command line into its own arguments and the ROS arguments, as rclpy does.
+
+    ROS arguments run from each `--ros-args` to the next `--` or the end; both markers are
+    dropped. Returns (own arguments, ROS arguments).
+    """
+    own: list[str] = []
+    ros: list[str] = []
+    in_ros = False
+    for token in argv:
+        if token == "--ros-args":
+            in_ros = True
+        elif in_ros and token == "--":
+            in_ros = False
+        elif in_ros:
+            ros.append(token)
+        else:
+            own.append(token)
+    return own, ros
 
 
 def domain_id_from(environ: Mapping[str, str]) -> int:
@@ -166,22 +229,19 @@ def domain_id_from(environ: Mapping[str, str]) -> int:
     return int(raw)
 
 
-def open_transport(node_name: str, backend: str | None = None) -> Transport:
-    """Open a Transport for node `node_name` on the chosen backend (see TransportSettings)."""
-    settings = TransportSettings.resolve(node_name, backend)
+def open_transport(
+    node_name: str, namespace: str = "", ros_args: Sequence[str] | None = None
+) -> Transport:
+    """Open an rclpy node `node_name` (in `namespace`; default: the process's ROS arguments).
+
+    Confines DDS to loopback first when the user chose no discovery (`dds_env`).
+    """
+    settings = TransportSettings.resolve(node_name, namespace, ros_args)
     confined = confine_to_loopback()
     if confined:
         log.info("DDS confined to loopback: %s", confined)
-    log.info(
-        "ROS transport: node=%s backend=%s domain=%d",
-        settings.node_name,
-        settings.backend,
-        settings.domain_id,
-    )
-    if settings.backend == "rclpy":
-        from cnmpc_fleet.ros.backend_rclpy import RclpyTransport
+    from cnmpc_fleet.ros.backend_rclpy import RclpyTransport
 
-        return RclpyTransport(settings)
-    from cnmpc_fleet.ros.backend_dds import DdsTransport
-
-    return DdsTransport(settings)
+    transport = RclpyTransport(settings)
+    log.info("ROS node %s in domain %d", transport.name, settings.domain_id)
+    return transport

@@ -39,7 +39,7 @@ def start(transport: Transport, mode: str, args: list[str]) -> None:
 
 
 def main(argv: list[str]) -> int:
-    with open_transport("dds_peer", backend="cyclonedds") as transport:
+    with open_transport("dds_peer") as transport:
         start(transport, argv[0], argv[1:])
         sockets = " ".join(f"{s.family}:{s.address}:{s.port}" for s in udp_sockets())
         print(f"sockets {sockets}", flush=True)

@@ -117,3 +117,50 @@ def to_rosbags(msg: Any, store: Typestore) -> Any:
         else:
             values[spec.name] = value
     return store.types[schema.ros_type_of(type(msg))](**values)
+
+
+def _plain(spec: schema.FieldSpec, value: Any) -> Any:
+    """Copy one primitive field (scalar, array or sequence) into plain Python values."""
+    assert spec.primitive is not None
+    kind: Callable[[Any], Any]
+    if spec.primitive in ("float32", "float64"):
+        kind = float
+    elif spec.primitive == "bool":
+        kind = bool
+    elif spec.primitive == "string":
+        kind = str
+    else:
+        kind = int
+    if spec.length is not None or spec.sequence:
+        return [kind(v) for v in value]
+    return kind(value)
+
+
+def to_rclpy(msg: Any) -> Any:
+    """Build the rclpy message equal to message dataclass `msg`, field by field (a reference)."""
+    from cnmpc_fleet.ros.backend_rclpy import ros_class
+
+    out = ros_class(type(msg))()
+    for spec in schema.fields_of(type(msg)):
+        value = getattr(msg, spec.name)
+        if spec.message is not None:
+            value = [to_rclpy(v) for v in value] if spec.sequence else to_rclpy(value)
+        else:
+            value = _plain(spec, value)
+        setattr(out, spec.name, value)
+    return out
+
+
+def from_rclpy(ros_msg: Any, cls: type[T]) -> T:
+    """Build the message dataclass of type `cls` equal to rclpy message `ros_msg`."""
+    values: dict[str, Any] = {}
+    for spec in schema.fields_of(cls):
+        value = getattr(ros_msg, spec.name)
+        if spec.message is not None:
+            sub = spec.message
+            values[spec.name] = (
+                [from_rclpy(v, sub) for v in value] if spec.sequence else from_rclpy(value, sub)
+            )
+        else:
+            values[spec.name] = _plain(spec, value)
+    return cls(**values)

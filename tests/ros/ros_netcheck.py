@@ -54,8 +54,10 @@ def _hex_address(hex_ip: str) -> str:
     return str(ipaddress.IPv6Address(words))
 
 
-def udp_sockets(pid: int | None = None) -> list[UdpSocket]:
-    """List the UDP sockets process `pid` (default: this one) has open."""
+def udp_sockets(
+    pid: int | None = None, families: tuple[str, ...] = ("udp", "udp6")
+) -> list[UdpSocket]:
+    """List the sockets of `families` (/proc/net tables) process `pid` (default: this) has open."""
     proc = Path(f"/proc/{pid or os.getpid()}")
     inodes = set()
     for fd in (proc / "fd").iterdir():
@@ -66,7 +68,7 @@ def udp_sockets(pid: int | None = None) -> list[UdpSocket]:
         if target.startswith("socket:["):
             inodes.add(target[len("socket:[") : -1])
     found = []
-    for family in ("udp", "udp6"):
+    for family in families:
         table = proc / "net" / family
         if not table.exists():
             continue

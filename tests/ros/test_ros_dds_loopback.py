@@ -1,8 +1,9 @@
-"""Exchange messages over real DDS on loopback: in one process, and with a second process.
+"""Exchange messages over rclpy on Fast DDS on loopback: in one process, and with another.
 
-Participants of one process share one Cyclone domain and are delivered to locally, so the
-tests that must cross the network use a `dds_peer.py` subprocess. Packet capture (root only)
-shows the exact bytes on the wire and that none of them left through another interface.
+Each Transport is a participant of its own; the tests that must cross processes use a
+`dds_peer.py` subprocess. Packet capture (root, as in CI) shows the exact bytes on the wire and
+that none of them left through another interface; the sockets of both processes are read from
+/proc and every one must be bound to a loopback address.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from ros_peer import Peer, python_env
 
 from cnmpc_fleet.ros import fleet_msgs as fm
 from cnmpc_fleet.ros import msgs as m
-from cnmpc_fleet.ros.backend_dds import LOOPBACK_CONFIG
 from cnmpc_fleet.ros.cdr import CDR_LE_HEADER, encode
+from cnmpc_fleet.ros.dds_env import LOOPBACK_PROFILE, PROFILES_ENV, USER_CHOICES
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Transport, domain_id_from, open_transport
 
 pytestmark = pytest.mark.dds
@@ -38,13 +39,13 @@ ODOM_ECHO = ("echo", "/uav7/odometry", "/uav7/odometry_echo", "cnmpc_fleet.ros.m
 
 @pytest.fixture
 def pair() -> Iterator[tuple[Transport, Transport]]:
-    with open_transport("node_a", "cyclonedds") as a, open_transport("node_b", "cyclonedds") as b:
+    with open_transport("node_a") as a, open_transport("node_b") as b:
         yield a, b
 
 
 @pytest.fixture
 def transport() -> Iterator[Transport]:
-    with open_transport("test_node", "cyclonedds") as node:
+    with open_transport("test_node") as node:
         yield node
 
 
@@ -81,7 +82,7 @@ def test_odometry_round_trip_in_process(pair: tuple[Transport, Transport]) -> No
     assert received == sent
     assert received is not sent
     assert threading.current_thread().name not in inbox.threads
-    assert inbox.threads == {"dds-dispatch-node_b"}
+    assert inbox.threads == {"rclpy-executor-node_b"}
 
 
 def test_latched_assignment_reaches_late_subscriber(pair: tuple[Transport, Transport]) -> None:
@@ -198,25 +199,13 @@ def test_bytes_on_the_loopback_wire_are_ros2_cdr(echo_peer: Peer, transport: Tra
 
 
 def assert_loopback_sockets(sockets: list[UdpSocket], who: str) -> None:
-    """Assert the DDS sockets of a process cannot send anywhere but loopback.
-
-    Cyclone DDS binds its *receive* sockets to the wildcard address whatever the interface
-    setting (ddsi_udp.c: bind_to_any for RECV_UC), so those may show 0.0.0.0; its transmit
-    socket is bound to 127.0.0.1, so it cannot send to another interface, and with multicast
-    off there is no socket on the domain's multicast ports (offsets 0 and 1).
-    """
-    ports = domain_ports(DOMAIN_ID)
+    """Assert every socket of a process is bound to a loopback address (none to 0.0.0.0)."""
     assert sockets, f"{who}: no UDP sockets found"
-    assert [s for s in sockets if s.family != "udp"] == [], f"{who}: IPv6 DDS sockets"
-    for s in sockets:
-        if s.wildcard:
-            assert s.port in ports and s.port - ports.start >= 10, (
-                f"{who}: {s} is not a DDS rx port"
-            )
-        else:
-            assert s.loopback, f"{who}: {s} bound off loopback"
-    transmit = [s for s in sockets if not s.wildcard]
-    assert transmit and all(s.address == "127.0.0.1" for s in transmit), who
+    off = [s for s in sockets if not s.loopback]
+    assert off == [], f"{who}: sockets bound off loopback: {off}"
+    ports = domain_ports(DOMAIN_ID)
+    assert any(s.port in ports for s in sockets), f"{who}: no socket on the domain's ports"
+    assert ports.start not in {s.port for s in sockets}, f"{who}: multicast discovery port open"
 
 
 def test_dds_sockets_are_loopback_only(echo_peer: Peer, transport: Transport) -> None:
@@ -228,19 +217,19 @@ DEFAULTS_SCRIPT = """
 import json, os
 from cnmpc_fleet.ros.transport import open_transport
 from ros_netcheck import udp_sockets
-with open_transport("defaults", "cyclonedds"):
+with open_transport("defaults"):
     sockets = [[s.family, s.address, s.port] for s in udp_sockets()]
-    print(json.dumps({"uri": os.environ.get("CYCLONEDDS_URI"), "sockets": sockets}))
+    print(json.dumps({"profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"),
+                      "sockets": sockets}))
 """
 
 
-@pytest.mark.parametrize("uri", [None, LOOPBACK_CONFIG.as_uri()], ids=["unset", "shipped"])
-def test_participant_starts_quietly_on_loopback_config(uri: str | None) -> None:
-    """With CYCLONEDDS_URI unset the shipped loopback config applies; Cyclone prints no warning
-    about it (deprecated or unknown elements are reported on stderr)."""
+def test_with_no_discovery_chosen_the_shipped_profile_applies_quietly() -> None:
+    """The user set none of the discovery variables: open_transport selects the profile, Fast
+    DDS parses it without a word on stderr, and every socket is on loopback."""
     result = subprocess.run(
         [sys.executable, "-c", DEFAULTS_SCRIPT],
-        env=python_env(CYCLONEDDS_URI=uri),
+        env=python_env(**dict.fromkeys(USER_CHOICES)),
         capture_output=True,
         text=True,
         timeout=TIMEOUT_S,
@@ -249,16 +238,31 @@ def test_participant_starts_quietly_on_loopback_config(uri: str | None) -> None:
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
     report: dict[str, Any] = json.loads(result.stdout)
-    assert report["uri"] == LOOPBACK_CONFIG.as_uri()
-    assert_loopback_sockets([UdpSocket(*s) for s in report["sockets"]], "default-config process")
+    assert report["profile"] == str(LOOPBACK_PROFILE)
+    assert_loopback_sockets([UdpSocket(*s) for s in report["sockets"]], "default process")
+
+
+def test_a_profile_of_the_users_own_is_left_alone(tmp_path: Any) -> None:
+    mine = tmp_path / "mine.xml"
+    mine.write_text(LOOPBACK_PROFILE.read_text())
+    result = subprocess.run(
+        [sys.executable, "-c", DEFAULTS_SCRIPT],
+        env=python_env(**{**dict.fromkeys(USER_CHOICES), PROFILES_ENV: str(mine)}),
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["profile"] == str(mine)
 
 
 def test_misuse_is_refused_with_clear_errors() -> None:
-    node = open_transport("misuse", "cyclonedds")
+    node = open_transport("misuse")
     publisher = node.publisher("/chatter", m.String)
     with pytest.raises(TypeError, match="/chatter carries String"):
         publisher.publish(m.UInt32(1))  # type: ignore[arg-type]
-    with pytest.raises(TypeError, match="already carries std_msgs::msg::dds_::String_"):
+    with pytest.raises(TypeError, match="/chatter already carries std_msgs/msg/String"):
         node.publisher("/chatter", m.UInt32)
     node.close()
     with pytest.raises(RuntimeError, match="'misuse' is closed"):

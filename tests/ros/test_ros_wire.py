@@ -1,10 +1,10 @@
-"""Check that our DDS mirrors put exactly ROS 2's bytes on the wire (classic CDR, final structs).
+"""Check that `cdr` puts exactly ROS 2's bytes on the wire (classic CDR, final structs).
 
-`cdr.encode` is what our writer sends (XCDR1, padded to 4 bytes); the bytes captured off
-the loopback interface are compared with it in test_ros_dds_loopback.py, and the binding's own
-serialiser with it in test_ros_cdr.py. Here they are decoded
-by an independent implementation, rosbags' ROS 2 Jazzy type store, and rosbags' own bytes are
-decoded by our mirrors.
+`cdr.encode` is what the rclpy transport publishes (serialized, XCDR1, padded to 4 bytes) and
+`cdr.decode` what it makes of what it receives; the bytes captured off the loopback interface
+are compared with it in test_ros_dds_loopback.py. Here they are checked against rmw_fastrtps_cpp's
+own type support (rclpy's serialize_message / deserialize_message) and against an independent
+implementation, rosbags' ROS 2 Jazzy type store, in both directions.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ import pytest
 import ros_samples
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from ros_helpers import fleet_typestore, rosbags_to_dict, to_rosbags
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import fleet_typestore, from_rclpy, rosbags_to_dict, to_rclpy, to_rosbags
 from rosbags.typesys.store import Typestore
 
 from cnmpc_fleet.ros import fleet_msgs as fm
 from cnmpc_fleet.ros import msgs as m
+from cnmpc_fleet.ros.backend_rclpy import ros_class
 from cnmpc_fleet.ros.cdr import CDR_LE_HEADER, decode, encode
-from cnmpc_fleet.ros.dds_types import mirror_of
-from cnmpc_fleet.ros.schema import ros_type_of
 
 
 @pytest.fixture(scope="module")
@@ -54,19 +54,22 @@ def test_we_decode_rosbags_bytes_and_agree_byte_for_byte(
     theirs = bytes(store.serialize_cdr(to_rosbags(msg, store), ros_type))
     assert decode(theirs, type(msg)) == msg
     ours = encode(msg)
-    assert ours[: len(theirs)] == theirs
-    assert ours[len(theirs) :] == b"\0" * (len(ours) - len(theirs)) and len(ours) % 4 == 0
+    # rosbags pads the end to 4 bytes as Cyclone DDS does; rmw_fastrtps_cpp (and we) do not.
+    assert theirs[: len(ours)] == ours
+    assert theirs[len(ours) :] == b"\0" * (len(theirs) - len(ours)) and len(theirs) - len(ours) < 4
 
 
-def test_mirrors_are_final_xcdr1_structs_with_ros_dds_names() -> None:
-    for make in ros_samples.ALL.values():
-        cls = type(make())
-        mirror = mirror_of(cls)
-        assert mirror.__idl_annotations__["extensibility"] == "final"
-        assert mirror.__idl_typename__ == ros_type_of(cls).replace("/msg/", "::msg::dds_::") + "_"
-        idl: Any = mirror.__idl__
-        idl.populate()
-        assert idl.default_version == 1
+@pytest.mark.parametrize(("ros_type", "make"), SAMPLES, ids=[name for name, _ in SAMPLES])
+def test_rclpy_type_support_reads_our_bytes_and_we_read_its(
+    ros_type: str, make: Callable[[], Any]
+) -> None:
+    """Every message type, custom ones included, through rmw_fastrtps_cpp's serializer."""
+    msg = make()
+    cls = ros_class(type(msg))
+    assert from_rclpy(deserialize_message(encode(msg), cls), type(msg)) == msg
+    theirs = serialize_message(to_rclpy(msg))
+    assert decode(theirs, type(msg)) == msg
+    assert len(theirs) == len(encode(msg))  # padding bytes inside may differ (not zeroed)
 
 
 def test_wrong_covariance_length_is_refused_naming_the_field() -> None:
