@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
+import re
 import signal
 from dataclasses import dataclass
 from typing import Any
@@ -76,6 +78,32 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
     return CnmpcSettings(args.controller, agents, args.generation, spec, host, int(port))
 
 
+def node_name(controller: str) -> str:
+    """Return the ROS node name of a controller: `cnmpc-1` -> `cnmpc_1`."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", controller)
+
+
+def with_ros_parameters(settings: CnmpcSettings, transport: Any) -> CnmpcSettings:
+    """Declare the `nmpc` settings as ROS parameters; return the settings with their values.
+
+    The flags' values are the defaults, so `--ros-args -p nmpc.horizon:=30` wins over
+    `--nmpc-horizon`; the identity (controller, agents, generation) is declared read-only too,
+    so `ros2 param get` shows who the node is.
+    """
+    from cnmpc_fleet.ros.spec_params import apply_parameters, spec_parameters
+    from cnmpc_fleet.ros.transport import Parameter
+
+    declared = spec_parameters(settings.spec, "nmpc")
+    identity = [
+        Parameter("controller", settings.controller, "controller name in the fleet's plan"),
+        Parameter("agents", ",".join(map(str, settings.agents)), "agent ids this node flies"),
+        Parameter("generation", settings.generation, "assignment generation of its agent set"),
+    ]
+    values = transport.declare_parameters([*identity, *(p for _, p in declared)])
+    spec = apply_parameters(settings.spec, declared, values)
+    return dataclasses.replace(settings, spec=spec)
+
+
 def run(args: argparse.Namespace) -> int:
     """Build the controller (solver built and warmed up once), then control until SIGTERM."""
     from cnmpc_fleet.http.probes import ProbeServer
@@ -88,9 +116,14 @@ def run(args: argparse.Namespace) -> int:
     except SpecError as error:
         fail("fleet cnmpc", str(error))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    transport = open_transport(node_name(settings.controller))
+    try:
+        settings = with_ros_parameters(settings, transport)
+    except (SpecError, ValueError) as error:
+        transport.close()
+        fail("fleet cnmpc", str(error))
     LOG.info("settings: %s", settings)
     controller = CnmpcController(settings.spec.nmpc, settings.agents)
-    transport = open_transport(f"cnmpc_{settings.controller.replace('-', '_')}")
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation),
         transport,

@@ -22,19 +22,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
-from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
+from cnmpc_fleet.ros.transport import Publisher, Subscription, Transport
 from mission_planner.assignment import assignment_from_status, owners
 from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
 
 LOG = logging.getLogger("mission_planner")
-DESIRED_TOPIC = "/fleet/mission/desired_agents"
-COMMAND_TOPIC = "/fleet/mission/command"
-STATE_TOPIC = "/fleet/mission/state"
-ASSIGNMENT_TOPIC = "/fleet/assignment"
+DESIRED_TOPIC = topics.MISSION_DESIRED_AGENTS
+COMMAND_TOPIC = topics.MISSION_COMMAND
+STATE_TOPIC = topics.MISSION_STATE
+ASSIGNMENT_TOPIC = topics.ASSIGNMENT
 
 
 class Fleets(Protocol):
@@ -78,8 +79,8 @@ class PlannerNode:
         self._saved_mission: str | None = None
         """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
-        self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
-        self._state = transport.publisher(STATE_TOPIC, String, LATCHED)
+        self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
+        self._state = transport.publisher(STATE_TOPIC, String, topics.MISSION_STATE_QOS)
         self._inputs = [
             transport.subscribe(DESIRED_TOPIC, UInt32, self._queue("desired")),
             transport.subscribe(COMMAND_TOPIC, String, self._queue("command")),
@@ -198,10 +199,15 @@ class PlannerNode:
         """Follow agents 1..agents: their odometry in, their references out."""
         for agent_id in range(self.agents + 1, agents + 1):
             self._references[agent_id] = self.transport.publisher(
-                f"/uav{agent_id}/reference", MultiDOFJointTrajectory
+                topics.agent_topic(agent_id, "reference"),
+                MultiDOFJointTrajectory,
+                topics.REFERENCE_QOS,
             )
             self._odometry[agent_id] = self.transport.subscribe(
-                f"/uav{agent_id}/odometry", Odometry, self._queue("odometry", agent_id)
+                topics.agent_topic(agent_id, "odometry"),
+                Odometry,
+                self._queue("odometry", agent_id),
+                topics.STREAM_SUBSCRIBER,
             )
         for agent_id in range(agents + 1, self.agents + 1):
             self._odometry.pop(agent_id).close()

@@ -31,6 +31,7 @@ import numpy as np
 from cnmpc_fleet.demo.scenario import Scenario
 from cnmpc_fleet.demo.scheduler import Handover, LocalScheduler, SchedulerError
 from cnmpc_fleet.demo.summary import PhaseResult, summarise
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
 from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
@@ -84,11 +85,11 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
     proxy: Proxy | None = None
     runner: SwarmRunner | None = None
     try:
-        proxy_node = open_transport("demo_proxy")
+        proxy_node = open_transport("fleet_udp_proxy")
         transports.append(proxy_node)
         proxy_settings = ProxySettings(("127.0.0.1", 0), None, None, FLEET)
         proxy = Proxy(proxy_settings, key, proxy_node).start()
-        planner = open_transport("demo_planner")
+        planner = open_transport("demo_mission")
         transports.append(planner)
         scheduler = LocalScheduler(
             dataclasses.replace(settings.spec, agents=scenario.schedule[0]),
@@ -225,7 +226,9 @@ def _publish_references(
     for agent_id, target in targets.items():
         if agent_id not in publishers:
             publishers[agent_id] = planner.publisher(
-                f"/uav{agent_id}/reference", MultiDOFJointTrajectory
+                topics.agent_topic(agent_id, "reference"),
+                MultiDOFJointTrajectory,
+                topics.REFERENCE_QOS,
             )
         publishers[agent_id].publish(reference_message(agent_id, target, stamp))
 

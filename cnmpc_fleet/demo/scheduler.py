@@ -25,16 +25,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
-from cnmpc_fleet.ros.transport import LATCHED, Transport
+from cnmpc_fleet.ros.transport import Transport
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_operator.desired import nmpc_arguments
 from fleet_operator.generations import next_generations
 from fleet_operator.partition import Migration
 from fleet_operator.plan import make_plan
 
-ASSIGNMENT_TOPIC = "/fleet/assignment"
-STATUS_TOPIC = "/fleet/controller_status"
+ASSIGNMENT_TOPIC = topics.ASSIGNMENT
+STATUS_TOPIC = topics.CONTROLLER_STATUS
 
 
 class SchedulerError(RuntimeError):
@@ -104,8 +105,10 @@ class LocalScheduler:
         """every process ever started, running or not"""
         self.statuses: dict[tuple[str, int], ControllerStatus] = {}
         self._status_lock = threading.Lock()
-        self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
-        self._subscription = transport.subscribe(STATUS_TOPIC, ControllerStatus, self._on_status)
+        self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
+        self._subscription = transport.subscribe(
+            STATUS_TOPIC, ControllerStatus, self._on_status, topics.STATUS_QOS
+        )
 
     def _on_status(self, status: ControllerStatus) -> None:
         with self._status_lock:

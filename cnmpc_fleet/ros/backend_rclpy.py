@@ -247,13 +247,12 @@ class RclpyTransport(Transport):
         if self._closed:
             return
         self._closed = True
-        if threading.current_thread() is self._thread:
-            # From a callback: waiting for the executor's work would wait for ourselves.
-            self._executor.shutdown(timeout_sec=0)
-        else:
-            self._executor.shutdown()
-            self._thread.join()
         for subscription in self._subscriptions:
             subscription.close()
+        # Shutting the context down wakes the executor's wait and ends its spin; an executor
+        # shut down from another thread while it waits was seen to hang now and then.
         self._node.destroy_node()  # type: ignore[no-untyped-call]
         self._context.try_shutdown()
+        if threading.current_thread() is not self._thread:
+            self._thread.join()
+        self._executor.shutdown(timeout_sec=0)

@@ -10,6 +10,7 @@ of it, or of this process, bound to anything but a loopback address.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import subprocess
@@ -25,6 +26,7 @@ import rclpy
 from cnmpc_fleet_msgs.msg import AttitudeThrustCommand
 from geometry_msgs.msg import Transform, Twist
 from nav_msgs.msg import Odometry
+from rcl_interfaces.srv import GetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import qos_profile_sensor_data
@@ -45,26 +47,33 @@ FIRST_COMMAND_S = 4 * TIMEOUT_S
 
 
 class PlainRosUser:
-    """A plain rclpy node: publishes odometry and references, collects the commands."""
+    """A plain rclpy node: publishes odometry and references, collects the commands.
 
-    def __init__(self) -> None:
+    `prefix` is the Fleet's namespace (`/fleet_a`), "" for the root.
+    """
+
+    def __init__(self, prefix: str = "", agents: tuple[int, ...] = AGENTS) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("plain_ros_user", context=self.context)
+        self.agents = agents
         self.commands: list[Any] = []
         self._lock = threading.Lock()
         self.odometry = {
-            i: self.node.create_publisher(Odometry, f"/uav{i}/odometry", 10) for i in AGENTS
+            i: self.node.create_publisher(Odometry, f"{prefix}/uav{i}/odometry", 10) for i in agents
         }
         self.references = {
-            i: self.node.create_publisher(MultiDOFJointTrajectory, f"/uav{i}/reference", 10)
-            for i in AGENTS
+            i: self.node.create_publisher(MultiDOFJointTrajectory, f"{prefix}/uav{i}/reference", 10)
+            for i in agents
         }
         self.subscriptions = [
             self.node.create_subscription(
-                AttitudeThrustCommand, f"/uav{i}/command", self._on_command, qos_profile_sensor_data
+                AttitudeThrustCommand,
+                f"{prefix}/uav{i}/command",
+                self._on_command,
+                qos_profile_sensor_data,
             )
-            for i in AGENTS
+            for i in agents
         ]
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -82,7 +91,7 @@ class PlainRosUser:
     def publish_state(self) -> None:
         """Every agent hovering 1 m up at x = its id, asked to stay there."""
         stamp = self.node.get_clock().now().to_msg()
-        for i in AGENTS:
+        for i in self.agents:
             odom = Odometry()
             odom.header.stamp = stamp
             odom.header.frame_id = "world"
@@ -113,10 +122,13 @@ def fleet_env() -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if k not in USER_CHOICES}
 
 
-@pytest.fixture
-def controller() -> Iterator[subprocess.Popen[str]]:
-    command = [str(FLEET), "cnmpc", "--controller", "cnmpc-1", "--agents", "1,2"]
-    command += ["--http", "127.0.0.1:0", "--generation", "3"]
+@contextlib.contextmanager
+def fleet_cnmpc(agents: str, generation: int, *ros_args: str) -> Iterator[subprocess.Popen[str]]:
+    """Run `fleet cnmpc --controller cnmpc-1` (then `--ros-args ...`) until the block ends."""
+    command = [str(FLEET), "cnmpc", "--controller", "cnmpc-1", "--agents", agents]
+    command += ["--http", "127.0.0.1:0", "--generation", str(generation)]
+    if ros_args:
+        command += ["--ros-args", *ros_args]
     process = subprocess.Popen(
         command, env=fleet_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
@@ -132,6 +144,25 @@ def controller() -> Iterator[subprocess.Popen[str]]:
         assert process.returncode == 0, f"fleet cnmpc exited {process.returncode}:\n{stderr}"
 
 
+@pytest.fixture
+def controller() -> Iterator[subprocess.Popen[str]]:
+    with fleet_cnmpc("1,2", 3) as process:
+        yield process
+
+
+def fly_until(
+    users: list[PlainRosUser], done: Any, controllers: list[subprocess.Popen[str]]
+) -> None:
+    """Publish every user's state at 50 Hz until `done()` holds (or the budget is spent)."""
+    deadline = time.monotonic() + FIRST_COMMAND_S
+    while time.monotonic() < deadline and not done():
+        for process in controllers:
+            assert process.poll() is None, "fleet cnmpc died"
+        for user in users:
+            user.publish_state()
+        time.sleep(0.02)
+
+
 def non_loopback(sockets: list[UdpSocket]) -> list[UdpSocket]:
     return [s for s in sockets if not s.loopback]
 
@@ -141,11 +172,7 @@ def test_a_plain_rclpy_script_flies_two_agents_through_fleet_cnmpc(
 ) -> None:
     user = PlainRosUser()
     try:
-        deadline = time.monotonic() + FIRST_COMMAND_S
-        while time.monotonic() < deadline and {c.agent_id for c in user.received()} != {1, 2}:
-            assert controller.poll() is None, "fleet cnmpc died"
-            user.publish_state()
-            time.sleep(0.02)
+        fly_until([user], lambda: {c.agent_id for c in user.received()} == {1, 2}, [controller])
         commands = user.received()
         assert {c.agent_id for c in commands} == set(AGENTS), "no command for every agent"
         first = commands[-1]
@@ -164,3 +191,45 @@ def test_a_plain_rclpy_script_flies_two_agents_through_fleet_cnmpc(
         assert non_loopback(own_sockets) == [], own_sockets
     finally:
         user.close()
+
+
+def parameter_of(node: str, name: str) -> Any:
+    """Ask node `node` for parameter `name` over its parameter service (as `ros2 param get`)."""
+    context = Context()
+    rclpy.init(context=context)
+    client_node = rclpy.create_node("param_reader", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client_node)
+    try:
+        client = client_node.create_client(GetParameters, f"{node}/get_parameters")
+        assert client.wait_for_service(timeout_sec=TIMEOUT_S), f"{node} has no parameter service"
+        future = client.call_async(GetParameters.Request(names=[name]))
+        executor.spin_until_future_complete(future, timeout_sec=TIMEOUT_S)
+        return future.result().values[0]  # type: ignore[union-attr]
+    finally:
+        executor.shutdown()
+        client_node.destroy_node()
+        context.try_shutdown()
+
+
+def test_two_fleets_in_one_domain_do_not_collide() -> None:
+    """The same controller name and agent id in two Fleets, one ROS domain: each Fleet's nodes
+    live in its namespace (`-r __ns:=/<fleet>`), so commands never cross, and `-p` tunes one."""
+    a_args = ("-r", "__ns:=/fleet_a")
+    b_args = ("-r", "__ns:=/fleet_b", "-p", "nmpc.horizon:=12")
+    with fleet_cnmpc("1", 3, *a_args) as fleet_a, fleet_cnmpc("1", 5, *b_args) as fleet_b:
+        user_a = PlainRosUser("/fleet_a", agents=(1,))
+        user_b = PlainRosUser("/fleet_b", agents=(1,))
+        try:
+            fly_until([user_a], lambda: len(user_a.received()) >= 5, [fleet_a, fleet_b])
+            assert user_a.received(), "fleet a's controller never answered"
+            assert user_b.received() == [], "fleet b's controller answered fleet a's odometry"
+            fly_until([user_a, user_b], lambda: len(user_b.received()) >= 5, [fleet_a, fleet_b])
+            assert {c.generation for c in user_a.received()} == {3}
+            assert {c.generation for c in user_b.received()} == {5}
+            assert parameter_of("/fleet_b/cnmpc_1", "nmpc.horizon").integer_value == 12
+            assert parameter_of("/fleet_a/cnmpc_1", "nmpc.horizon").integer_value == 20
+            assert parameter_of("/fleet_a/cnmpc_1", "controller").string_value == "cnmpc-1"
+        finally:
+            user_a.close()
+            user_b.close()
