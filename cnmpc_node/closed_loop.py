@@ -92,6 +92,8 @@ class ClosedLoopResult:
     reach_time: float | None = None
     positions: list[FloatArray] = field(default_factory=list)
     build_time: float = 0.0
+    stalls: int = 0
+    """Times the controller reported no progress for its window (a jam)."""
 
 
 class Plant:
@@ -145,11 +147,19 @@ def simulate(
     reach_tolerance: float = 0.1,
     cold_start: str = "hover",
     handover: Plan | None = None,
+    stop_after_arrival: float | None = None,
+    paced: bool = False,
+    on_loop: Callable[[], None] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
     ``handover`` is a plan made at time 0 by another controller (as after a migration);
-    without it the first solve starts cold.
+    without it the first solve starts cold. With ``stop_after_arrival`` [s] the run ends
+    that long after every agent first came within ``reach_tolerance`` of its goal.
+    ``paced`` waits out each period on the wall clock, as a deployed controller does: under
+    a CPU quota only that measures what the quota does to a controller (back-to-back solves
+    would exhaust it and stall).
+    ``on_loop`` is called once the controller is built, right before the first period.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -163,7 +173,12 @@ def simulate(
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
+    if on_loop is not None:
+        on_loop()
+    started = time.perf_counter()
     for k in range(steps):
+        if paced:
+            time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
         now = k * dt
         stamp, state = plant.measured(delay / 2)
         for i, agent in enumerate(ids):
@@ -184,6 +199,13 @@ def simulate(
         if result.reach_time is None and error < reach_tolerance:
             result.reach_time = (k + 1) * dt
         result.final_error = error
+        result.stalls = controller.progress.stalls
+        if (
+            stop_after_arrival is not None
+            and result.reach_time is not None
+            and (k + 1) * dt >= result.reach_time + stop_after_arrival
+        ):
+            break
     return result
 
 

@@ -9,6 +9,7 @@ backend (``cnmpc_fleet.ros``).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -16,28 +17,32 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from cnmpc_fleet.http.probes import metric_lines
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
+from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
-from cnmpc_fleet.ros.topics import agent_topic
 from cnmpc_node.controller import CnmpcController, StepResult
+from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import (
     command_message,
     reference_from_trajectory,
     state_from_odometry,
     time_from_seconds,
 )
+from cnmpc_node.stats import BUCKETS, WINDOW, MissReport
+from cnmpc_node.validation import Rejection
 
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
-STATUS_TOPIC = topics.CONTROLLER_STATUS
 QOS_OF = {
     "odometry": topics.STREAM_SUBSCRIBER,
     "reference": topics.REFERENCE_QOS,
     "link": topics.STREAM_SUBSCRIBER,
 }
+READY_LOST_AFTER = 5
+"""Consecutive steps without a valid solution after which ``/readyz`` turns false."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,8 @@ class CnmpcNode:
         self.clock = clock
         self.inbox: deque[tuple[str, int, Any]] = deque()
         self.ready = False
+        """True from a valid solution until ``READY_LOST_AFTER`` steps in a row without one."""
+        self._invalid_steps = 0
         self.last_tick = 0.0
         self.commands_published = 0
         self.overruns = 0
@@ -74,6 +81,7 @@ class CnmpcNode:
         self._publishers: dict[int, Publisher[AttitudeThrustCommand]] = {}
         self._status: Publisher[ControllerStatus] | None = None
         self._stop = threading.Event()
+        self._miss_report = MissReport()
 
     def start(self) -> None:
         """Create the publishers and subscriptions of every agent."""
@@ -89,7 +97,9 @@ class CnmpcNode:
                 self.transport.subscribe(
                     agent_topic(agent, leaf), kind, self._queue(leaf, agent), QOS_OF[leaf]
                 )
-        self._status = self.transport.publisher(STATUS_TOPIC, ControllerStatus, topics.STATUS_QOS)
+        self._status = self.transport.publisher(
+            CONTROLLER_STATUS_TOPIC, ControllerStatus, topics.STATUS_QOS
+        )
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
         return lambda msg: self.inbox.append((leaf, agent, msg))
@@ -107,9 +117,12 @@ class CnmpcNode:
                 reference = reference_from_trajectory(msg)
                 if reference is not None:
                     self.controller.update_reference(agent, reference)
-            elif leaf == "link" and msg.round_trip >= 0.0:
-                self._round_trips[agent] = msg.round_trip
-                self.controller.delay = max(self._round_trips.values())
+            elif leaf == "link" and not math.isnan(msg.round_trip):
+                if 0.0 <= msg.round_trip <= MAX_DELAY:
+                    self._round_trips[agent] = msg.round_trip
+                    self.controller.delay = max(self._round_trips.values())
+                else:
+                    self.controller.stats.reject(Rejection.OUT_OF_BOUNDS)
 
     def tick(self) -> StepResult:
         """Run one control step and publish its commands."""
@@ -134,11 +147,39 @@ class CnmpcNode:
             )
             self.commands_published += 1
         solution = result.solution
-        if not self.ready and solution is not None and solution.success and not result.missing:
-            self.ready = True
-            LOG.info("%s ready after its first valid solution", self.identity.controller)
+        valid = solution is not None and solution.success and not result.missing
+        self._invalid_steps = 0 if valid else self._invalid_steps + 1
+        ready = valid or (self.ready and self._invalid_steps < READY_LOST_AFTER)
+        if ready != self.ready:
+            LOG.info(
+                "%s %s",
+                self.identity.controller,
+                "ready: a valid solution"
+                if ready
+                else f"not ready: no valid solution for {self._invalid_steps} steps",
+            )
+        self.ready = ready
         self.last_tick = time.monotonic()
+        self._report_misses(result)
         return result
+
+    def _report_misses(self, result: StepResult) -> None:
+        """Log deadline misses, at most once per :class:`MissReport` period."""
+        stats = result.stats
+        fresh = self._miss_report.due(time.monotonic(), stats.deadline_misses)
+        if fresh is not None:
+            LOG.warning(
+                "%s missed its %.0f ms solve budget %d time(s) since the last report "
+                "(%d of %d solves since start, window p95 %.1f ms, %d periods overrun); "
+                "each miss sent the shifted previous plan",
+                self.identity.controller,
+                self.controller.spec.time_budget * 1e3,
+                fresh,
+                stats.deadline_misses,
+                stats.solves,
+                _finite(stats.p95) * 1e3,
+                self.overruns,
+            )
 
     def run(self, max_steps: int | None = None) -> None:
         """Step every ``samplingTime`` on the monotonic clock until :meth:`stop`."""
@@ -175,6 +216,7 @@ class CnmpcNode:
         if self._status is None:
             return
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         self._status.publish(
             ControllerStatus(
                 header=Header(stamp=time_from_seconds(self.clock())),
@@ -189,18 +231,29 @@ class CnmpcNode:
                 deadline_misses=stats.deadline_misses,
                 fallbacks=stats.fallbacks,
                 rejected_inputs=sum(stats.rejected.values()),
+                stalled=progress.stalled,
+                no_progress_seconds=progress.no_progress_seconds,
             )
         )
 
     def metrics(self) -> str:
         """Render Prometheus metrics of the solver and the loop."""
         stats = self.controller.stats.snapshot()
+        progress = self.controller.progress.snapshot()
         label = f'controller="{self.identity.controller}"'
         lines = [
-            *metric_lines(
+            *histogram_lines(
                 "cnmpc_solve_seconds",
-                "Solve time over the sliding window",
-                "summary",
+                "Solve time since start",
+                label,
+                list(zip(BUCKETS, stats.bucket_counts, strict=True)),
+                stats.total_seconds,
+                stats.solves,
+            ),
+            *metric_lines(
+                "cnmpc_solve_window_seconds",
+                f"Solve-time quantiles over the last {WINDOW} solves",
+                "gauge",
                 {
                     f'{label},quantile="0.5"': _finite(stats.median),
                     f'{label},quantile="0.95"': _finite(stats.p95),
@@ -245,7 +298,25 @@ class CnmpcNode:
                 {label: self.overruns},
             ),
             *metric_lines(
-                "cnmpc_ready", "1 after the first valid solution", "gauge", {label: int(self.ready)}
+                "cnmpc_ready", "1 while solutions are valid", "gauge", {label: int(self.ready)}
+            ),
+            *metric_lines(
+                "cnmpc_stalled",
+                "1 while the agents made no progress towards their references for a window",
+                "gauge",
+                {label: int(progress.stalled)},
+            ),
+            *metric_lines(
+                "cnmpc_no_progress_seconds",
+                "Seconds since the distance still to go last shrank",
+                "gauge",
+                {label: progress.no_progress_seconds},
+            ),
+            *metric_lines(
+                "cnmpc_stalls_total",
+                "Times the controller became stalled",
+                "counter",
+                {label: progress.stalls},
             ),
             *metric_lines(
                 "cnmpc_compensated_delay_seconds",

@@ -22,6 +22,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from cnmpc_fleet.contracts import (
+    ASSIGNMENT_TOPIC,
+    DESIRED_AGENTS_TOPIC,
+    MISSION_COMMAND_TOPIC,
+    MISSION_STATE_TOPIC,
+    agent_topic,
+)
 from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
@@ -32,10 +39,6 @@ from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
 
 LOG = logging.getLogger("mission_planner")
-DESIRED_TOPIC = topics.MISSION_DESIRED_AGENTS
-COMMAND_TOPIC = topics.MISSION_COMMAND
-STATE_TOPIC = topics.MISSION_STATE
-ASSIGNMENT_TOPIC = topics.ASSIGNMENT
 
 
 class Fleets(Protocol):
@@ -54,6 +57,7 @@ class Fleets(Protocol):
 class PlannerCounters:
     """What the node counted."""
 
+    steps: int = 0
     refused: int = 0
     patches: int = 0
     assignments: int = 0
@@ -69,6 +73,8 @@ class PlannerNode:
         self.transport, self.fleets, self.mission, self.rate = transport, fleets, mission, rate
         self.counters = PlannerCounters()
         self.agents = 0
+        self.last_step = 0.0
+        """monotonic time of the last step (0 before the first)"""
         self._inbox: deque[tuple[str, int, Any]] = deque()
         """(kind, agent id or 0, message), handled in order on the loop's thread"""
         self._references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
@@ -80,10 +86,10 @@ class PlannerNode:
         """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
         self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
-        self._state = transport.publisher(STATE_TOPIC, String, topics.MISSION_STATE_QOS)
+        self._state = transport.publisher(MISSION_STATE_TOPIC, String, topics.MISSION_STATE_QOS)
         self._inputs = [
-            transport.subscribe(DESIRED_TOPIC, UInt32, self._queue("desired")),
-            transport.subscribe(COMMAND_TOPIC, String, self._queue("command")),
+            transport.subscribe(DESIRED_AGENTS_TOPIC, UInt32, self._queue("desired")),
+            transport.subscribe(MISSION_COMMAND_TOPIC, String, self._queue("command")),
         ]
 
     def _queue(self, kind: str, agent_id: int = 0) -> Callable[[Any], None]:
@@ -106,6 +112,8 @@ class PlannerNode:
 
     def step(self) -> None:
         """Drain inputs, reconcile the Fleet, publish the assignment and the references."""
+        self.counters.steps += 1
+        self.last_step = time.monotonic()
         self._drain()
         try:
             fleet = self.fleets.get()
@@ -199,12 +207,10 @@ class PlannerNode:
         """Follow agents 1..agents: their odometry in, their references out."""
         for agent_id in range(self.agents + 1, agents + 1):
             self._references[agent_id] = self.transport.publisher(
-                topics.agent_topic(agent_id, "reference"),
-                MultiDOFJointTrajectory,
-                topics.REFERENCE_QOS,
+                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory, topics.REFERENCE_QOS
             )
             self._odometry[agent_id] = self.transport.subscribe(
-                topics.agent_topic(agent_id, "odometry"),
+                agent_topic(agent_id, "odometry"),
                 Odometry,
                 self._queue("odometry", agent_id),
                 topics.STREAM_SUBSCRIBER,

@@ -14,6 +14,7 @@ import time
 from typing import Any
 
 from cnmpc_fleet.bench.report import summary
+from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
@@ -34,14 +35,12 @@ def measure_dds_baseline(load: Load) -> dict[str, Any]:
 
     with open_transport("bench_dds_driver") as transport:
         publishers = [
-            transport.publisher(
-                topics.agent_topic(agent, "odometry"), Odometry, topics.STREAM_PUBLISHER
-            )
+            transport.publisher(agent_topic(agent, "odometry"), Odometry, topics.STREAM_PUBLISHER)
             for agent in range(1, load.agents + 1)
         ]
         for agent in range(1, load.agents + 1):
             transport.subscribe(
-                topics.agent_topic(agent, "command"),
+                agent_topic(agent, "command"),
                 AttitudeThrustCommand,
                 on_command,
                 topics.STREAM_SUBSCRIBER,

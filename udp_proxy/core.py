@@ -17,20 +17,24 @@ from enum import StrEnum
 
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
+from cnmpc_fleet.spec.model import FailsafeSpec
 from udp_proxy.link_state import Address, AgentLink, LinkEstimate, LinkWindows, OdometryRecord
 from udp_proxy.routing import AssignmentStats, CommandDrop, Pair, Router
 from udp_proxy.translate import (
     command_frame,
+    command_within,
     finite,
     link_state_message,
     odometry_message,
-    stamp_fits,
     wire_controller_id,
 )
 from udp_proxy.wire import (
     DEFAULT_WINDOW,
     CommandFrame,
+    FailsafeFrame,
     FrameType,
+    HelloFrame,
+    HelloState,
     OdometryFrame,
     Receiver,
     ReplayWindow,
@@ -47,8 +51,10 @@ class UplinkDrop(StrEnum):
     AGENT_OUT_OF_RANGE = "agent_out_of_range"
     """Agent id 0 or above ``max_agent_id``: each agent costs ROS endpoints, so the proxy
     takes only the ids a fleet can have."""
-    BAD_STAMP = "bad_stamp"
-    """An odometry ``sent_ns`` no ROS stamp can carry (int32 seconds)."""
+
+
+FAILSAFE_PERIOD_NS = 1_000_000_000
+"""The proxy re-sends each agent the fleet's failsafe settings this often (and on a join)."""
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,8 @@ class CoreConfig:
     max_agent_id: int = 100_000
     windows: LinkWindows = field(default_factory=LinkWindows)
     replay_window: int = DEFAULT_WINDOW
+    failsafe: FailsafeSpec | None = None
+    """The Fleet's ``spec.failsafe``, sent to every agent; None: agents keep their own."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +76,8 @@ class Heard:
     agent_id: int
     odometry: Odometry | None
     """Publish this on ``/uav<i>/odometry``."""
+    reply: tuple[Address, bytes] | None = None
+    """Send this datagram (the fleet's failsafe settings) to this address."""
 
 
 @dataclass(frozen=True)
@@ -92,6 +102,8 @@ class CoreStats:
     """commands sent, by controller"""
     dropped: Counter[str] = field(default_factory=Counter)
     """commands not sent, by `CommandDrop`"""
+    failsafe_sent: int = 0
+    """failsafe frames sent to agents"""
 
 
 @dataclass(frozen=True)
@@ -120,19 +132,21 @@ class ProxyCore:
         self._key = key
 
     def on_datagram(self, data: bytes, address: Address, now_ns: int) -> Heard | None:
-        """Handle one datagram received at ``now_ns`` from ``address``; never raises on data."""
+        """Handle one datagram received at ``now_ns`` from ``address``; never raises on data.
+
+        The frame's sequence is committed to the replay window only after every check, the
+        core's own included: a dropped frame changes no state (issue 13, F1).
+        """
         self.stats.datagrams += 1
-        frame = self.receiver.accept(data)
+        frame = self.receiver.verify(data)
         if frame is None:
             return None
         if not 1 <= frame.agent_id <= self.config.max_agent_id:
             self.stats.uplink_drops[UplinkDrop.AGENT_OUT_OF_RANGE] += 1
             return None
-        if isinstance(frame, OdometryFrame) and not stamp_fits(frame.sent_ns):
-            self.stats.uplink_drops[UplinkDrop.BAD_STAMP] += 1
+        if isinstance(frame, CommandFrame | FailsafeFrame):  # excluded by the receiver
             return None
-        if isinstance(frame, CommandFrame):  # excluded by the receiver; narrows the type
-            return None
+        self.receiver.commit(frame)
         link = self.links.get(frame.agent_id)
         if link is None:
             link = self.links[frame.agent_id] = AgentLink(
@@ -141,7 +155,32 @@ class ProxyCore:
         link.on_frame(frame, address, now_ns)
         self.stats.accepted[frame_type(frame).name.lower()] += 1
         odometry = odometry_message(frame) if isinstance(frame, OdometryFrame) else None
-        return Heard(frame.agent_id, odometry)
+        joined = isinstance(frame, HelloFrame) and frame.state is HelloState.JOIN
+        return Heard(frame.agent_id, odometry, self._failsafe_reply(link, now_ns, joined))
+
+    def _failsafe_reply(
+        self, link: AgentLink, now_ns: int, joined: bool
+    ) -> tuple[Address, bytes] | None:
+        """The fleet's failsafe settings for an agent that joined or was not told for a
+        while; a lost one is re-sent a period later."""
+        spec = self.config.failsafe
+        if spec is None or link.address is None:
+            return None
+        last = link.failsafe_sent_ns
+        if not joined and last is not None and now_ns - last < FAILSAFE_PERIOD_NS:
+            return None
+        link.failsafe_sent_ns = now_ns
+        frame = FailsafeFrame(
+            link.agent_id,
+            link.failsafe_sequence.take(),
+            now_ns,
+            spec.hold_after,
+            spec.land_after,
+            spec.descent_rate,
+            spec.max_command_age,
+        )
+        self.stats.failsafe_sent += 1
+        return link.address, encode(frame, self._key)
 
     def on_command(
         self, agent_id: int, msg: AttitudeThrustCommand, now_ns: int
@@ -167,6 +206,8 @@ class ProxyCore:
     ) -> tuple[AgentLink, OdometryRecord] | CommandDrop:
         if not finite(msg):
             return CommandDrop.NON_FINITE
+        if not command_within(msg):
+            return CommandDrop.OUT_OF_BOUNDS
         if not wire_controller_id(msg.controller_id):
             return CommandDrop.MALFORMED
         if msg.agent_id != agent_id:
@@ -202,6 +243,7 @@ class ProxyCore:
             Counter(self.stats.uplink_drops),
             Counter(self.stats.forwarded),
             Counter(self.stats.dropped),
+            self.stats.failsafe_sent,
         )
         router = self.router
         return Snapshot(

@@ -25,17 +25,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, CONTROLLER_STATUS_TOPIC, cnmpc_argv
 from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
 from cnmpc_fleet.ros.transport import Transport
 from cnmpc_fleet.spec.model import FleetSpec
-from fleet_operator.desired import nmpc_arguments
 from fleet_operator.generations import next_generations
 from fleet_operator.partition import Migration
 from fleet_operator.plan import make_plan
-
-ASSIGNMENT_TOPIC = topics.ASSIGNMENT
-STATUS_TOPIC = topics.CONTROLLER_STATUS
 
 
 class SchedulerError(RuntimeError):
@@ -92,8 +89,11 @@ class LocalScheduler:
         ready_timeout: float = 120.0,
         handover_grace: float = 1.0,
         progress: Callable[[str], None] = lambda _line: None,
+        on_start: Callable[[ControllerProcess], None] = lambda _controller: None,
     ) -> None:
         self.spec = spec
+        self.on_start = on_start
+        """called with each controller process right after it started (e.g. to cgroup it)"""
         self.fleet = fleet
         self.log_dir = log_dir
         self.ready_timeout = ready_timeout
@@ -107,7 +107,7 @@ class LocalScheduler:
         self._status_lock = threading.Lock()
         self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
         self._subscription = transport.subscribe(
-            STATUS_TOPIC, ControllerStatus, self._on_status, topics.STATUS_QOS
+            CONTROLLER_STATUS_TOPIC, ControllerStatus, self._on_status, topics.STATUS_QOS
         )
 
     def _on_status(self, status: ControllerStatus) -> None:
@@ -183,21 +183,13 @@ class LocalScheduler:
             sys.executable,
             "-m",
             "cnmpc_fleet.cli.main",
-            "cnmpc",
-            "--controller",
-            name,
-            "--agents",
-            ",".join(map(str, agents)),
-            "--generation",
-            str(generation),
-            "--http",
-            "127.0.0.1:0",
-            *nmpc_arguments(self.spec.nmpc),
+            *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0"),
         ]
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
         self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")
         controller = ControllerProcess(name, agents, generation, process, log)
         self.started.append(controller)
+        self.on_start(controller)
         return controller
 
     def _wait_ready(self, controller: ControllerProcess) -> None:

@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import yaml
 
+from cnmpc_fleet.contracts import (
+    API_GROUP,
+    API_VERSION,
+    CRD_NAME,
+    KIND,
+    PART_OF,
+    PLURAL,
+    SHORT_NAMES,
+    SINGULAR,
+)
+from cnmpc_fleet.spec.fields import field_info, json_name
 from cnmpc_fleet.spec.model import FleetSpec
-from cnmpc_fleet.spec.parse import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.schema import object_schema
 
-PLURAL = "fleets"
-SINGULAR = "fleet"
-CRD_NAME = f"{PLURAL}.{API_GROUP}"
 CRD_FILE = f"deploy/crds/{CRD_NAME}.yaml"
 FLEET_DESCRIPTION = "A swarm of UAVs controlled by centralized NMPCs in the cloud"
 
@@ -69,6 +77,30 @@ def status_schema() -> dict[str, Any]:
                     },
                 },
             },
+            "adaptive": {
+                "type": "object",
+                "description": "adaptive scheduling's state (operator/fleet_operator/adaptive.py)",
+                "properties": {
+                    "mode": {"type": "string", "enum": ["resize", "rollout"]},
+                    "agentMax": {"type": "integer", "nullable": True},
+                    "cpuBoostMillicores": {
+                        "type": "object",
+                        "additionalProperties": {"type": "integer"},
+                    },
+                    "decisions": {
+                        "type": "array",
+                        "items": {
+                            "type": "object",
+                            "properties": {
+                                "time": {"type": "number"},
+                                "kind": {"type": "string"},
+                                "controller": {"type": "string"},
+                                "message": {"type": "string"},
+                            },
+                        },
+                    },
+                },
+            },
             "conditions": {
                 "type": "array",
                 "items": condition,
@@ -101,6 +133,16 @@ def printer_columns() -> list[dict[str, Any]]:
     ]
 
 
+def scale_subresource() -> dict[str, str]:
+    """The scale subresource: ``kubectl scale fleet NAME --replicas N`` sets the spec field
+    the model marks ``scale`` (``agents``); the status reports the agents planned."""
+    (field,) = [f for f in dataclasses.fields(FleetSpec) if field_info(f).scale]
+    return {
+        "specReplicasPath": f".spec.{json_name(field)}",
+        "statusReplicasPath": f".status.{json_name(field)}",
+    }
+
+
 def fleet_crd() -> dict[str, Any]:
     """Return the Fleet CRD manifest (apiextensions.k8s.io/v1)."""
     spec_schema = object_schema(FleetSpec)
@@ -112,7 +154,7 @@ def fleet_crd() -> dict[str, Any]:
             "name": CRD_NAME,
             "labels": {
                 "app.kubernetes.io/name": "cnmpc-fleet",
-                "app.kubernetes.io/part-of": "cnmpc-fleet",
+                "app.kubernetes.io/part-of": PART_OF,
             },
         },
         "spec": {
@@ -122,7 +164,7 @@ def fleet_crd() -> dict[str, Any]:
                 "kind": KIND,
                 "plural": PLURAL,
                 "singular": SINGULAR,
-                "shortNames": ["flt"],
+                "shortNames": list(SHORT_NAMES),
                 "listKind": f"{KIND}List",
             },
             "versions": [
@@ -130,7 +172,7 @@ def fleet_crd() -> dict[str, Any]:
                     "name": API_VERSION,
                     "served": True,
                     "storage": True,
-                    "subresources": {"status": {}},
+                    "subresources": {"status": {}, "scale": scale_subresource()},
                     "additionalPrinterColumns": printer_columns(),
                     "schema": {
                         "openAPIV3Schema": {

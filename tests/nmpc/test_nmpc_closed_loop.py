@@ -19,8 +19,9 @@ from cnmpc_node.closed_loop import ClosedLoopResult, circle_swap, line_swap, sim
 from cnmpc_node.plan import BackendResult
 from cnmpc_node.sqp import CorridorSqp
 
-SPEC = dataclasses.replace(NmpcSpec(), time_budget=1.0)
-"""Behaviour, not speed: a generous budget so a busy machine cannot turn solves into fallbacks."""
+SPEC = dataclasses.replace(NmpcSpec(), time_budget=60.0)
+"""Behaviour, not speed: a budget no machine misses, so a busy machine cannot turn solves into
+fallbacks (the plant is simulated, so the loop waits for every solve)."""
 REACH_TOLERANCE = 0.1
 """Every agent within this distance [m] of its goal."""
 
@@ -97,3 +98,24 @@ def test_a_solver_outage_mid_swap_brings_the_agents_to_rest_on_their_last_plan(
     last = np.stack(result.positions[-5:])
     # about at rest: under 0.2 m/s, what open-loop model mismatch leaves after 4.5 s
     assert np.max(np.abs(np.diff(last, axis=0))) < 0.02
+
+
+@pytest.mark.slow
+def test_stacked_agents_swap_heights_and_keep_rsafe_in_3d() -> None:
+    """Columns of two agents one above the other swap heights: seen from above every
+    column is one point, so only a 3D separation lets them pass (the 100 Hz check is 3D)."""
+    from cnmpc_node.scenario_file import stacked_swap
+
+    result = simulate(SPEC, stacked_swap(5), steps=80)
+    _assert_safe_and_done(result, SPEC, 6.0)
+
+
+@pytest.mark.slow
+def test_goals_safe_in_3d_but_closer_than_rsafe_from_above_are_reached() -> None:
+    from cnmpc_node.scenario_file import close_goals
+
+    scenario = close_goals(4)
+    horizontal = np.linalg.norm(scenario.goals[0, :2] - scenario.goals[2, :2])
+    assert horizontal < SPEC.r_safe <= np.linalg.norm(scenario.goals[0] - scenario.goals[2])
+    result = simulate(SPEC, scenario, steps=80)
+    _assert_safe_and_done(result, SPEC, 6.0)

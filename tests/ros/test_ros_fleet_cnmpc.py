@@ -125,7 +125,7 @@ def fleet_env() -> dict[str, str]:
 @contextlib.contextmanager
 def fleet_cnmpc(agents: str, generation: int, *ros_args: str) -> Iterator[subprocess.Popen[str]]:
     """Run `fleet cnmpc --controller cnmpc-1` (then `--ros-args ...`) until the block ends."""
-    command = [str(FLEET), "cnmpc", "--controller", "cnmpc-1", "--agents", agents]
+    command = [str(FLEET), "cnmpc", "--controller", "cnmpc-1", "--agent-ids", agents]
     command += ["--http", "127.0.0.1:0", "--generation", str(generation)]
     if ros_args:
         command += ["--ros-args", *ros_args]
@@ -212,6 +212,12 @@ def parameter_of(node: str, name: str) -> Any:
         context.try_shutdown()
 
 
+def answered(user: PlainRosUser) -> list[Any]:
+    """The commands that name an odometry they were computed from (a hover before any names
+    none: its odometry_stamp is zero)."""
+    return [c for c in user.received() if c.odometry_stamp.sec or c.odometry_stamp.nanosec]
+
+
 def test_two_fleets_in_one_domain_do_not_collide() -> None:
     """The same controller name and agent id in two Fleets, one ROS domain: each Fleet's nodes
     live in its namespace (`-r __ns:=/<fleet>`), so commands never cross, and `-p` tunes one."""
@@ -221,10 +227,10 @@ def test_two_fleets_in_one_domain_do_not_collide() -> None:
         user_a = PlainRosUser("/fleet_a", agents=(1,))
         user_b = PlainRosUser("/fleet_b", agents=(1,))
         try:
-            fly_until([user_a], lambda: len(user_a.received()) >= 5, [fleet_a, fleet_b])
-            assert user_a.received(), "fleet a's controller never answered"
-            assert user_b.received() == [], "fleet b's controller answered fleet a's odometry"
-            fly_until([user_a, user_b], lambda: len(user_b.received()) >= 5, [fleet_a, fleet_b])
+            fly_until([user_a], lambda: len(answered(user_a)) >= 5, [fleet_a, fleet_b])
+            assert answered(user_a), "fleet a's controller never answered its odometry"
+            assert answered(user_b) == [], "fleet b's controller answered fleet a's odometry"
+            fly_until([user_a, user_b], lambda: len(answered(user_b)) >= 5, [fleet_a, fleet_b])
             assert {c.generation for c in user_a.received()} == {3}
             assert {c.generation for c in user_b.received()} == {5}
             assert parameter_of("/fleet_b/cnmpc_1", "nmpc.horizon").integer_value == 12

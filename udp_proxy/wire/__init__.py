@@ -3,13 +3,14 @@
 See README.md beside this module for the byte layout.
 """
 
-from udp_proxy.wire.codec import Receiver, decode, encode, tag
+from udp_proxy.wire.codec import Receiver, decode, encode, tag, verify
 from udp_proxy.wire.drops import DropCounters, DropReason
 from udp_proxy.wire.frames import (
     FRAME_SIZES,
     MIN_KEY_BYTES,
     VERSION,
     CommandFrame,
+    FailsafeFrame,
     Frame,
     FrameType,
     HelloFrame,
@@ -30,6 +31,7 @@ __all__ = [
     "CommandFrame",
     "DropCounters",
     "DropReason",
+    "FailsafeFrame",
     "Frame",
     "FrameType",
     "HelloFrame",
@@ -46,4 +48,5 @@ __all__ = [
     "initial_sequence",
     "load_key",
     "tag",
+    "verify",
 ]

@@ -32,6 +32,11 @@ rules:
   - apiGroups: [""]
     resources: ["pods"]
     verbs: ["list"]
+  {{- if .Values.operator.adaptive }}
+  - apiGroups: [""]
+    resources: ["pods/resize"]
+    verbs: ["patch"]
+  {{- end }}
   - apiGroups: [""]
     resources: ["nodes"]
     verbs: ["list"]
@@ -95,6 +100,9 @@ spec:
             - operator
             - --health
             - 0.0.0.0:8080
+            {{- if .Values.operator.adaptive }}
+            - --adaptive
+            {{- end }}
             {{- range .Values.operator.watchNamespaces }}
             - --namespace
             - {{ . }}
