@@ -19,7 +19,7 @@ from typing import Any
 
 from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
-from cnmpc_fleet.ros import Publisher, Transport
+from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
 from cnmpc_node.controller import CnmpcController, StepResult
@@ -36,6 +36,11 @@ from cnmpc_node.validation import Rejection
 LOG = logging.getLogger("cnmpc_node")
 STATUS_PERIOD = 1.0
 """Seconds between ControllerStatus messages."""
+QOS_OF = {
+    "odometry": topics.STREAM_SUBSCRIBER,
+    "reference": topics.REFERENCE_QOS,
+    "link": topics.STREAM_SUBSCRIBER,
+}
 READY_LOST_AFTER = 5
 """Consecutive steps without a valid solution after which ``/readyz`` turns false."""
 
@@ -82,15 +87,19 @@ class CnmpcNode:
         """Create the publishers and subscriptions of every agent."""
         for agent in self.identity.agents:
             self._publishers[agent] = self.transport.publisher(
-                agent_topic(agent, "command"), AttitudeThrustCommand
+                agent_topic(agent, "command"), AttitudeThrustCommand, topics.STREAM_PUBLISHER
             )
             for leaf, kind in (
                 ("odometry", Odometry),
                 ("reference", MultiDOFJointTrajectory),
                 ("link", LinkState),
             ):
-                self.transport.subscribe(agent_topic(agent, leaf), kind, self._queue(leaf, agent))
-        self._status = self.transport.publisher(CONTROLLER_STATUS_TOPIC, ControllerStatus)
+                self.transport.subscribe(
+                    agent_topic(agent, leaf), kind, self._queue(leaf, agent), QOS_OF[leaf]
+                )
+        self._status = self.transport.publisher(
+            CONTROLLER_STATUS_TOPIC, ControllerStatus, topics.STATUS_QOS
+        )
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
         return lambda msg: self.inbox.append((leaf, agent, msg))

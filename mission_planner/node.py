@@ -29,9 +29,10 @@ from cnmpc_fleet.contracts import (
     MISSION_STATE_TOPIC,
     agent_topic,
 )
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
-from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
+from cnmpc_fleet.ros.transport import Publisher, Subscription, Transport
 from mission_planner.assignment import assignment_from_status, owners
 from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
@@ -84,8 +85,8 @@ class PlannerNode:
         self._saved_mission: str | None = None
         """the mission annotation as last read or written; None until the Fleet was read"""
         self._stop = threading.Event()
-        self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
-        self._state = transport.publisher(MISSION_STATE_TOPIC, String, LATCHED)
+        self._assignment = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
+        self._state = transport.publisher(MISSION_STATE_TOPIC, String, topics.MISSION_STATE_QOS)
         self._inputs = [
             transport.subscribe(DESIRED_AGENTS_TOPIC, UInt32, self._queue("desired")),
             transport.subscribe(MISSION_COMMAND_TOPIC, String, self._queue("command")),
@@ -206,10 +207,13 @@ class PlannerNode:
         """Follow agents 1..agents: their odometry in, their references out."""
         for agent_id in range(self.agents + 1, agents + 1):
             self._references[agent_id] = self.transport.publisher(
-                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory
+                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory, topics.REFERENCE_QOS
             )
             self._odometry[agent_id] = self.transport.subscribe(
-                agent_topic(agent_id, "odometry"), Odometry, self._queue("odometry", agent_id)
+                agent_topic(agent_id, "odometry"),
+                Odometry,
+                self._queue("odometry", agent_id),
+                topics.STREAM_SUBSCRIBER,
             )
         for agent_id in range(agents + 1, self.agents + 1):
             self._odometry.pop(agent_id).close()

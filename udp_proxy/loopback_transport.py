@@ -25,19 +25,25 @@ from cnmpc_fleet.ros.transport import (
 )
 
 
+def _resolve(topic: str) -> str:
+    """Resolve a relative name in the root namespace, as a ROS node without one does."""
+    return topic if topic.startswith("/") else f"/{topic}"
+
+
 class LoopbackTransport(Transport):
     """Topics as lists of callbacks, all in this process."""
 
     backend: ClassVar[str] = "loopback"
 
     def __init__(self, node_name: str = "loopback") -> None:
-        super().__init__(TransportSettings(node_name, self.backend, 0))
+        super().__init__(TransportSettings(node_name, 0))
         self._callbacks: dict[str, list[Callable[[Any], None]]] = {}
         self._latched: dict[str, Any] = {}
         self._publishers: dict[str, int] = {}
         self._lock = threading.Lock()
 
     def publisher(self, topic: str, msg_type: type[M], qos: Qos = DEFAULT) -> Publisher[M]:
+        topic = _resolve(topic)
         with self._lock:
             self._publishers[topic] = self._publishers.get(topic, 0) + 1
         return _LoopbackPublisher(self, topic, qos.durability is Durability.TRANSIENT_LOCAL)
@@ -45,6 +51,7 @@ class LoopbackTransport(Transport):
     def subscribe(
         self, topic: str, msg_type: type[M], callback: Callable[[M], None], qos: Qos = DEFAULT
     ) -> Subscription:
+        topic = _resolve(topic)
         with self._lock:
             self._callbacks.setdefault(topic, []).append(callback)
             latched = self._latched.get(topic)

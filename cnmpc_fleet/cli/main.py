@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
 from cnmpc_fleet import __version__
@@ -10,6 +11,7 @@ from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, operator_cmd, plan_
 from cnmpc_fleet.cli.errors import OneLineParser
 from cnmpc_fleet.demo import cli as demo_cli
 from cnmpc_fleet.experiment import cli as experiment_cli
+from cnmpc_fleet.ros import discovery_server as discovery_cmd
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from mission_planner import cli as planner_cli
@@ -17,6 +19,7 @@ from sim import cli as sim_cli
 from udp_proxy import cli as proxy_cli
 
 SUBCOMMANDS = (
+    discovery_cmd,
     plan_cmd,
     crd_cmd,
     operator_cmd,
@@ -43,8 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one `fleet` subcommand and return its exit code."""
-    args = build_parser().parse_args(argv)
+    """Run one `fleet` subcommand and return its exit code.
+
+    `--ros-args ... [--]` anywhere on the line is ROS's, not ours: it is split off before
+    argparse and given to every ROS node the command opens (remapping, `-p name:=value`).
+    """
+    from cnmpc_fleet.ros.transport import split_ros_args, use_ros_args
+
+    own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
+    use_ros_args(ros_args)
+    args = build_parser().parse_args(own)
     return int(args.func(args))
 
 

@@ -1,6 +1,6 @@
 """The whole loop on loopback: MuJoCo agent -> UDP -> proxy -> DDS -> controller -> back.
 
-Real UDP sockets, real DDS (cyclonedds backend), real MuJoCo; stepped in lockstep (see
+Real UDP sockets, real DDS (rclpy on Fast DDS), real MuJoCo; stepped in lockstep (see
 proxy_helpers.fly), so every assertion is on simulated time.
 """
 
