@@ -1,48 +1,49 @@
 # The one image of the system: operator, CNMPC, proxy and planner are `fleet <subcommand>`.
-# ROS 2 Jazzy base, so the rclpy transport backend is used in the cluster; the
-# cnmpc_fleet_msgs interface package is built with colcon and sourced by the entrypoint.
-FROM ros:jazzy-ros-base
-
+#
+# Built here without a Docker engine by `fleet image build` (buildah; the FROM image is a
+# debootstrap bookworm minbase imported under this very name), and anywhere else with
+# `docker build .`. Per-role extras: the default installs no MuJoCo and no matplotlib
+# (`--build-arg EXTRAS=sim,plots` adds them for an image that also runs `fleet sim`).
+FROM docker.io/library/debian:bookworm-slim AS base
 ENV DEBIAN_FRONTEND=noninteractive \
-    PIP_NO_CACHE_DIR=1 \
-    PYTHONUNBUFFERED=1 \
-    OMP_NUM_THREADS=1 \
-    FLEET_ROS_BACKEND=rclpy \
-    RMW_IMPLEMENTATION=rmw_cyclonedds_cpp
-
+    LANG=C.UTF-8
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends \
-        python3-venv python3-pip ros-jazzy-rmw-cyclonedds-cpp ros-jazzy-nav-msgs \
-        ros-jazzy-trajectory-msgs \
+    && apt-get install -y --no-install-recommends python3 python3-venv ca-certificates \
     && rm -rf /var/lib/apt/lists/*
 
-WORKDIR /opt/cnmpc-fleet
-COPY cnmpc_fleet/ros/interfaces/ /opt/ros_ws/src/
-RUN . /opt/ros/jazzy/setup.sh \
-    && cd /opt/ros_ws && colcon build --merge-install \
-    && rm -rf build log
-
-# A venv that sees the system site-packages, where rclpy and the message packages live.
-RUN python3 -m venv --system-site-packages /opt/venv
-COPY pyproject.toml README.md ./
+FROM base AS builder
+ARG EXTRAS=""
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+RUN python3 -m venv /opt/venv
+WORKDIR /src
+# The dependencies first, in their own layer: a source change reuses it.
+COPY pyproject.toml ./
+RUN python3 -c "import tomllib, sys; project = tomllib.load(open('pyproject.toml', 'rb'))['project']; extras = [e for e in sys.argv[1].split(',') if e]; print('\n'.join(project['dependencies'] + [d for e in extras for d in project['optional-dependencies'][e]]))" "${EXTRAS}" > /tmp/requirements.txt \
+    && /opt/venv/bin/pip install --no-compile -r /tmp/requirements.txt
+COPY README.md ./
 COPY cnmpc_fleet/ cnmpc_fleet/
 COPY operator/ operator/
 COPY cnmpc_node/ cnmpc_node/
 COPY udp_proxy/ udp_proxy/
 COPY mission_planner/ mission_planner/
 COPY sim/ sim/
-RUN /opt/venv/bin/pip install . \
-    && useradd --uid 10001 --no-create-home --shell /usr/sbin/nologin fleet
+RUN /opt/venv/bin/pip install --no-compile --no-deps . \
+    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib > /dev/null
 
-COPY <<'SH' /usr/local/bin/fleet-entrypoint
-#!/bin/bash
-set -e
-. /opt/ros/jazzy/setup.bash
-. /opt/ros_ws/install/setup.bash
-exec /opt/venv/bin/fleet "$@"
-SH
-RUN chmod 0755 /usr/local/bin/fleet-entrypoint
-
+FROM base
+COPY --from=builder /opt/venv /opt/venv
+RUN useradd --uid 10001 --no-create-home --home-dir /tmp --shell /usr/sbin/nologin fleet
+# The root filesystem is read-only in the cluster: everything a process writes goes to /tmp
+# (an emptyDir there). ROS 2 and Fast DDS keep their logs and files under ROS_HOME.
+ENV PATH=/opt/venv/bin:/usr/sbin:/usr/bin:/sbin:/bin \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    OMP_NUM_THREADS=1 \
+    HOME=/tmp \
+    ROS_HOME=/tmp/ros \
+    ROS_LOG_DIR=/tmp/ros/log \
+    RMW_IMPLEMENTATION=rmw_fastrtps_cpp
 USER 10001
-ENTRYPOINT ["/usr/local/bin/fleet-entrypoint"]
+ENTRYPOINT ["/opt/venv/bin/fleet"]
 CMD ["--help"]

@@ -12,10 +12,10 @@ export OMP_NUM_THREADS ?= 1
 # The pure core, type-checked strictly.
 MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_node \
 	udp_proxy sim mission_planner \
-	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py \
+	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py ports.py \
 	  diff.py generations.py capacity.py status.py reconcile.py)
 
-.PHONY: setup demo test lint unit crd clean
+.PHONY: setup cluster-setup image demo test lint unit crd clean
 
 setup: $(STAMP)
 
@@ -24,6 +24,16 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip setuptools wheel
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
+
+# The local cluster's cold paths, each with progress lines, never inside a test's timeout:
+# Debian packages (containerd, runc, CNI plugins, buildah, debootstrap), the Kubernetes
+# binaries and kubelet from Go modules, and the image (debootstrap base + buildah).
+cluster-setup: setup
+	bash deploy/local-cluster/setup-host.sh
+	bash deploy/local-cluster/build.sh > /dev/null
+
+image: cluster-setup
+	$(BIN)/fleet image build --no-import > /dev/null
 
 demo: setup
 	$(BIN)/fleet demo --out results/demo
@@ -34,7 +44,7 @@ lint: setup
 	$(BIN)/mypy $(MYPY_PATHS)
 	$(BIN)/yamllint deploy charts cnmpc_fleet tests
 
-test: lint
+test: lint image
 	$(BIN)/pytest
 
 unit: setup

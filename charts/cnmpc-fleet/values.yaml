@@ -5,15 +5,23 @@ image:
   tag: 0.1.0
   pullPolicy: IfNotPresent
 
+# The pods below share the node's network, like the CNMPC pods with the Fleet's
+# pods.network: host (ROS 2 DDS between processes of one host; docs/architecture.md).
+hostNetwork: true
+
+# Every nodeSelector/tolerations below is empty by default: any node. The local cluster's
+# real node takes only pods that select and tolerate cnmpc-fleet.io/node=real
+# (deploy/local-cluster/values-local.yaml).
 operator:
   # Namespaces the operator watches for Fleets; empty: all namespaces.
   watchNamespaces: []
+  # Port of /healthz (a node port on the host network).
+  healthPort: 17900
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
-  # System pods live on the small node, as in the paper's Table I (worker node 3).
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
 
 proxy:
   # The UDP proxy the agents talk to (one per release, for fleet.name).
@@ -28,8 +36,8 @@ proxy:
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
 
 planner:
   # The mission planner of fleet.name: /fleet/mission/* in, references and the assignment out.
@@ -39,8 +47,13 @@ planner:
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
+
+# The `helm test` pod: checks that the operator and the proxy answer their health probes.
+testHook:
+  nodeSelector: {}
+  tolerations: []
 
 fleet:
   # Create the Fleet resource in the release namespace (else apply your own).
@@ -129,3 +142,11 @@ fleet:
       landAfter: 3.0
       # Vertical speed of a failsafe landing [m/s]
       descentRate: 0.5
+    # Network, probe port and placement of the CNMPC pods
+    pods:
+      # host: the node's network, probes of cnmpc-k on httpPort + 2k (+1); pod: a CNI network
+      network: host
+      # Base TCP port of the CNMPC probes and metrics [port]
+      httpPort: 18000
+      # Nodes for the pods, label=value[,...], also tolerated as NoSchedule taints; empty: any
+      nodeSelector: ''

@@ -1,4 +1,4 @@
-"""`fleet cluster up|down|status|env`: the local control plane of cnmpc_fleet.cluster.local."""
+"""`fleet cluster up|down|status|env|exec`: the local cluster of cnmpc_fleet.cluster.local."""
 
 from __future__ import annotations
 
@@ -16,9 +16,10 @@ def _progress(message: str) -> None:
 
 
 def add_subcommand(subparsers: Any) -> None:
-    """Register ``cluster`` and its ``up | down | status | env`` actions on ``fleet``."""
+    """Register ``cluster`` and its ``up | down | status | env | exec`` actions on ``fleet``."""
     parser = subparsers.add_parser(
-        "cluster", help="run a local Kubernetes control plane with fake nodes"
+        "cluster",
+        help="run a local Kubernetes cluster (fake kwok nodes and one real kubelet node)",
     )
     parser.add_argument(
         "--state-dir",
@@ -40,6 +41,12 @@ def add_subcommand(subparsers: Any) -> None:
     actions.add_parser(
         "env", help="print `export KUBECONFIG=... PATH=...` lines for eval"
     ).set_defaults(func=run_env)
+    run = actions.add_parser(
+        "exec",
+        help="run a command (kubectl, helm, a shell) inside the cluster's network namespace",
+    )
+    run.add_argument("command", nargs=argparse.REMAINDER, help="-- CMD [ARGS...]")
+    run.set_defaults(func=run_exec)
 
 
 def run_up(args: argparse.Namespace) -> int:
@@ -73,4 +80,23 @@ def run_env(args: argparse.Namespace) -> int:
     except local.ClusterError as err:
         print(f"fleet cluster env: error: {err}", file=sys.stderr)
         return 1
+    return 0
+
+
+def run_exec(args: argparse.Namespace) -> int:
+    """Replace this process with the command, inside the cluster's network namespace."""
+    command = args.command[1:] if args.command[:1] == ["--"] else args.command
+    if not command:
+        print(
+            "fleet cluster exec: error: give a command: fleet cluster exec -- CMD", file=sys.stderr
+        )
+        return 2
+    try:
+        local.exec_in(command, args.state_dir)
+    except local.ClusterError as err:
+        print(f"fleet cluster exec: error: {err}", file=sys.stderr)
+        return 1
+    except FileNotFoundError:
+        print(f"fleet cluster exec: error: command not found: {command[0]}", file=sys.stderr)
+        return 127
     return 0

@@ -28,7 +28,11 @@ class ClientIdentity:
 ADMIN = ClientIdentity("admin", "kubernetes-admin", ("system:masters",))
 CONTROLLER_MANAGER = ClientIdentity("kube-controller-manager", "system:kube-controller-manager")
 SCHEDULER = ClientIdentity("kube-scheduler", "system:kube-scheduler")
-CLIENT_IDENTITIES = (ADMIN, CONTROLLER_MANAGER, SCHEDULER)
+KUBELET = ClientIdentity("kubelet", "system:node:real-worker", ("system:nodes",))
+"""The real node's kubelet (the Node authorizer grants it its own node and pods)."""
+APISERVER_KUBELET_CLIENT = ClientIdentity("apiserver-kubelet-client", "kube-apiserver")
+"""What the apiserver presents to the kubelet for logs, exec and port-forward."""
+CLIENT_IDENTITIES = (ADMIN, CONTROLLER_MANAGER, SCHEDULER, KUBELET, APISERVER_KUBELET_CLIENT)
 FRONT_PROXY_CLIENT = "front-proxy-client"
 
 APISERVER_DNS_NAMES = (
@@ -114,9 +118,9 @@ def _leaf_extensions(usage: str, alt_names: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _apiserver_alt_names(service_ip: str) -> str:
+def _apiserver_alt_names(ips: tuple[str, ...]) -> str:
     names = [f"DNS:{name}" for name in APISERVER_DNS_NAMES]
-    return ",".join([*names, "IP:127.0.0.1", f"IP:{service_ip}"])
+    return ",".join([*names, "IP:127.0.0.1", *(f"IP:{ip}" for ip in ips)])
 
 
 def _create_service_account_keys(pki: Path) -> None:
@@ -141,8 +145,12 @@ def _create_front_proxy(pki: Path) -> None:
     )
 
 
-def create_pki(pki: Path, service_ip: str) -> None:
-    """Write CAs, serving and client certs and the ServiceAccount key pair to ``pki``."""
+def create_pki(pki: Path, service_ip: str, node_ip: str) -> None:
+    """Write CAs, serving and client certs and the ServiceAccount key pair to ``pki``.
+
+    The apiserver's certificate is valid for 127.0.0.1, the ``kubernetes`` Service address
+    (in-cluster clients) and the node address (host-network pods that dial the node).
+    """
     pki.mkdir(parents=True, exist_ok=True)
     pki.chmod(0o700)
     _create_ca(pki, "ca", "cnmpc-fleet-local-ca")
@@ -150,7 +158,7 @@ def create_pki(pki: Path, service_ip: str) -> None:
         pki,
         "apiserver",
         _subject("kube-apiserver"),
-        _leaf_extensions("serverAuth", _apiserver_alt_names(service_ip)),
+        _leaf_extensions("serverAuth", _apiserver_alt_names((service_ip, node_ip))),
     )
     for identity in CLIENT_IDENTITIES:
         _sign(

@@ -41,6 +41,12 @@ _NODE_SELECTOR = {
     "description": "node labels the pod must match",
     "additionalProperties": {"type": "string"},
 }
+_TOLERATIONS = {
+    "type": "array",
+    "description": "Kubernetes tolerations of the pod (taints it may be scheduled despite)",
+    "items": {"type": "object"},
+}
+_PLACEMENT = {"nodeSelector": _NODE_SELECTOR, "tolerations": _TOLERATIONS}
 
 
 def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
@@ -87,7 +93,8 @@ def values_schema() -> dict[str, Any]:
                 "additionalProperties": False,
                 "properties": {
                     "resources": _RESOURCES,
-                    "nodeSelector": _NODE_SELECTOR,
+                    **_PLACEMENT,
+                    "healthPort": {"type": "integer", "minimum": 1024, "maximum": 65535},
                     "watchNamespaces": {
                         "type": "array",
                         "items": {"type": "string", "pattern": _DNS_LABEL},
@@ -113,7 +120,7 @@ def values_schema() -> dict[str, Any]:
                         "creates one with a random key and keeps it across upgrades",
                     },
                     "resources": _RESOURCES,
-                    "nodeSelector": _NODE_SELECTOR,
+                    **_PLACEMENT,
                 },
             },
             "planner": {
@@ -123,8 +130,18 @@ def values_schema() -> dict[str, Any]:
                     "enabled": {"type": "boolean"},
                     "altitude": {"type": "number", "minimum": 0.2, "maximum": 100},
                     "resources": _RESOURCES,
-                    "nodeSelector": _NODE_SELECTOR,
+                    **_PLACEMENT,
                 },
+            },
+            "hostNetwork": {
+                "type": "boolean",
+                "description": "run the operator, proxy, planner and test pods on the node's "
+                "network (as the Fleet's pods.network: host does for the CNMPCs)",
+            },
+            "testHook": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {**_PLACEMENT},
             },
             "fleet": {
                 "type": "object",
@@ -152,15 +169,23 @@ image:
   tag: 0.1.0
   pullPolicy: IfNotPresent
 
+# The pods below share the node's network, like the CNMPC pods with the Fleet's
+# pods.network: host (ROS 2 DDS between processes of one host; docs/architecture.md).
+hostNetwork: true
+
+# Every nodeSelector/tolerations below is empty by default: any node. The local cluster's
+# real node takes only pods that select and tolerate cnmpc-fleet.io/node=real
+# (deploy/local-cluster/values-local.yaml).
 operator:
   # Namespaces the operator watches for Fleets; empty: all namespaces.
   watchNamespaces: []
+  # Port of /healthz (a node port on the host network).
+  healthPort: 17900
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
-  # System pods live on the small node, as in the paper's Table I (worker node 3).
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
 
 proxy:
   # The UDP proxy the agents talk to (one per release, for fleet.name).
@@ -175,8 +200,8 @@ proxy:
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
 
 planner:
   # The mission planner of fleet.name: /fleet/mission/* in, references and the assignment out.
@@ -186,8 +211,13 @@ planner:
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
-  nodeSelector:
-    cnmpc-fleet.io/role: system
+  nodeSelector: {}
+  tolerations: []
+
+# The `helm test` pod: checks that the operator and the proxy answer their health probes.
+testHook:
+  nodeSelector: {}
+  tolerations: []
 
 fleet:
   # Create the Fleet resource in the release namespace (else apply your own).

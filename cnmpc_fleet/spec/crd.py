@@ -34,6 +34,7 @@ def status_schema() -> dict[str, Any]:
             "limits": _QUANTITIES,
             "replicas": {"type": "integer"},
             "readyReplicas": {"type": "integer"},
+            "restarts": {"type": "integer"},
         },
     }
     condition = {

@@ -269,6 +269,33 @@ class FailsafeSpec:
     )
 
 
+_LABEL_PAIR = r"[^=,\s]+=[^=,\s]*"
+NODE_SELECTOR_PATTERN = rf"^$|^{_LABEL_PAIR}(,{_LABEL_PAIR})*$"
+
+
+@dataclass(frozen=True)
+class PodSpec:
+    """How the CNMPC pods run: their network, probe port and nodes (docs/architecture.md)."""
+
+    network: str = spec_field(
+        "host",
+        "host: the node's network, probes of cnmpc-k on httpPort + 2k (+1); pod: a CNI network",
+        enum=("host", "pod"),
+    )
+    http_port: int = spec_field(
+        18000,
+        "Base TCP port of the CNMPC probes and metrics",
+        unit="port",
+        minimum=1024,
+        maximum=60000,
+    )
+    node_selector: str = spec_field(
+        "",
+        "Nodes for the pods, label=value[,...], also tolerated as NoSchedule taints; empty: any",
+        pattern=NODE_SELECTOR_PATTERN,
+    )
+
+
 @dataclass(frozen=True)
 class FleetSpec:
     """The desired state of a fleet: how many agents, how they are split, how they fly."""
@@ -305,6 +332,7 @@ class FleetSpec:
         ResourceModel(), "Resource model of one CNMPC (paper Eq. 1-2)"
     )
     failsafe: FailsafeSpec = spec_field(FailsafeSpec(), "Onboard failsafe timings")
+    pods: PodSpec = spec_field(PodSpec(), "Network, probe port and placement of the CNMPC pods")
 
 
 CROSS_FIELD_RULES: dict[type, tuple[CrossFieldRule, ...]] = {

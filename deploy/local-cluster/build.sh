@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
-# Build the local control-plane binaries (etcd, kube-apiserver,
-# kube-controller-manager, kube-scheduler, kubectl, kwok, helm) from Go
-# modules into ${CNMPC_FLEET_CACHE:-$HOME/.cache/cnmpc-fleet}/k8s/<version>/bin.
+# Build the local cluster's binaries (etcd, kube-apiserver,
+# kube-controller-manager, kube-scheduler, kubectl, kwok, helm, and the real
+# node's kubelet and pod sandbox program) from Go modules into
+# ${CNMPC_FLEET_CACHE:-$HOME/.cache/cnmpc-fleet}/k8s/<version>/bin.
 #
 # Idempotent: a binary that is already present and answers its version flag
 # is skipped. Only the module proxy is used (no Docker, no release downloads).
+# One build at a time per cache: a second checkout waits on the lock file
+# beside the bin dir instead of building into the same directory at once.
 # Prints the bin dir as the last line of output.
 set -euo pipefail
 
@@ -24,7 +27,7 @@ if ! command -v go >/dev/null 2>&1; then
     export PATH="/usr/local/go/bin:${PATH}"
 fi
 
-BINARIES=(etcd kube-apiserver kube-controller-manager kube-scheduler kubectl kwok helm)
+BINARIES=(etcd kube-apiserver kube-controller-manager kube-scheduler kubectl kwok helm kubelet pause)
 TOTAL=${#BINARIES[@]}
 START_SECONDS=${SECONDS}
 
@@ -56,6 +59,8 @@ is_runnable() {
     case "${name}" in
         kubectl) "${path}" version --client >/dev/null 2>&1 ;;
         helm) "${path}" version >/dev/null 2>&1 ;;
+        # The sandbox program has no version flag (it would sleep); a static ELF is enough.
+        pause) head -c 4 "${path}" | grep -q ELF ;;
         *) "${path}" --version >/dev/null 2>&1 ;;
     esac
 }
@@ -68,9 +73,12 @@ build_one() {
         etcd)
             (cd "${HERE}/etcd" && go build -p 2 -trimpath -ldflags "-s -w" -o "${tmp}" .)
             ;;
-        kubectl | kube-*)
+        kubectl | kubelet | kube-*)
             (cd "${HERE}/k8s" && go build -p 2 -trimpath -ldflags "$(k8s_ldflags)" \
                 -o "${tmp}" "k8s.io/kubernetes/cmd/${name}")
+            ;;
+        pause)
+            (cd "${HERE}/pause" && go build -trimpath -ldflags "-s -w" -o "${tmp}" .)
             ;;
         kwok)
             GOBIN="${BIN_DIR}/.gobin" go install -p 2 -trimpath -ldflags "-s -w" \
@@ -93,6 +101,11 @@ build_one() {
 
 main() {
     mkdir -p "${BIN_DIR}"
+    exec 9>"${BIN_DIR}/../.build.lock"
+    if ! flock --nonblock 9; then
+        log "another build holds ${BIN_DIR}/../.build.lock; waiting for it"
+        flock 9
+    fi
     log "$(go version), bin dir ${BIN_DIR}"
     local i=0 name step_start
     for name in "${BINARIES[@]}"; do

@@ -6,12 +6,13 @@ the plan and return manifests; the kopf shell applies them.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from cnmpc_fleet.cli.spec_args import flag_for
 from cnmpc_fleet.spec.fields import leaf_paths
-from cnmpc_fleet.spec.model import FleetSpec, NmpcSpec
+from cnmpc_fleet.spec.model import FleetSpec, NmpcSpec, PodSpec
 from cnmpc_fleet.spec.parse import spec_to_dict
 from fleet_operator.plan import ControllerPlan, FleetPlan
 from fleet_operator.resources import Quantities
@@ -22,13 +23,15 @@ CONTROLLER_LABEL = f"{GROUP}/controller"
 AGENTS_ANNOTATION = f"{GROUP}/agents"
 GENERATION_ANNOTATION = f"{GROUP}/assignment-generation"
 MANAGED_BY = "cnmpc-fleet-operator"
-HTTP_PORT = 8080
 HTTP_PORT_NAME = "http-metrics"
 MAX_NAME_LENGTH = 63
+MAX_PORT = 65535
+POD_IP_ENV = "POD_IP"
+TMP_VOLUME = "tmp"
 
 
 class NamingError(ValueError):
-    """The Fleet's name is too long to derive valid object names from."""
+    """The Fleet's name (or its size) does not allow valid object names or ports."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,59 @@ def common_labels(fleet: FleetRef, controller: str) -> dict[str, str]:
     }
 
 
+def controller_index(controller: str) -> int:
+    """Return ``k`` of a controller named ``cnmpc-<k>``."""
+    index = controller.rpartition("-")[2]
+    if not index.isdigit():
+        raise NamingError(f"controller name {controller!r} does not end in -<index>")
+    return int(index)
+
+
+def http_port(pods: PodSpec, controller: str, slot: int = 0) -> int:
+    """The controller's probe/metrics port: distinct per controller on the host network.
+
+    On the host network every pod of a node shares the node's ports, so ``cnmpc-k`` serves
+    on ``httpPort + 2k + slot``; ``slot`` (0 or 1) alternates with each rollout, so the
+    surge pod of make-before-break never needs the port of the pod it replaces
+    (``fleet_operator.ports``). With a pod network every pod uses ``httpPort``.
+    """
+    if pods.network != "host":
+        return pods.http_port
+    port = pods.http_port + 2 * controller_index(controller) + slot
+    if port > MAX_PORT:
+        raise NamingError(
+            f"pods.httpPort: {pods.http_port} + 2 x {controller_index(controller)} for "
+            f"{controller} exceeds port {MAX_PORT}; lower pods.httpPort"
+        )
+    return port
+
+
+def node_selector(pods: PodSpec) -> dict[str, str]:
+    """``pods.nodeSelector`` (``label=value,...``) as a map."""
+    pairs = (item.split("=", 1) for item in pods.node_selector.split(",") if item)
+    return {key: value for key, value in pairs}
+
+
+def placement(pods: PodSpec) -> dict[str, Any]:
+    """Pod-spec fields for the network and the nodes (only those that are set).
+
+    Selecting nodes by a label also tolerates a NoSchedule taint with the same label and
+    value: the dedicated-node pattern, so a node reserved that way takes these pods only.
+    """
+    fields: dict[str, Any] = {}
+    if pods.network == "host":
+        fields["hostNetwork"] = True
+        fields["dnsPolicy"] = "ClusterFirstWithHostNet"
+    selector = node_selector(pods)
+    if selector:
+        fields["nodeSelector"] = selector
+        fields["tolerations"] = [
+            {"key": key, "operator": "Equal", "value": value, "effect": "NoSchedule"}
+            for key, value in selector.items()
+        ]
+    return fields
+
+
 def kube_quantities(quantities: Quantities) -> dict[str, str]:
     """Render CPU/memory the way the apiserver canonicalises them (``1000m`` is ``1``)."""
     cores, rest = divmod(quantities.millicores, 1000)
@@ -93,10 +149,18 @@ def nmpc_arguments(nmpc: NmpcSpec) -> list[str]:
 
 
 def container(
-    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int, slot: int = 0
 ) -> dict[str, Any]:
-    """Return the CNMPC container: args carry the controller id, agents and NMPC arguments."""
+    """Return the CNMPC container: args carry the controller id, agents and NMPC arguments.
+
+    The probes bind the pod's own IP (``--http $(POD_IP):port``): the address the kubelet
+    probes, on a pod network and on the host network alike.
+    """
+    port = http_port(spec.pods, controller.name, slot)
     probe = {"httpGet": {"path": "/healthz", "port": HTTP_PORT_NAME}, "periodSeconds": 5}
+    container_port: dict[str, Any] = {"name": HTTP_PORT_NAME, "containerPort": port}
+    if spec.pods.network == "host":
+        container_port["hostPort"] = port
     return {
         "name": "cnmpc",
         "image": spec.image,
@@ -108,13 +172,17 @@ def container(
             ",".join(str(agent) for agent in controller.agents),
             "--generation",
             str(generation),
+            "--http",
+            f"$({POD_IP_ENV}):{port}",
             *nmpc_arguments(spec.nmpc),
         ],
         "env": [
             {"name": "FLEET_NAME", "value": fleet.name},
             {"name": "FLEET_NAMESPACE", "value": fleet.namespace},
+            {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
         ],
-        "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
+        "ports": [{**container_port, "protocol": "TCP"}],
+        "volumeMounts": [{"name": TMP_VOLUME, "mountPath": "/tmp"}],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),
             "limits": kube_quantities(controller.resources.limits),
@@ -135,7 +203,7 @@ def container(
 
 
 def deployment(
-    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int, slot: int = 0
 ) -> dict[str, Any]:
     """Return the Deployment of one controller (rolling update: make before break)."""
     labels = common_labels(fleet, controller.name)
@@ -161,16 +229,20 @@ def deployment(
             "template": {
                 "metadata": {"labels": labels},
                 "spec": {
-                    "containers": [container(fleet, spec, controller, generation)],
+                    "containers": [container(fleet, spec, controller, generation, slot)],
+                    "volumes": [{"name": TMP_VOLUME, "emptyDir": {"sizeLimit": "64Mi"}}],
                     "terminationGracePeriodSeconds": 5,
                     "securityContext": {"runAsNonRoot": True, "runAsUser": 10001},
+                    **placement(spec.pods),
                 },
             },
         },
     }
 
 
-def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
+def service(
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, slot: int = 0
+) -> dict[str, Any]:
     """Return the Service exposing one controller's health and metrics port."""
     return {
         "apiVersion": "v1",
@@ -185,7 +257,7 @@ def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
             "ports": [
                 {
                     "name": HTTP_PORT_NAME,
-                    "port": HTTP_PORT,
+                    "port": http_port(spec.pods, controller.name, slot),
                     "targetPort": HTTP_PORT_NAME,
                     "protocol": "TCP",
                 }
@@ -195,12 +267,17 @@ def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
 
 
 def desired_objects(
-    fleet: FleetRef, spec: FleetSpec, plan: FleetPlan, generations: dict[str, int]
+    fleet: FleetRef,
+    spec: FleetSpec,
+    plan: FleetPlan,
+    generations: dict[str, int],
+    slots: Mapping[str, int] | None = None,
 ) -> list[dict[str, Any]]:
-    """Return every object the Fleet should own; ``generations`` is per controller."""
+    """Return every object the Fleet should own; ``generations`` and ``slots`` per controller."""
     objects: list[dict[str, Any]] = []
     for controller in plan.controllers:
         generation = generations[controller.name]
-        objects.append(deployment(fleet, spec, controller, generation))
-        objects.append(service(fleet, controller))
+        slot = (slots or {}).get(controller.name, 0)
+        objects.append(deployment(fleet, spec, controller, generation, slot))
+        objects.append(service(fleet, spec, controller, slot))
     return objects

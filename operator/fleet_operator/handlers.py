@@ -69,10 +69,12 @@ class Reconciler:
         if body is None:
             return
         fleet = FleetRef(name, namespace)
+        unschedulable, restarts = self.api.pod_states(namespace, name)
         view = ClusterView(
             live=self.api.owned(namespace, name),
             nodes=self.api.nodes(),
-            unschedulable=self.api.unschedulable(namespace, name),
+            unschedulable=unschedulable,
+            restarts=restarts,
         )
         status = body.get("status") or {}
         outcome = reconcile(

@@ -90,18 +90,23 @@ class FleetApi:
             for item in json.loads(response.data)["items"]
         ]
 
-    def unschedulable(self, namespace: str, fleet: str) -> dict[str, str]:
-        """Return ``{controller: scheduler message}`` for this Fleet's unschedulable pods."""
+    def pod_states(self, namespace: str, fleet: str) -> tuple[dict[str, str], dict[str, int]]:
+        """Return ``{controller: scheduler message}`` of this Fleet's unschedulable pods and
+        ``{controller: container restarts}`` summed over its pods (the kubelet's counts)."""
         response = self.core.list_namespaced_pod(
             namespace, label_selector=f"{FLEET_LABEL}={fleet}", _preload_content=False
         )
         stuck: dict[str, str] = {}
+        restarts: dict[str, int] = {}
         for pod in json.loads(response.data)["items"]:
-            for cond in pod.get("status", {}).get("conditions", []) or []:
+            controller = pod["metadata"].get("labels", {}).get(CONTROLLER_LABEL, "?")
+            status = pod.get("status", {})
+            for cond in status.get("conditions", []) or []:
                 if cond.get("type") == "PodScheduled" and cond.get("status") == "False":
-                    controller = pod["metadata"].get("labels", {}).get(CONTROLLER_LABEL, "?")
                     stuck[controller] = cond.get("message") or cond.get("reason", "")
-        return stuck
+            counts = [int(c.get("restartCount", 0)) for c in status.get("containerStatuses") or []]
+            restarts[controller] = restarts.get(controller, 0) + sum(counts)
+        return stuck, restarts
 
     def get_fleet(self, namespace: str, name: str) -> dict[str, Any] | None:
         """Return one Fleet, or None if it is gone."""

@@ -25,6 +25,7 @@ from fleet_operator.diff import Changes, ObjectKey, changes
 from fleet_operator.generations import Generations, next_generations
 from fleet_operator.partition import PartitionError
 from fleet_operator.plan import FleetPlan, make_plan
+from fleet_operator.ports import port_slots
 from fleet_operator.resources import ResourceModelError
 from fleet_operator.status import Observed, Problem, condition, fleet_status
 
@@ -38,6 +39,7 @@ class ClusterView:
     live: Mapping[ObjectKey, Mapping[str, Any]]
     nodes: Sequence[NodeCapacity] = ()
     unschedulable: Mapping[str, str] = field(default_factory=dict)
+    restarts: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,8 @@ def reconcile(
         generations = next_generations(
             int(status.get("assignmentGeneration", 0)), previous, plan.assignment()
         )
-        objects = desired_objects(fleet, spec, plan, generations.per_controller)
+        slots = port_slots(fleet, spec, plan, generations.per_controller, view.live)
+        objects = desired_objects(fleet, spec, plan, generations.per_controller, slots)
     except (SpecError, PartitionError, ResourceModelError, NamingError) as error:
         return _keep_running(status, metadata_generation, now, Problem("InvalidSpec", str(error)))
     too_big = [
@@ -148,7 +151,11 @@ def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> O
         rolled = manifest["metadata"].get("generation") == state.get("observedGeneration")
         count = min(int(state.get("readyReplicas", 0)), int(state.get("updatedReplicas", 0)))
         ready[controller] = count if rolled and count >= 0 else 0
-    return Observed(ready_replicas=ready, unschedulable=dict(view.unschedulable))
+    return Observed(
+        ready_replicas=ready,
+        unschedulable=dict(view.unschedulable),
+        restarts=dict(view.restarts),
+    )
 
 
 def _defer_deletions(step: Changes, plan: FleetPlan, observed: Observed, replicas: int) -> Changes:

@@ -17,6 +17,8 @@ class Observed:
 
     ready_replicas: Mapping[str, int] = field(default_factory=dict)
     unschedulable: Mapping[str, str] = field(default_factory=dict)
+    restarts: Mapping[str, int] = field(default_factory=dict)
+    """Container restarts per controller, summed over its current pods."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ def controller_entries(
             "limits": kube_quantities(controller.resources.limits),
             "replicas": replicas,
             "readyReplicas": observed.ready_replicas.get(controller.name, 0),
+            "restarts": observed.restarts.get(controller.name, 0),
         }
         for controller in plan.controllers
     ]

@@ -1,4 +1,4 @@
-"""The local control plane acts like a real cluster: scheduling, kwok pods, GC, RBAC, loopback."""
+"""The local cluster acts like a real one: scheduling, kwok pods, GC, RBAC, a private network."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from typing import Any, TypeVar
 
 import pytest
 
-from cnmpc_fleet.cluster import local
+from cnmpc_fleet.cluster import local, netns
+from cnmpc_fleet.cluster import node as real_node
 from cnmpc_fleet.cluster.handle import KubeCluster
 
 pytestmark = pytest.mark.cluster
@@ -86,7 +87,7 @@ def test_server_reports_stamped_version(kube_cluster: KubeCluster) -> None:
 
 def test_three_table_one_nodes_with_allocatable(kube_cluster: KubeCluster) -> None:
     nodes = {n["metadata"]["name"]: n for n in kube_cluster.kubectl_json("get", "nodes")["items"]}
-    assert set(nodes) == set(EXPECTED_NODES)
+    assert set(nodes) == {*EXPECTED_NODES, real_node.NODE_NAME}
     for name, want in EXPECTED_NODES.items():
         node = nodes[name]
         allocatable = node["status"]["allocatable"]
@@ -274,14 +275,25 @@ def _listening_sockets() -> dict[str, tuple[str, int]]:
     return found
 
 
-def test_every_listening_socket_is_on_loopback(kube_cluster: KubeCluster) -> None:
+def test_every_component_listens_only_inside_the_private_loopback_namespace(
+    kube_cluster: KubeCluster,
+) -> None:
+    """Each component is in the cluster's network namespace, which has nothing but ``lo``."""
+    namespaces = kube_cluster.info.namespaces
+    net_inode = namespaces.net_inode()
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=True)
+    assert [line.split(":")[1].strip() for line in links.stdout.splitlines()] == ["lo"]
+    assert netns.in_network(namespaces)
+    on_lo = {"127.0.0.1", real_node.NODE_IP, local.SERVICE_IP, "0.0.0.0", "::", "::1"}
     listening = _listening_sockets()
     for name in local.COMPONENTS:
         pid = kube_cluster.info.pids[name]
+        assert os.stat(f"/proc/{pid}/ns/net").st_ino == net_inode, f"{name} is outside"
         addresses = [listening[inode] for inode in _socket_inodes(pid) if inode in listening]
-        assert addresses, f"{name} listens on nothing"
+        if name != "containerd":  # containerd serves a unix socket only
+            assert addresses, f"{name} listens on nothing"
         for host, port in addresses:
-            assert host == "127.0.0.1", f"{name} (pid {pid}) listens on {host}:{port}"
+            assert host in on_lo, f"{name} (pid {pid}) listens on {host}:{port}"
 
 
 def test_up_again_reuses_running_cluster(kube_cluster: KubeCluster) -> None:

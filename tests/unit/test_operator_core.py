@@ -107,7 +107,11 @@ def test_surplus_controllers_wait_for_the_new_owner_to_be_ready() -> None:
     live = live_from(list(big.changes.apply))
     shrink = reconcile(FLEET, raw7, 2, big.status, ClusterView(live=live, nodes=NODES), "t1")
     assert shrink.changes.delete == ()  # agents 6, 7 move to cnmpc-1 first
-    assert [key_of(o) for o in shrink.changes.apply] == [("Deployment", "demo-cnmpc-1")]
+    # cnmpc-1 rolls to its other host port (fleet_operator.ports); its Service follows.
+    assert [key_of(o) for o in shrink.changes.apply] == [
+        ("Deployment", "demo-cnmpc-1"),
+        ("Service", "demo-cnmpc-1"),
+    ]
     rolled = live_from(list(shrink.changes.apply))
     live.update(rolled)
     done = reconcile(FLEET, raw7, 2, shrink.status, ClusterView(live=live, nodes=NODES), "t2")

@@ -436,6 +436,34 @@ spec:
                   landAfter: 3.0
                   descentRate: 0.5
                 description: Onboard failsafe timings
+              pods:
+                type: object
+                properties:
+                  network:
+                    type: string
+                    enum:
+                    - host
+                    - pod
+                    default: host
+                    description: 'host: the node''s network, probes of cnmpc-k on httpPort + 2k (+1);
+                      pod: a CNI network'
+                  httpPort:
+                    type: integer
+                    minimum: 1024
+                    maximum: 60000
+                    default: 18000
+                    description: Base TCP port of the CNMPC probes and metrics [port]
+                  nodeSelector:
+                    type: string
+                    pattern: ^$|^[^=,\s]+=[^=,\s]*(,[^=,\s]+=[^=,\s]*)*$
+                    default: ''
+                    description: 'Nodes for the pods, label=value[,...], also tolerated as NoSchedule
+                      taints; empty: any'
+                default:
+                  network: host
+                  httpPort: 18000
+                  nodeSelector: ''
+                description: Network, probe port and placement of the CNMPC pods
             required:
             - agents
             description: Desired state of the fleet (see docs/architecture.md)
@@ -477,6 +505,8 @@ spec:
                     replicas:
                       type: integer
                     readyReplicas:
+                      type: integer
+                    restarts:
                       type: integer
               migrations:
                 type: array

@@ -28,3 +28,27 @@ allowPrivilegeEscalation: false
 readOnlyRootFilesystem: true
 capabilities: {drop: ["ALL"]}
 {{- end -}}
+
+{{/*
+nodeSelector and tolerations of one component (its values section), each only when set.
+*/}}
+{{- define "cnmpc-fleet.podPlacement" -}}
+{{- with .nodeSelector }}
+nodeSelector:
+  {{- toYaml . | nindent 2 }}
+{{- end }}
+{{- with .tolerations }}
+tolerations:
+  {{- toYaml . | nindent 2 }}
+{{- end }}
+{{- end }}
+
+{{/*
+The node's network for the system pods when .Values.hostNetwork (docs/architecture.md).
+*/}}
+{{- define "cnmpc-fleet.podNetwork" -}}
+{{- if .Values.hostNetwork }}
+hostNetwork: true
+dnsPolicy: ClusterFirstWithHostNet
+{{- end }}
+{{- end }}

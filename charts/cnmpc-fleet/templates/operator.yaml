@@ -80,10 +80,8 @@ spec:
         app.kubernetes.io/component: operator
     spec:
       serviceAccountName: {{ include "cnmpc-fleet.operatorName" . }}
-      {{- with .Values.operator.nodeSelector }}
-      nodeSelector:
-        {{- toYaml . | nindent 8 }}
-      {{- end }}
+      {{- include "cnmpc-fleet.podPlacement" .Values.operator | nindent 6 }}
+      {{- include "cnmpc-fleet.podNetwork" $ | nindent 6 }}
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
@@ -94,14 +92,14 @@ spec:
           args:
             - operator
             - --health
-            - 0.0.0.0:8080
+            - 0.0.0.0:{{ .Values.operator.healthPort }}
             {{- range .Values.operator.watchNamespaces }}
             - --namespace
             - {{ . }}
             {{- end }}
           ports:
             - name: health
-              containerPort: 8080
+              containerPort: {{ .Values.operator.healthPort }}
           livenessProbe:
             httpGet: {path: /healthz, port: health}
             periodSeconds: 10

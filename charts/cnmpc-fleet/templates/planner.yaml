@@ -65,10 +65,8 @@ spec:
         app.kubernetes.io/component: planner
     spec:
       serviceAccountName: {{ $name }}
-      {{- with .Values.planner.nodeSelector }}
-      nodeSelector:
-        {{- toYaml . | nindent 8 }}
-      {{- end }}
+      {{- include "cnmpc-fleet.podPlacement" .Values.planner | nindent 6 }}
+      {{- include "cnmpc-fleet.podNetwork" $ | nindent 6 }}
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

@@ -40,10 +40,8 @@ spec:
         app.kubernetes.io/name: cnmpc-fleet-proxy
         app.kubernetes.io/component: proxy
     spec:
-      {{- with .Values.proxy.nodeSelector }}
-      nodeSelector:
-        {{- toYaml . | nindent 8 }}
-      {{- end }}
+      {{- include "cnmpc-fleet.podPlacement" .Values.proxy | nindent 6 }}
+      {{- include "cnmpc-fleet.podNetwork" $ | nindent 6 }}
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001

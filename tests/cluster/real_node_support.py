@@ -1,0 +1,113 @@
+"""Helpers for tests on the local cluster's real node: the image, odometry, pods, cgroups."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from cnmpc_fleet.cluster import image, local
+from cnmpc_fleet.cluster import node as real_node
+from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.ros import open_transport
+from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
+from cnmpc_node.ros_messages import time_from_seconds
+
+ROOT = Path(__file__).resolve().parents[2]
+REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR}
+SMALL_RESOURCES = {
+    "cpuMin": 0.1,
+    "cpuPerAgent": 0.02,
+    "cpuMax": 0.4,
+    "memMin": 192.0,
+    "memPerAgent": 16.0,
+    "memMax": 512.0,
+}
+"""Eq. 1-2 constants that fit a 4 -> 7 -> 10 rollout (surge pods included) on 2 cores."""
+
+
+def real_fleet_spec(agents: int) -> dict[str, Any]:
+    """A Fleet spec whose CNMPC pods run on the real node."""
+    return {"agents": agents, "agentMax": 7, "pods": REAL_PODS, "resources": SMALL_RESOURCES}
+
+
+def put_image_on_node(cluster: KubeCluster) -> str:
+    """Import this checkout's image build into the node; fail clearly when it is not built."""
+    key = image.build_key(ROOT)
+    archive = image.archive_path(key)
+    if not archive.exists():
+        raise AssertionError(
+            f"the image of this checkout (inputs {key[:16]}) is not built: run `make image` "
+            "(`fleet image build`) before the cluster tests"
+        )
+    reference = image.image_reference()
+    local.ensure_image(
+        archive, reference, image.marker_reference(reference, key), cluster.info.state_dir
+    )
+    return reference
+
+
+def odometry(agent: int) -> Odometry:
+    """Agent ``i`` hovering 1 m up at x = 2i (no two closer than rSafe)."""
+    return Odometry(
+        header=Header(stamp=time_from_seconds(time.time()), frame_id="world"),
+        child_frame_id=f"uav{agent}/base_link",
+        pose=PoseWithCovariance(pose=Pose(position=Point(x=2.0 * agent, y=0.0, z=1.0))),
+    )
+
+
+@contextmanager
+def odometry_flowing(agents: range, rate: float = 20.0) -> Iterator[None]:
+    """Publish every agent's odometry on DDS (loopback, shared with the host-network pods)."""
+    transport = open_transport("real_node_test_odometry")
+    publishers = {a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in agents}
+    stop = threading.Event()
+
+    def feed() -> None:
+        while not stop.wait(1.0 / rate):
+            for agent, publisher in publishers.items():
+                publisher.publish(odometry(agent))
+
+    thread = threading.Thread(target=feed, name="odometry", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        transport.close()
+
+
+def pods(cluster: KubeCluster, namespace: str) -> list[dict[str, Any]]:
+    items: list[dict[str, Any]] = cluster.kubectl_json("-n", namespace, "get", "pods")["items"]
+    return items
+
+
+def is_ready(pod: dict[str, Any]) -> bool:
+    conditions = pod.get("status", {}).get("conditions") or []
+    return any(c["type"] == "Ready" and c["status"] == "True" for c in conditions)
+
+
+def pod_agents(pod: dict[str, Any]) -> list[int]:
+    args = pod["spec"]["containers"][0]["args"]
+    return [int(a) for a in args[args.index("--agents") + 1].split(",")]
+
+
+def pod_port(pod: dict[str, Any]) -> int:
+    return int(pod["spec"]["containers"][0]["ports"][0]["containerPort"])
+
+
+def container_id(pod: dict[str, Any]) -> str:
+    statuses = pod.get("status", {}).get("containerStatuses") or []
+    return str(statuses[0]["containerID"]).removeprefix("containerd://")
+
+
+def container_cgroup(hierarchy: str, pod: dict[str, Any], cluster: KubeCluster) -> Path:
+    """The container's cgroup directory in one cgroup v1 hierarchy (under the node's root)."""
+    root = Path("/sys/fs/cgroup") / hierarchy / real_node.cgroup_root(cluster.info.state_dir)[1:]
+    found = list(root.rglob(container_id(pod)))
+    assert len(found) == 1, f"cgroup of {pod['metadata']['name']} in {root}: {found}"
+    return found[0]

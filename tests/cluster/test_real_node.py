@@ -1,0 +1,296 @@
+"""The operator's CNMPC pods on the real node: Ready through their real probes.
+
+The kubelet runs the project's image (built by `make image`, imported at the module start)
+in containerd; the pods share the cluster namespace's network with this test, which plays
+the proxy: it publishes the agents' odometry on DDS.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from operator_support import (
+    OperatorProcess,
+    apply_fleet,
+    condition,
+    fleet_status,
+    new_namespace,
+    wait_until,
+)
+from real_node_support import (
+    ROOT,
+    container_cgroup,
+    is_ready,
+    odometry_flowing,
+    pod_agents,
+    pod_port,
+    pods,
+    put_image_on_node,
+    real_fleet_spec,
+)
+
+from cnmpc_fleet.cluster import node as real_node
+from cnmpc_fleet.cluster.handle import KubeCluster
+from fleet_operator.capacity import parse_quantity
+
+pytestmark = [pytest.mark.cluster, pytest.mark.slow]
+START_SECONDS = 180
+"""A pod's container starts the Python CNMPC under a CPU limit of a fraction of a core."""
+
+
+@pytest.fixture(scope="module")
+def cluster(kube_cluster: KubeCluster) -> KubeCluster:
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    put_image_on_node(kube_cluster)
+    return kube_cluster
+
+
+def running_operator(cluster: KubeCluster, namespace: str, log: Path) -> Iterator[OperatorProcess]:
+    process = OperatorProcess(cluster.kubeconfig, namespace, log).start()
+    yield process
+    process.stop()
+    print(process.log())
+
+
+@pytest.fixture(scope="module")
+def two_agents(
+    cluster: KubeCluster, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[tuple[str, dict[str, Any]]]:
+    """A Fleet of two agents (one CNMPC) on the real node, its operator, and the Running pod."""
+    namespace = new_namespace(cluster)
+    log = tmp_path_factory.mktemp("operator") / "operator.log"
+    operator = running_operator(cluster, namespace, log)
+    next(operator)
+    apply_fleet(cluster, namespace, "pair", real_fleet_spec(2))
+
+    def running() -> dict[str, Any] | None:
+        found = [p for p in pods(cluster, namespace) if p["status"].get("phase") == "Running"]
+        return found[0] if found else None
+
+    pod = wait_until(running, START_SECONDS, "the CNMPC pod Running")
+    yield namespace, pod
+    with pytest.raises(StopIteration):
+        next(operator)
+    cluster.kubectl("delete", "namespace", namespace, "--wait=false", check=False)
+
+
+def get(url: str) -> int:
+    """HTTP status of a GET, 0 when nothing listens."""
+    try:
+        with urllib.request.urlopen(url, timeout=3) as response:
+            return int(response.status)
+    except urllib.error.HTTPError as err:
+        return int(err.code)
+    except OSError:
+        return 0
+
+
+def test_the_real_node_takes_only_pods_that_ask_for_it(cluster: KubeCluster) -> None:
+    node = cluster.kubectl_json("get", "node", real_node.NODE_NAME)
+    assert node["metadata"]["labels"][real_node.NODE_LABEL] == real_node.NODE_LABEL_VALUE
+    assert {"key": real_node.NODE_LABEL, "value": "real", "effect": "NoSchedule"} in [
+        {k: t[k] for k in ("key", "value", "effect")} for t in node["spec"]["taints"]
+    ]
+    addresses = {a["type"]: a["address"] for a in node["status"]["addresses"]}
+    assert addresses["InternalIP"] == real_node.NODE_IP
+    assert node["status"]["nodeInfo"]["containerRuntimeVersion"].startswith("containerd://")
+
+
+def test_probes_bind_the_pod_ip_and_ready_waits_for_odometry(
+    cluster: KubeCluster, two_agents: tuple[str, dict[str, Any]]
+) -> None:
+    """Regression: the CNMPC bound 127.0.0.1:8080, so no kubelet probe could ever reach it."""
+    namespace, pod = two_agents
+    assert pod["spec"]["nodeName"] == real_node.NODE_NAME
+    ip, port = pod["status"]["podIP"], pod_port(pod)
+    assert ip == real_node.NODE_IP  # host network: the pod's IP is the node's
+    wait_until(lambda: get(f"http://{ip}:{port}/healthz") == 200, START_SECONDS, "/healthz")
+    assert get(f"http://127.0.0.1:{port}/healthz") == 0, "probes must not bind loopback"
+    assert get(f"http://{ip}:{port}/readyz") == 503, "ready before any odometry"
+    assert not is_ready(
+        cluster.kubectl_json("-n", namespace, "get", "pod", pod["metadata"]["name"])
+    )
+    with odometry_flowing(range(1, 3)):
+        wait_until(
+            lambda: is_ready(
+                cluster.kubectl_json("-n", namespace, "get", "pod", pod["metadata"]["name"])
+            ),
+            120,
+            "the kubelet's readiness probe to pass once odometry flows",
+        )
+        assert get(f"http://{ip}:{port}/readyz") == 200
+        status = wait_until(
+            lambda: (
+                (s := fleet_status(cluster, namespace, "pair")).get("readyControllers") == 1 and s
+            ),
+            60,
+            "the Fleet to count its controller ready",
+        )
+        assert condition(status, "Ready")["status"] == "True"
+
+
+def test_eq_1_2_requests_and_limits_are_the_containers_cgroup(
+    cluster: KubeCluster, two_agents: tuple[str, dict[str, Any]]
+) -> None:
+    namespace, pod = two_agents
+    pod = cluster.kubectl_json("-n", namespace, "get", "pod", pod["metadata"]["name"])
+    entry = fleet_status(cluster, namespace, "pair")["controllers"][0]
+    cpu = container_cgroup("cpu", pod, cluster)
+    memory = container_cgroup("memory", pod, cluster)
+    period = int((cpu / "cpu.cfs_period_us").read_text())
+    quota = int((cpu / "cpu.cfs_quota_us").read_text())
+    limit_cores = parse_quantity(entry["limits"]["cpu"])
+    request_cores = parse_quantity(entry["requests"]["cpu"])
+    assert quota == round(limit_cores * period)
+    assert int((cpu / "cpu.shares").read_text()) == int(request_cores * 1024)
+    limit_bytes = int((memory / "memory.limit_in_bytes").read_text())
+    assert limit_bytes == parse_quantity(entry["limits"]["memory"])
+    assert entry["limits"]["cpu"] == "440m"  # Eq. 1b for 2 agents: a*s + cpuMax, s = 2
+
+
+def container_pids(pod: dict[str, Any], cluster: KubeCluster) -> list[int]:
+    procs = container_cgroup("pids", pod, cluster) / "cgroup.procs"
+    return [int(pid) for pid in procs.read_text().split()]
+
+
+def test_a_sigkilled_controller_is_restarted_and_the_fleet_says_so(
+    cluster: KubeCluster, two_agents: tuple[str, dict[str, Any]]
+) -> None:
+    namespace, pod = two_agents
+    name = pod["metadata"]["name"]
+    with odometry_flowing(range(1, 3)):
+        live = wait_until(
+            lambda: (
+                (p := cluster.kubectl_json("-n", namespace, "get", "pod", name))
+                and is_ready(p)
+                and p
+            ),
+            120,
+            "the controller Ready",
+        )
+        before = live["status"]["containerStatuses"][0]["restartCount"]
+        seen_unready = threading.Event()
+        stop = threading.Event()
+
+        def watch_fleet() -> None:
+            while not stop.wait(0.2):
+                if fleet_status(cluster, namespace, "pair").get("readyControllers") == 0:
+                    seen_unready.set()
+
+        watcher = threading.Thread(target=watch_fleet, daemon=True)
+        watcher.start()
+        for pid in container_pids(live, cluster):
+            os.kill(pid, signal.SIGKILL)
+        try:
+            again = wait_until(
+                lambda: (
+                    (p := cluster.kubectl_json("-n", namespace, "get", "pod", name))
+                    and p["status"]["containerStatuses"][0]["restartCount"] > before
+                    and is_ready(p)
+                    and p
+                ),
+                START_SECONDS,
+                "the kubelet to restart the container and the probe to pass again",
+            )
+            status = wait_until(
+                lambda: (
+                    (s := fleet_status(cluster, namespace, "pair"))
+                    and s.get("readyControllers") == 1
+                    and s["controllers"][0].get("restarts", 0) > before
+                    and s
+                ),
+                60,
+                "the Fleet to report the restart and the controller ready again",
+            )
+        finally:
+            stop.set()
+            watcher.join(timeout=5)
+    assert again["metadata"]["uid"] == live["metadata"]["uid"], "same pod, restarted in place"
+    assert seen_unready.is_set(), "the Fleet never reported the controller down"
+    assert condition(status, "Ready")["status"] == "True"
+
+
+def test_scale_4_7_10_removes_old_pods_only_after_the_new_ones_are_ready(
+    cluster: KubeCluster, tmp_path: Path
+) -> None:
+    namespace = new_namespace(cluster)
+    operator = running_operator(cluster, namespace, tmp_path / "operator.log")
+    next(operator)
+    snapshots: list[tuple[float, list[dict[str, Any]]]] = []
+    stop = threading.Event()
+
+    def record() -> None:
+        while not stop.wait(0.25):
+            snapshots.append((time.monotonic(), pods(cluster, namespace)))
+
+    def converged(agents: int) -> bool:
+        status = fleet_status(cluster, namespace, "grow")
+        return (
+            status.get("agents") == agents
+            and status.get("readyControllers") == status.get("controllerCount")
+            and condition(status, "Ready").get("status") == "True"
+        )
+
+    recorder = threading.Thread(target=record, daemon=True)
+    try:
+        with odometry_flowing(range(1, 11)):
+            apply_fleet(cluster, namespace, "grow", real_fleet_spec(4))
+            wait_until(lambda: converged(4), 2 * START_SECONDS, "4 agents ready")
+            recorder.start()
+            for agents in (7, 10):
+                apply_fleet(cluster, namespace, "grow", real_fleet_spec(agents))
+                wait_until(lambda a=agents: converged(a), 2 * START_SECONDS, f"{agents} ready")
+            time.sleep(3)  # let the replaced pods finish terminating
+    finally:
+        stop.set()
+        if recorder.is_alive():
+            recorder.join(timeout=5)
+        with pytest.raises(StopIteration):
+            next(operator)
+        cluster.kubectl("delete", "namespace", namespace, "--wait=false", check=False)
+    violations = make_before_break_violations(snapshots)
+    assert not violations, "\n".join(violations)
+    final = [p for p in snapshots[-1][1] if not p["metadata"].get("deletionTimestamp")]
+    assert sorted(pod_agents(p) for p in final) == [[1, 2, 3, 4, 5], [6, 7, 8, 9, 10]]
+    assert all(is_ready(p) and p["spec"]["nodeName"] == real_node.NODE_NAME for p in final)
+
+
+def controller_of(pod: dict[str, Any]) -> str:
+    return str(pod["metadata"]["labels"]["cnmpc.io/controller"])
+
+
+def make_before_break_violations(snapshots: list[tuple[float, list[dict[str, Any]]]]) -> list[str]:
+    """Each time a controller's pod is going (terminating, or gone since the last look), a
+    newer pod of the same controller must be Ready and not going."""
+    violations = []
+    previous: dict[str, dict[str, Any]] = {}
+    for at, snapshot in snapshots:
+        current = {p["metadata"]["name"]: p for p in snapshot}
+        going = [p for p in snapshot if p["metadata"].get("deletionTimestamp")]
+        going += [p for name, p in previous.items() if name not in current]
+        for old in going:
+            successors = [
+                p
+                for p in snapshot
+                if controller_of(p) == controller_of(old)
+                and p["metadata"]["name"] != old["metadata"]["name"]
+                and not p["metadata"].get("deletionTimestamp")
+                and is_ready(p)
+            ]
+            if not successors:
+                violations.append(
+                    f"t={at:.1f}: {old['metadata']['name']} ({controller_of(old)}, agents "
+                    f"{pod_agents(old)}) went before a new pod of its controller was Ready"
+                )
+        previous = current
+    return violations
