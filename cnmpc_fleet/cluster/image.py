@@ -167,7 +167,11 @@ class Builder:
         self.progress(f"[image] {message} ({time.monotonic() - self.started:.0f}s)")
 
     def buildah(self, *args: str) -> list[str]:
+        """A buildah command in a private mount namespace: its mounts never reach the host's."""
         return [
+            "unshare",
+            "--mount",
+            "--propagation=private",
             "buildah",
             f"--root={self.cache / 'storage'}",
             f"--runroot={self.cache / 'run'}",
@@ -329,6 +333,7 @@ def _build(builder: Builder, root: Path, tag: str, extras: str) -> None:
             "bud",
             *host_trust_volumes(builder.cache),
             "--layers",
+            "--force-rm",
             "--network=host",
             "--isolation=chroot",
             "--pull=never",

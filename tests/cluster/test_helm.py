@@ -1,4 +1,5 @@
-"""`helm install` of charts/cnmpc-fleet on the local control plane (helm built with it)."""
+"""`helm install` of charts/cnmpc-fleet on the local cluster (helm built with it): on the kwok
+nodes with the default values, and for real on the real node with its values file."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ from typing import Any
 
 import pytest
 import yaml
-from operator_support import wait_until
+from operator_support import condition, fleet_status, wait_until
+from real_node_support import is_ready, odometry_flowing, put_image_on_node
 
+from cnmpc_fleet.cluster import node as real_node
 from cnmpc_fleet.cluster.handle import KubeCluster
 
 pytestmark = pytest.mark.cluster
@@ -62,11 +65,11 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
     install = ("fleet-a", CHART, "-n", NAMESPACE, "--create-namespace")
     cluster.helm("install", *install, "--set", "fleet.create=true", "--set", "fleet.spec.agents=4")
     try:
-        assert wait_until(lambda: _pod_nodes(cluster), 60, "system pods scheduled") == {
-            "cnmpc-fleet-operator": "worker-3",
-            "cnmpc-fleet-proxy": "worker-3",
-            "cnmpc-fleet-planner": "worker-3",
-        }
+        nodes = wait_until(lambda: _pod_nodes(cluster), 60, "system pods scheduled")
+        assert set(nodes) == {"cnmpc-fleet-operator", "cnmpc-fleet-proxy", "cnmpc-fleet-planner"}
+        # No node selector by default: nothing stays Pending, and only pods asking for it
+        # land on the (tainted) real node.
+        assert set(nodes.values()) <= {"worker-1", "worker-2", "worker-3"}
         planner = f"system:serviceaccount:{NAMESPACE}:fleet-a-planner"
         allowed = cluster.kubectl(
             "auth", "can-i", "patch", "fleets.cnmpc.io/demo", "-n", NAMESPACE, f"--as={planner}",
@@ -93,3 +96,83 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
     remaining = cluster.kubectl_json("-n", NAMESPACE, "get", "deployments,services,secrets")
     assert [item["metadata"]["name"] for item in remaining["items"]] == []
     cluster.kubectl("delete", "namespace", NAMESPACE, "--wait=false", check=False)
+
+
+REAL_NAMESPACE = "helm-real"
+REAL_VALUES = str(ROOT / "deploy/local-cluster/values-local.yaml")
+SYSTEM_PODS = ("cnmpc-fleet-operator", "cnmpc-fleet-proxy", "cnmpc-fleet-planner")
+
+
+def _running_on_the_real_node(cluster: KubeCluster) -> dict[str, dict[str, Any]] | None:
+    pods = cluster.kubectl_json("-n", REAL_NAMESPACE, "get", "pods")["items"]
+    named = {p["metadata"]["labels"].get("app.kubernetes.io/name"): p for p in pods}
+    wanted = (*SYSTEM_PODS, "cnmpc")
+    if not all(named.get(n, {}).get("status", {}).get("phase") == "Running" for n in wanted):
+        return None
+    return named
+
+
+@pytest.mark.slow
+def test_helm_on_the_real_node_runs_every_pod_and_its_test_passes(
+    kube_cluster: KubeCluster,
+) -> None:
+    """Every pod of the release runs from the image; `helm test` passes; uninstall cleans up."""
+    cluster = kube_cluster
+    put_image_on_node(cluster)
+    release = ("fleet-r", CHART, "-n", REAL_NAMESPACE)
+    cluster.helm(
+        "install", *release, "--create-namespace", "-f", REAL_VALUES,
+        "--set", "fleet.create=true", "--set", f"operator.watchNamespaces={{{REAL_NAMESPACE}}}",
+    )  # fmt: skip
+    try:
+        pods = wait_until(lambda: _running_on_the_real_node(cluster), 240, "every pod Running")
+        assert {p["spec"]["nodeName"] for p in pods.values()} == {real_node.NODE_NAME}
+        for name in SYSTEM_PODS:
+            pod = pods[name]
+            assert pod["spec"]["hostNetwork"] is True
+            assert pod["status"]["podIP"] == real_node.NODE_IP
+        with odometry_flowing(range(1, 5)):
+            status = wait_until(
+                lambda: (
+                    (s := fleet_status(cluster, REAL_NAMESPACE, "demo"))
+                    and condition(s, "Ready").get("status") == "True"
+                    and s
+                ),
+                240,
+                "the chart's Fleet Ready (operator pod, CNMPC pod through its probes)",
+            )
+            assert status["readyControllers"] == status["controllerCount"] == 1
+        wait_until(
+            lambda: is_ready(_running_on_the_real_node(cluster)["cnmpc-fleet-proxy"]),  # type: ignore[index]
+            60,
+            "the proxy pod Ready",
+        )
+        tested = cluster.helm(
+            "test", "fleet-r", "-n", REAL_NAMESPACE, "--timeout", "180s", timeout=240
+        )
+        assert "Phase:          Succeeded" in tested.stdout or "Succeeded" in tested.stdout
+    finally:
+        cluster.helm(
+            "uninstall",
+            "fleet-r",
+            "-n",
+            REAL_NAMESPACE,
+            "--wait",
+            "--timeout",
+            "120s",
+            check=False,
+            timeout=180,
+        )
+    wait_until(
+        lambda: not cluster.kubectl_json("-n", REAL_NAMESPACE, "get", "pods")["items"],
+        120,
+        "every pod of the release gone",
+    )
+    kinds = "deployments,services,secrets,serviceaccounts,roles,rolebindings,pods"
+    left = cluster.kubectl_json("-n", REAL_NAMESPACE, "get", kinds)["items"]
+    assert [f"{i['kind']}/{i['metadata']['name']}" for i in left] == ["ServiceAccount/default"]
+    cluster_wide = cluster.kubectl_json(
+        "get", "clusterroles,clusterrolebindings", "-l", "app.kubernetes.io/instance=fleet-r"
+    )["items"]
+    assert cluster_wide == []
+    cluster.kubectl("delete", "namespace", REAL_NAMESPACE, "--wait=false", check=False)
