@@ -104,6 +104,7 @@ class Namespaces:
 
 def create_holder(log: Path) -> Namespaces:
     """Start the holder in new network and mount namespaces; return it (not set up yet)."""
+    log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "ab") as out:
         proc = subprocess.Popen(
             [HOLDER_BINARY, "infinity"],

@@ -10,19 +10,26 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from cnmpc_fleet.cli.spec_args import flag_for
-from cnmpc_fleet.spec.fields import leaf_paths
-from cnmpc_fleet.spec.model import FleetSpec, NmpcSpec, PodSpec
-from cnmpc_fleet.spec.parse import spec_to_dict
+from cnmpc_fleet.contracts import (
+    AGENTS_ANNOTATION,
+    CONTROLLER_LABEL,
+    FLEET_LABEL,
+    GENERATION_ANNOTATION,
+    MANAGED_BY,
+    PART_OF,
+    cnmpc_argv,
+)
+from cnmpc_fleet.spec.model import FleetSpec, PodSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
 from fleet_operator.resources import Quantities
 
-GROUP = "cnmpc.io"
-FLEET_LABEL = f"{GROUP}/fleet"
-CONTROLLER_LABEL = f"{GROUP}/controller"
-AGENTS_ANNOTATION = f"{GROUP}/agents"
-GENERATION_ANNOTATION = f"{GROUP}/assignment-generation"
-MANAGED_BY = "cnmpc-fleet-operator"
+__all__ = [
+    "AGENTS_ANNOTATION",
+    "CONTROLLER_LABEL",
+    "FLEET_LABEL",
+    "GENERATION_ANNOTATION",
+    "MANAGED_BY",
+]
 HTTP_PORT_NAME = "http-metrics"
 MAX_NAME_LENGTH = 63
 MAX_PORT = 65535
@@ -68,7 +75,7 @@ def common_labels(fleet: FleetRef, controller: str) -> dict[str, str]:
     return {
         **selector_labels(fleet, controller),
         "app.kubernetes.io/component": "controller",
-        "app.kubernetes.io/part-of": "cnmpc-fleet",
+        "app.kubernetes.io/part-of": PART_OF,
         "app.kubernetes.io/managed-by": MANAGED_BY,
     }
 
@@ -133,21 +140,6 @@ def kube_quantities(quantities: Quantities) -> dict[str, str]:
     return {"cpu": cpu, "memory": f"{quantities.mebibytes}Mi"}
 
 
-def nmpc_arguments(nmpc: NmpcSpec) -> list[str]:
-    """Render the NMPC section as the same flags `fleet cnmpc` accepts."""
-    values = spec_to_dict(nmpc)
-    arguments: list[str] = []
-    for leaf in leaf_paths(FleetSpec):
-        if leaf.path[0] != "nmpc":
-            continue
-        value: Any = values
-        for part in leaf.path[1:]:
-            value = value[part]
-        rendered = ",".join(str(v) for v in value) if isinstance(value, list) else str(value)
-        arguments += [flag_for(leaf.path), rendered]
-    return arguments
-
-
 def container(
     fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int, slot: int = 0
 ) -> dict[str, Any]:
@@ -164,21 +156,14 @@ def container(
     return {
         "name": "cnmpc",
         "image": spec.image,
-        "args": [
-            "cnmpc",
-            "--controller",
+        "args": cnmpc_argv(
             controller.name,
-            "--agents",
-            ",".join(str(agent) for agent in controller.agents),
-            "--generation",
-            str(generation),
-            "--http",
+            controller.agents,
+            generation,
+            spec.nmpc,
             f"$({POD_IP_ENV}):{port}",
-            *nmpc_arguments(spec.nmpc),
-        ],
+        ),
         "env": [
-            {"name": "FLEET_NAME", "value": fleet.name},
-            {"name": "FLEET_NAMESPACE", "value": fleet.namespace},
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
         ],
         "ports": [{**container_port, "protocol": "TCP"}],

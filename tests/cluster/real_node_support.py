@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Iterator
@@ -27,6 +28,8 @@ SMALL_RESOURCES = {
     "memMax": 512.0,
 }
 """Eq. 1-2 constants that fit a 4 -> 7 -> 10 rollout (surge pods included) on 2 cores."""
+POD_DOMAIN = "0"
+"""The pods' ROS domain: they set no ROS_DOMAIN_ID (the test session sets its own)."""
 
 
 def real_fleet_spec(agents: int) -> dict[str, Any]:
@@ -61,8 +64,19 @@ def odometry(agent: int) -> Odometry:
 
 @contextmanager
 def odometry_flowing(agents: range, rate: float = 20.0) -> Iterator[None]:
-    """Publish every agent's odometry on DDS (loopback, shared with the host-network pods)."""
-    transport = open_transport("real_node_test_odometry")
+    """Publish every agent's odometry on DDS (loopback, shared with the host-network pods).
+
+    In the pods' ROS domain (0: they set none), not the test session's own domain.
+    """
+    session_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
+    try:
+        transport = open_transport("real_node_test_odometry")
+    finally:
+        if session_domain is None:
+            os.environ.pop("ROS_DOMAIN_ID")
+        else:
+            os.environ["ROS_DOMAIN_ID"] = session_domain
     publishers = {a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in agents}
     stop = threading.Event()
 
@@ -93,7 +107,7 @@ def is_ready(pod: dict[str, Any]) -> bool:
 
 def pod_agents(pod: dict[str, Any]) -> list[int]:
     args = pod["spec"]["containers"][0]["args"]
-    return [int(a) for a in args[args.index("--agents") + 1].split(",")]
+    return [int(a) for a in args[args.index("--agent-ids") + 1].split(",")]
 
 
 def pod_port(pod: dict[str, Any]) -> int:

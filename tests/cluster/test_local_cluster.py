@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import os
 import subprocess
@@ -293,7 +294,8 @@ def test_every_component_listens_only_inside_the_private_loopback_namespace(
         if name != "containerd":  # containerd serves a unix socket only
             assert addresses, f"{name} listens on nothing"
         for host, port in addresses:
-            assert host in on_lo, f"{name} (pid {pid}) listens on {host}:{port}"
+            address = str(ipaddress.ip_address(host))
+            assert address in on_lo, f"{name} (pid {pid}) listens on {address}:{port}"
 
 
 def test_up_again_reuses_running_cluster(kube_cluster: KubeCluster) -> None:

@@ -1,8 +1,9 @@
 """Encode and authenticate frames; decode and verify them without ever raising on input bytes.
 
 Pure: no sockets, no clocks. The receiver checks cheap structure first (length, magic,
-version, type), then the tag, then the field values, and only then the replay window, so no
-frame that fails a check can change the receiver's state.
+version, type), then the tag, then the field values, and only then the replay window.
+`verify` changes no state at all; the receiver commits a frame's sequence to its window only
+once the frame passed every check, its own included, so no dropped frame moves the window.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 
+from udp_proxy.wire.bounds import within
 from udp_proxy.wire.drops import DropCounters, DropReason
 from udp_proxy.wire.frames import (
     COMMAND,
@@ -51,7 +53,7 @@ def encode(frame: Frame, key: bytes) -> bytes:
 
     Raises ValueError for a frame no receiver would accept (a non-finite float, an integer
     out of range, a controller id longer than 32 UTF-8 bytes) and for a key shorter than
-    16 bytes: those are the sender's bugs, better caught where they happen.
+    32 bytes: those are the sender's bugs, better caught where they happen.
     """
     _check_key(key)
     try:
@@ -120,13 +122,32 @@ def decode(
     expect: frozenset[FrameType] | None = None,
     agent_id: int | None = None,
 ) -> Frame | DropReason:
+    """`verify` one datagram and, if it passed, commit its sequence to ``replay_window``."""
+    result = verify(frame, key, replay_window, expect=expect, agent_id=agent_id)
+    if not isinstance(result, DropReason):
+        replay_window.commit(result.agent_id, frame_type(result), result.sequence)
+    return result
+
+
+def verify(
+    frame: bytes | bytearray | memoryview,
+    key: bytes,
+    replay_window: ReplayWindow,
+    *,
+    expect: frozenset[FrameType] | None = None,
+    agent_id: int | None = None,
+) -> Frame | DropReason:
     """Verify and parse one received datagram, or return why it must be dropped.
+
+    Changes no state, the replay window included: the caller commits the sequence of a
+    frame it accepts (`ReplayWindow.commit`) after its own checks, so only accepted frames
+    advance the window.
 
     ``expect`` restricts the frame types this end accepts (an agent takes only commands, the
     proxy only odometry, hello and link reports) and ``agent_id`` the agent a frame must
     concern, so a valid frame reflected to the wrong end is refused before it touches the
     replay window.
-    Never raises on any ``frame`` bytes; raises ValueError only for a key under 16 bytes.
+    Never raises on any ``frame`` bytes; raises ValueError only for a key under 32 bytes.
     """
     _check_key(key)
     data = bytes(frame)
@@ -139,12 +160,14 @@ def decode(
     parsed = _parse(body)
     if isinstance(parsed, DropReason):
         return parsed
+    if not within(parsed):
+        return DropReason.OUT_OF_BOUNDS
     kind = frame_type(parsed)
     if expect is not None and kind not in expect:
         return DropReason.UNEXPECTED_TYPE
     if agent_id is not None and parsed.agent_id != agent_id:
         return DropReason.WRONG_AGENT
-    refused = replay_window.accept(parsed.agent_id, kind, parsed.sequence)
+    refused = replay_window.check(parsed.agent_id, kind, parsed.sequence)
     return parsed if refused is None else refused
 
 
@@ -234,10 +257,24 @@ class Receiver:
     accepted: int = 0
 
     def accept(self, data: bytes | bytearray | memoryview) -> Frame | None:
-        """Return the verified frame, or None after counting why it was dropped."""
-        result = decode(data, self.key, self.window, expect=self.expect, agent_id=self.agent_id)
+        """Return the verified frame (committed to the window), or None after counting why
+        it was dropped."""
+        frame = self.verify(data)
+        if frame is not None:
+            self.commit(frame)
+        return frame
+
+    def verify(self, data: bytes | bytearray | memoryview) -> Frame | None:
+        """Return the verified frame without committing it, or None after counting why it
+        was dropped; either way the window is unchanged."""
+        result = verify(data, self.key, self.window, expect=self.expect, agent_id=self.agent_id)
         if isinstance(result, DropReason):
             self.counters.add(result)
             return None
-        self.accepted += 1
         return result
+
+    def commit(self, frame: Frame) -> None:
+        """Accept a verified frame the caller's own checks passed too: it advances the
+        window, so its sequence (and any below the window) is refused from now on."""
+        self.window.commit(frame.agent_id, frame_type(frame), frame.sequence)
+        self.accepted += 1
