@@ -26,6 +26,12 @@ WORKDIR /src
 COPY pyproject.toml ./
 RUN python3 -c "import tomllib, sys; project = tomllib.load(open('pyproject.toml', 'rb'))['project']; extras = ['ros-build', *[e for e in sys.argv[1].split(',') if e]]; print('\n'.join(project['dependencies'] + [d for e in extras for d in project['optional-dependencies'][e]]))" "${EXTRAS}" > /tmp/requirements.txt \
     && /opt/venv/bin/pip install --no-compile -r /tmp/requirements.txt
+# The interface package next, in its own layer (rebuilt only when the interfaces change).
+COPY cnmpc_fleet/ros/build_msgs.py /src/msgs/
+COPY cnmpc_fleet/ros/cmake/ /src/msgs/cmake/
+COPY cnmpc_fleet/ros/interfaces/ /src/msgs/interfaces/
+RUN /opt/venv/bin/python /src/msgs/build_msgs.py --prefix /opt/venv \
+    && /opt/venv/bin/python -c "import rclpy, cnmpc_fleet_msgs.msg"
 COPY README.md ./
 COPY cnmpc_fleet/ cnmpc_fleet/
 COPY operator/ operator/
@@ -34,8 +40,6 @@ COPY udp_proxy/ udp_proxy/
 COPY mission_planner/ mission_planner/
 COPY sim/ sim/
 RUN /opt/venv/bin/pip install --no-compile --no-deps . \
-    && /opt/venv/bin/python -m cnmpc_fleet.ros.build_msgs --prefix /opt/venv \
-    && /opt/venv/bin/python -c "import rclpy, cnmpc_fleet_msgs.msg" \
     && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib > /dev/null
 
 FROM base

@@ -2,23 +2,24 @@
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from cnmpc_fleet.cli.errors import OneLineParser
+from cnmpc_fleet.cli.optional import optional_module
 
 BENCH_MODULES = (
-    "fleet_operator.bench_reconcile",
-    "cnmpc_node.bench_solver",
-    "udp_proxy.bench",
-    "sim.bench",
+    ("fleet_operator.bench_reconcile", "reconcile", "dev"),
+    ("cnmpc_node.bench_solver", "solver", "dev"),
+    ("udp_proxy.bench", "proxy", "dev"),
+    ("sim.bench", "sim", "sim"),
 )
-"""Modules that provide ``add_bench(subparsers)``; imported lazily by name."""
+"""(module providing ``add_bench(subparsers)``, bench name, extra it needs); imported by name.
+A bench whose extra is missing (the container image has no MuJoCo) says so when run."""
 
 
 def add_subcommand(subparsers: Any) -> None:
     """Register ``bench`` and each benchmark under it."""
     parser = subparsers.add_parser("bench", help="run a benchmark (JSON + table)")
     benches = parser.add_subparsers(dest="bench", required=True, parser_class=OneLineParser)
-    for module_name in BENCH_MODULES:
-        importlib.import_module(module_name).add_bench(benches)
+    for module_name, name, extra in BENCH_MODULES:
+        optional_module(module_name, name, extra).add_bench(benches)

@@ -3,51 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 from collections.abc import Sequence
-from types import ModuleType
-from typing import Any
 
 from cnmpc_fleet import __version__
 from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, image_cmd, operator_cmd, plan_cmd
-from cnmpc_fleet.cli.errors import OneLineParser, fail
+from cnmpc_fleet.cli.errors import OneLineParser
+from cnmpc_fleet.cli.optional import optional_module
 from cnmpc_fleet.demo import cli as demo_cli
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from mission_planner import cli as planner_cli
 from udp_proxy import cli as proxy_cli
 
-
-class _MissingExtra:
-    """Stands in for a subcommand whose optional dependencies are not installed.
-
-    The container image leaves out the ``sim`` extra (MuJoCo); `fleet sim` there says so in
-    one line instead of the whole CLI failing to import.
-    """
-
-    def __init__(self, name: str, extra: str, error: ImportError) -> None:
-        self.name, self.extra, self.error = name, extra, error
-
-    def add_subcommand(self, subparsers: Any) -> None:
-        parser = subparsers.add_parser(self.name, help=f"(needs the [{self.extra}] extra)")
-        parser.set_defaults(func=self.run)
-
-    def run(self, args: Any) -> int:
-        fail(
-            f"fleet {self.name}",
-            f"needs the optional dependencies of cnmpc-fleet[{self.extra}] ({self.error}): "
-            f"pip install 'cnmpc-fleet[{self.extra}]'",
-        )
-
-
-def _optional(module: str, name: str, extra: str) -> ModuleType | _MissingExtra:
-    try:
-        return importlib.import_module(module)
-    except ImportError as err:
-        return _MissingExtra(name, extra, err)
-
-
-sim_cli = _optional("sim.cli", "sim", "sim")
+sim_cli = optional_module("sim.cli", "sim", "sim")
 
 SUBCOMMANDS = (
     plan_cmd,

@@ -35,6 +35,7 @@ MAX_NAME_LENGTH = 63
 MAX_PORT = 65535
 POD_IP_ENV = "POD_IP"
 TMP_VOLUME = "tmp"
+PROGRESS_DEADLINE_SECONDS = 120
 
 
 class NamingError(ValueError):
@@ -211,6 +212,9 @@ def deployment(
                 "type": "RollingUpdate",
                 "rollingUpdate": {"maxSurge": 1, "maxUnavailable": 0},
             },
+            # A rollout whose new pods are not ready after this long is stuck: the operator
+            # then replaces it instead of waiting for it (fleet_operator.ports).
+            "progressDeadlineSeconds": PROGRESS_DEADLINE_SECONDS,
             "template": {
                 "metadata": {"labels": labels},
                 "spec": {

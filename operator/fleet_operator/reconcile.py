@@ -25,7 +25,7 @@ from fleet_operator.diff import Changes, ObjectKey, changes
 from fleet_operator.generations import Generations, next_generations
 from fleet_operator.partition import PartitionError
 from fleet_operator.plan import FleetPlan, make_plan
-from fleet_operator.ports import port_slots
+from fleet_operator.ports import Rollouts, rollouts
 from fleet_operator.resources import ResourceModelError
 from fleet_operator.status import Observed, Problem, condition, fleet_status
 
@@ -98,8 +98,8 @@ def reconcile(
         generations = next_generations(
             int(status.get("assignmentGeneration", 0)), previous, plan.assignment()
         )
-        slots = port_slots(fleet, spec, plan, generations.per_controller, view.live)
-        objects = desired_objects(fleet, spec, plan, generations.per_controller, slots)
+        rolling = rollouts(fleet, spec, plan, generations.per_controller, view.live)
+        objects = desired_objects(fleet, spec, plan, generations.per_controller, rolling.slots)
     except (SpecError, PartitionError, ResourceModelError, NamingError) as error:
         return _keep_running(status, metadata_generation, now, Problem("InvalidSpec", str(error)))
     too_big = [
@@ -116,7 +116,7 @@ def reconcile(
         return _keep_running(status, metadata_generation, now, problem)
     adopt(objects)
     observed = _observed(view, generations, spec)
-    step = changes(objects, view.live)
+    step = _wait_for_rollouts(changes(objects, view.live), rolling)
     step = _defer_deletions(step, plan, observed, spec.replicas)
     report = fleet_status(
         plan=plan,
@@ -149,13 +149,28 @@ def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> O
             continue
         state = manifest.get("status") or {}
         rolled = manifest["metadata"].get("generation") == state.get("observedGeneration")
-        count = min(int(state.get("readyReplicas", 0)), int(state.get("updatedReplicas", 0)))
+        # Pods of an older template may be among the ready ones: count them out (as if ready).
+        older = int(state.get("replicas", 0)) - int(state.get("updatedReplicas", 0))
+        count = min(
+            int(state.get("readyReplicas", 0)) - max(older, 0),
+            int(state.get("updatedReplicas", 0)),
+        )
         ready[controller] = count if rolled and count >= 0 else 0
     return Observed(
         ready_replicas=ready,
         unschedulable=dict(view.unschedulable),
         restarts=dict(view.restarts),
     )
+
+
+def _wait_for_rollouts(step: Changes, rolling: Rollouts) -> Changes:
+    """Hold back the Deployment and Service of controllers whose rollout is under way."""
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL) not in rolling.waiting
+    )
+    return Changes(kept, step.delete)
 
 
 def _defer_deletions(step: Changes, plan: FleetPlan, observed: Observed, replicas: int) -> Changes:

@@ -32,9 +32,13 @@ POD_DOMAIN = "0"
 """The pods' ROS domain: they set no ROS_DOMAIN_ID (the test session sets its own)."""
 
 
-def real_fleet_spec(agents: int) -> dict[str, Any]:
-    """A Fleet spec whose CNMPC pods run on the real node."""
-    return {"agents": agents, "agentMax": 7, "pods": REAL_PODS, "resources": SMALL_RESOURCES}
+def real_fleet_spec(agents: int, http_port: int = 18000) -> dict[str, Any]:
+    """A Fleet spec whose CNMPC pods run on the real node.
+
+    Two Fleets on one node's host network need different ``pods.httpPort`` ranges.
+    """
+    pods = {**REAL_PODS, "httpPort": http_port}
+    return {"agents": agents, "agentMax": 7, "pods": pods, "resources": SMALL_RESOURCES}
 
 
 def put_image_on_node(cluster: KubeCluster) -> str:

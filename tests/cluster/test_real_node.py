@@ -45,6 +45,8 @@ from fleet_operator.capacity import parse_quantity
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
 START_SECONDS = 180
 """A pod's container starts the Python CNMPC under a CPU limit of a fraction of a core."""
+GROW_PORTS = 18200
+"""The scaling Fleet's pods.httpPort: the module's two-agent Fleet holds 18002/18003."""
 
 
 @pytest.fixture(scope="module")
@@ -244,11 +246,11 @@ def test_scale_4_7_10_removes_old_pods_only_after_the_new_ones_are_ready(
     recorder = threading.Thread(target=record, daemon=True)
     try:
         with odometry_flowing(range(1, 11)):
-            apply_fleet(cluster, namespace, "grow", real_fleet_spec(4))
+            apply_fleet(cluster, namespace, "grow", real_fleet_spec(4, GROW_PORTS))
             wait_until(lambda: converged(4), 2 * START_SECONDS, "4 agents ready")
             recorder.start()
             for agents in (7, 10):
-                apply_fleet(cluster, namespace, "grow", real_fleet_spec(agents))
+                apply_fleet(cluster, namespace, "grow", real_fleet_spec(agents, GROW_PORTS))
                 wait_until(lambda a=agents: converged(a), 2 * START_SECONDS, f"{agents} ready")
             time.sleep(3)  # let the replaced pods finish terminating
     finally:

@@ -25,7 +25,12 @@ def live_from(objects: list[dict[str, Any]], ready: bool = True) -> dict[Any, An
     for manifest in objects:
         copy = {**manifest, "metadata": {**manifest["metadata"], "generation": 1}}
         if manifest["kind"] == "Deployment" and ready:
-            copy["status"] = {"observedGeneration": 1, "readyReplicas": 1, "updatedReplicas": 1}
+            copy["status"] = {
+                "observedGeneration": 1,
+                "replicas": 1,
+                "readyReplicas": 1,
+                "updatedReplicas": 1,
+            }
         live[key_of(manifest)] = copy
     return live
 

@@ -12,7 +12,7 @@ from cnmpc_fleet.spec.parse import SpecError, parse_spec, spec_to_dict
 from fleet_operator.desired import FleetRef, NamingError, desired_objects, http_port
 from fleet_operator.diff import key_of
 from fleet_operator.plan import make_plan
-from fleet_operator.ports import port_slots
+from fleet_operator.ports import rollouts
 
 FLEET = FleetRef("demo", "default")
 
@@ -108,30 +108,53 @@ def test_port_beyond_the_range_is_a_naming_error() -> None:
         http_port(pods, "cnmpc-3000")
 
 
-def live(objects: dict[Any, Any], complete: bool) -> dict[Any, Any]:
-    """The objects as the apiserver would show them, with a finished or running rollout."""
+def live(objects: dict[Any, Any], state: str) -> dict[Any, Any]:
+    """The objects as the apiserver shows them: rollout ``settled``, ``rolling`` or ``stuck``."""
     shown = copy.deepcopy(objects)
     for (kind, _), manifest in shown.items():
         manifest["metadata"]["generation"] = 2
-        if kind == "Deployment":
-            manifest["status"] = {
-                "observedGeneration": 2,
-                "replicas": 1 if complete else 2,
-                "updatedReplicas": 1,
-                "readyReplicas": 1 if complete else 0,
-            }
+        if kind != "Deployment":
+            continue
+        manifest["status"] = {
+            "observedGeneration": 2,
+            "replicas": 1 if state == "settled" else 2,
+            "updatedReplicas": 1,
+            "readyReplicas": 1,
+        }
+        if state == "stuck":
+            manifest["status"]["conditions"] = [
+                {"type": "Progressing", "status": "False", "reason": "ProgressDeadlineExceeded"}
+            ]
     return shown
 
 
-def test_a_rollout_moves_to_the_other_port_so_the_surge_pod_never_collides() -> None:
+def test_a_rollout_moves_to_the_other_port_once_the_last_one_settled() -> None:
+    """Make-before-break on one node: the surge pod never needs its predecessor's port."""
     spec = spec_with(network="host")
     plan = make_plan(spec)
     generations = {c.name: 1 for c in plan.controllers}
-    settled = live(objects_of(spec), complete=True)
-    assert port_slots(FLEET, spec, plan, generations, settled) == {"cnmpc-1": 0, "cnmpc-2": 0}
     moved = {**generations, "cnmpc-1": 2}
-    assert port_slots(FLEET, spec, plan, moved, settled) == {"cnmpc-1": 1, "cnmpc-2": 0}
-    rolling = live(objects_of(spec, {"cnmpc-1": 1}), complete=False)
-    again = {**generations, "cnmpc-1": 3}
-    assert port_slots(FLEET, spec, plan, again, rolling)["cnmpc-1"] == 1
-    assert port_slots(FLEET, spec_with(network="pod"), plan, moved, settled) == {}
+    settled = live(objects_of(spec), "settled")
+    unchanged = rollouts(FLEET, spec, plan, generations, settled)
+    assert (unchanged.slots, unchanged.waiting) == ({"cnmpc-1": 0, "cnmpc-2": 0}, frozenset())
+    flipped = rollouts(FLEET, spec, plan, moved, settled)
+    assert (flipped.slots, flipped.waiting) == ({"cnmpc-1": 1, "cnmpc-2": 0}, frozenset())
+    rolling = rollouts(FLEET, spec, plan, moved, live(objects_of(spec), "rolling"))
+    assert rolling.waiting == {"cnmpc-1"}, "a change waits while old and new pods both run"
+    stuck = rollouts(FLEET, spec, plan, moved, live(objects_of(spec), "stuck"))
+    assert (stuck.slots["cnmpc-1"], stuck.waiting) == (0, frozenset())
+    on_pods = rollouts(FLEET, spec_with(network="pod"), plan, moved, settled)
+    assert (on_pods.slots, on_pods.waiting) == ({}, frozenset())
+
+
+def test_reconcile_holds_back_a_change_until_the_rollout_settled() -> None:
+    from fleet_operator.reconcile import ClusterView, reconcile
+
+    raw = {**spec_to_dict(spec_with()), "agents": 10}
+    first = reconcile(FLEET, raw, 1, {}, ClusterView(live={}), "t0")
+    shown = live({key_of(o): o for o in first.changes.apply}, "rolling")
+    grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
+    assert [key_of(o) for o in grown.changes.apply] == []
+    shown = live({key_of(o): o for o in first.changes.apply}, "settled")
+    grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
+    assert ("Deployment", "demo-cnmpc-1") in [key_of(o) for o in grown.changes.apply]
