@@ -25,7 +25,8 @@ WORKDIR /src
 # The dependencies first, in their own layer: a source change reuses it.
 COPY pyproject.toml ./
 RUN python3 -c "import tomllib, sys; project = tomllib.load(open('pyproject.toml', 'rb'))['project']; extras = ['ros-build', *[e for e in sys.argv[1].split(',') if e]]; print('\n'.join(project['dependencies'] + [d for e in extras for d in project['optional-dependencies'][e]]))" "${EXTRAS}" > /tmp/requirements.txt \
-    && /opt/venv/bin/pip install --no-compile -r /tmp/requirements.txt
+    && /opt/venv/bin/pip install --no-compile -r /tmp/requirements.txt \
+    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib > /dev/null
 # The interface package next, in its own layer (rebuilt only when the interfaces change).
 COPY cnmpc_fleet/ros/build_msgs.py /src/msgs/
 COPY cnmpc_fleet/ros/cmake/ /src/msgs/cmake/
@@ -40,7 +41,7 @@ COPY udp_proxy/ udp_proxy/
 COPY mission_planner/ mission_planner/
 COPY sim/ sim/
 RUN /opt/venv/bin/pip install --no-compile --no-deps . \
-    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib > /dev/null
+    && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib/python3.11/site-packages > /dev/null
 
 FROM base
 COPY --from=builder /opt/venv /opt/venv

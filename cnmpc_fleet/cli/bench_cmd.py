@@ -12,6 +12,7 @@ BENCH_MODULES = (
     ("cnmpc_node.bench_solver", "solver", "dev"),
     ("udp_proxy.bench", "proxy", "dev"),
     ("sim.bench", "sim", "sim"),
+    ("cnmpc_fleet.cluster.bench_pods", "pods", "dev"),
 )
 """(module providing ``add_bench(subparsers)``, bench name, extra it needs); imported by name.
 A bench whose extra is missing (the container image has no MuJoCo) says so when run."""

@@ -380,6 +380,16 @@ def marker_reference(reference: str, key: str) -> str:
     return f"{reference.rsplit(':', 1)[0]}:inputs-{key[:16]}"
 
 
+KEEP_ARCHIVES = 4
+"""Archives kept in the cache (each about 1 GiB): several checkouts share one cache."""
+
+
+def _keep_newest(cache: Path, count: int) -> None:
+    archives = sorted(cache.glob("cnmpc-fleet-*.tar"), key=lambda p: p.stat().st_mtime)
+    for stale in archives[:-count]:
+        stale.unlink(missing_ok=True)
+
+
 def build(
     root: Path = REPO_ROOT,
     *,
@@ -409,8 +419,6 @@ def build(
             builder.buildah("push", tag, f"docker-archive:{tmp}:{reference}"), "buildah push"
         )
         tmp.rename(target)
-        for stale in cache.glob("cnmpc-fleet-*.tar"):
-            if stale != target:
-                stale.unlink()
+        _keep_newest(cache, KEEP_ARCHIVES)
         builder.say(f"built {target} ({target.stat().st_size / 2**20:.0f} MiB)")
         return BuiltImage(target, reference, key, cached=False)

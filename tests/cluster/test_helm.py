@@ -177,3 +177,39 @@ def test_helm_on_the_real_node_runs_every_pod_and_its_test_passes(
     )["items"]
     assert cluster_wide == []
     cluster.kubectl("delete", "namespace", REAL_NAMESPACE, "--wait=false", check=False)
+
+
+def test_the_kind_and_k3d_quickstarts_render_and_map_the_proxy_port(
+    kube_cluster: KubeCluster,
+) -> None:
+    """The quickstart values render; both cluster configs map the proxy's UDP NodePort.
+
+    (kind.yaml is checked against kind's Go types by deploy/quickstart/check; neither tool
+    can run here without Docker.)
+    """
+    quickstart = ROOT / "deploy/quickstart"
+    rendered = [
+        d
+        for d in yaml.safe_load_all(
+            kube_cluster.helm(
+                "template", "demo", CHART, "-f", str(quickstart / "values-quickstart.yaml")
+            ).stdout
+        )
+        if d
+    ]
+    (service,) = [
+        d for d in rendered if d["kind"] == "Service" and "proxy" in d["metadata"]["name"]
+    ]
+    node_port = next(p["nodePort"] for p in service["spec"]["ports"] if p["protocol"] == "UDP")
+    (fleet,) = [d for d in rendered if d["kind"] == "Fleet"]
+    assert fleet["spec"]["agents"] == 10
+    for deployment in (d for d in rendered if d["kind"] == "Deployment"):
+        pod = deployment["spec"]["template"]["spec"]
+        assert pod["hostNetwork"] is True and "nodeSelector" not in pod
+        assert pod["containers"][0]["imagePullPolicy"] == "Never"
+    kind = yaml.safe_load((quickstart / "kind.yaml").read_text())
+    mapping = kind["nodes"][0]["extraPortMappings"][0]
+    assert (mapping["containerPort"], mapping["protocol"]) == (node_port, "UDP")
+    k3d = yaml.safe_load((quickstart / "k3d.yaml").read_text())
+    assert k3d["ports"][0]["port"].endswith(f":{node_port}:{node_port}/udp")
+    assert k3d["ports"][0]["nodeFilters"] == ["server:0"]
