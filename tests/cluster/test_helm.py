@@ -42,7 +42,13 @@ def test_the_chart_rbac_is_the_deploy_rbac(kube_cluster: KubeCluster) -> None:
         *yaml.safe_load_all((ROOT / "deploy/planner/planner.yaml").read_text()),
     ]
     for kind in ("ClusterRole", "Role"):
-        (chart_role,) = [d for d in rendered if d and d["kind"] == kind]
+        (chart_role,) = [
+            d
+            for d in rendered
+            if d
+            and d["kind"] == kind
+            and "helm.sh/hook" not in (d["metadata"].get("annotations") or {})
+        ]
         (deploy_role,) = [d for d in deploy if d and d["kind"] == kind]
         assert chart_role["rules"] == deploy_role["rules"], kind
 
