@@ -12,17 +12,54 @@ export OMP_NUM_THREADS ?= 1
 # The pure core, type-checked strictly.
 MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_fleet/experiment cnmpc_node \
 	udp_proxy sim mission_planner \
-	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py ports.py \
+	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py ports.py adaptive.py adaptive_views.py \
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup cluster-setup image demo test lint unit crd clean
+.PHONY: setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup image \
+	demo experiment test lint unit crd clean
 
-# The venv (pip, re-run when pyproject.toml changes), then the ROS 2 interface package
-# cnmpc_fleet_msgs built from the ROS wheels with cmake into the venv: a no-op in well under a
-# second while its inputs are unchanged (cnmpc_fleet/ros/build_msgs.py).
-setup: $(STAMP)
-	$(BIN)/python -m cnmpc_fleet.ros.build_msgs --prefix $(VENV)
+# Every slow build is an explicit setup step with progress lines, run before pytest and never
+# inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
+# (flock), so two runs at once wait for each other instead of building twice. `make build`
+# runs them all; `make test` runs `make build` first.
+SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image
+
+# The venv with the ROS 2 interface package: enough for `make demo` and most tests.
+setup: venv build-ros-msgs
+
+# The venv (pip, re-run when pyproject.toml changes).
+venv: $(STAMP)
+
+build: $(SLOW_BUILDS)
+
+# The ROS 2 interface package cnmpc_fleet_msgs, built from the ROS wheels with cmake into the
+# venv (cnmpc_fleet/ros/build_msgs.py; about a minute cold, under a second cached).
+build-ros-msgs: venv
+	@echo "[build] ROS 2 interface package cnmpc_fleet_msgs into $(VENV)"
+	flock $(VENV)/.build-ros-msgs.lock $(BIN)/python -m cnmpc_fleet.ros.build_msgs --prefix $(VENV)
+
+# The local Kubernetes control plane from Go modules (deploy/local-cluster/build.sh; 7-14 min
+# cold on 2 cores, seconds cached; it takes its own lock and prints a line per binary).
+build-control-plane: venv
+	@echo "[build] local Kubernetes control plane (etcd, kube-*, kubectl, kwok, helm, kubelet, pause)"
+	bash deploy/local-cluster/build.sh >/dev/null
+
+# The Debian packages of the real node and the image build (containerd, runc, CNI plugins,
+# buildah, debootstrap; deploy/local-cluster/setup-host.sh installs what is missing as root,
+# else prints the one apt-get line to run).
+build-host:
+	bash deploy/local-cluster/setup-host.sh
+
+# The container image without Docker (fleet image build: debootstrap base + buildah; ~11 min
+# cold, about a minute after a source change, a second cached; progress lines, a lock).
+build-image: venv build-host
+	@echo "[build] container image (fleet image build)"
+	$(BIN)/fleet image build --no-import >/dev/null
+
+# The local cluster's real node needs both (and `make image` is the image alone).
+cluster-setup: build-host build-control-plane
+image: build-image
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,18 +67,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev,ros-build]'
 	touch $(STAMP)
 
-# The local cluster's cold paths, each with progress lines, never inside a test's timeout:
-# Debian packages (containerd, runc, CNI plugins, buildah, debootstrap), the Kubernetes
-# binaries and kubelet from Go modules, and the image (debootstrap base + buildah).
-cluster-setup: setup
-	bash deploy/local-cluster/setup-host.sh
-	bash deploy/local-cluster/build.sh > /dev/null
-
-image: cluster-setup
-	$(BIN)/fleet image build --no-import > /dev/null
-
 demo: setup
 	$(BIN)/fleet demo --out results/demo
+
+# The paper's experiment (root): the swarm in its own network namespace over an emulated
+# cloud link, Fig. 5-8 and the checks in results/experiment/.
+experiment: setup
+	$(BIN)/fleet experiment --out results/experiment
 
 lint: setup
 	$(BIN)/ruff check .
@@ -49,7 +81,7 @@ lint: setup
 	$(BIN)/mypy $(MYPY_PATHS)
 	$(BIN)/yamllint deploy charts cnmpc_fleet tests
 
-test: lint image
+test: lint build
 	$(BIN)/pytest
 
 unit: setup

@@ -10,6 +10,7 @@ from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, image_cmd, operator
 from cnmpc_fleet.cli.errors import OneLineParser
 from cnmpc_fleet.cli.optional import optional_module
 from cnmpc_fleet.demo import cli as demo_cli
+from cnmpc_fleet.experiment import cli as experiment_cli
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from mission_planner import cli as planner_cli
@@ -29,6 +30,7 @@ SUBCOMMANDS = (
     sim_cli,
     bench_cmd,
     demo_cli,
+    experiment_cli,
     planner_cli,
 )
 

@@ -50,9 +50,18 @@ def add_bench(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "pods", help="Fleet apply to CNMPC pods Running and Ready on the real node"
     )
-    parser.add_argument("--agents", type=bounded_int(1, 70), default=10, help="(default 10)")
-    parser.add_argument("--repeats", type=bounded_int(1, 20), default=3, help="(default 3)")
-    parser.add_argument("--out", type=Path, default=Path("results"), metavar="DIR")
+    parser.add_argument(
+        "--agents", type=bounded_int(1, 70), default=10, help="agents of the Fleet (default 10)"
+    )
+    parser.add_argument(
+        "--repeats",
+        type=bounded_int(1, 20),
+        default=3,
+        help="runs, one after the other (default 3)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("results"), metavar="DIR", help="where the JSON goes"
+    )
     parser.set_defaults(func=_main)
 
 
@@ -136,8 +145,7 @@ def _wait(probe: Callable[[], bool], timeout: float, what: str) -> None:
 def _odometry(agents: int) -> Iterator[None]:
     """Every agent's odometry at 20 Hz on DDS, in the pods' domain, until the block ends."""
     from cnmpc_fleet.ros import open_transport
-    from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
-    from cnmpc_node.ros_messages import time_from_seconds
+    from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance, Time
 
     previous = os.environ.get("ROS_DOMAIN_ID")
     os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
@@ -155,7 +163,8 @@ def _odometry(agents: int) -> Iterator[None]:
 
     def feed() -> None:
         while not stop.wait(0.05):
-            stamp = time_from_seconds(time.time())
+            now = time.time_ns()
+            stamp = Time(sec=now // 10**9, nanosec=now % 10**9)
             for agent, publisher in publishers.items():
                 position = Point(x=2.0 * agent, y=0.0, z=1.0)
                 publisher.publish(

@@ -49,12 +49,19 @@ _TOLERATIONS = {
 _PLACEMENT = {"nodeSelector": _NODE_SELECTOR, "tolerations": _TOLERATIONS}
 
 
+NUMERIC_STRING = r"^[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][-+]?[0-9]+)?$"
+"""What `helm --set` leaves a decimal as: it types integers and booleans but keeps ``0.3`` a
+string. The schema takes such strings for number fields and the chart's `cnmpc-fleet.typed`
+helper turns them into numbers, so ``--set fleet.spec.nmpc.samplingTime=0.2`` works."""
+
+
 def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
     """Translate a structural OpenAPI 3.0 schema into JSON Schema draft 7.
 
     OpenAPI's boolean ``exclusiveMinimum`` becomes draft 7's bound; CEL rules
     (``x-kubernetes-validations``) are dropped, the apiserver still enforces them; objects
-    refuse unknown properties.
+    refuse unknown properties; a number field also takes a decimal string
+    (:data:`NUMERIC_STRING`), whose range the apiserver checks once the chart typed it.
     """
     schema = copy.deepcopy(openapi)
     for bound, flag in (("minimum", "exclusiveMinimum"), ("maximum", "exclusiveMaximum")):
@@ -66,6 +73,14 @@ def to_json_schema(openapi: dict[str, Any]) -> dict[str, Any]:
         schema["additionalProperties"] = False
     if "items" in schema:
         schema["items"] = to_json_schema(schema["items"])
+    if schema.get("type") == "number":
+        described: dict[str, Any] = {
+            k: schema.pop(k) for k in ("description", "default") if k in schema
+        }
+        schema = {
+            **described,
+            "anyOf": [schema, {"type": "string", "pattern": NUMERIC_STRING}],
+        }
     return schema
 
 
@@ -100,6 +115,11 @@ def values_schema() -> dict[str, Any]:
                         "items": {"type": "string", "pattern": _DNS_LABEL},
                         "description": "namespaces the operator watches; empty: all",
                     },
+                    "adaptive": {
+                        "type": "boolean",
+                        "description": "run the adaptive loop (solve times over ROS 2) for "
+                        "Fleets with spec.adaptive.enabled",
+                    },
                 },
             },
             "proxy": {
@@ -129,6 +149,12 @@ def values_schema() -> dict[str, Any]:
                 "properties": {
                     "enabled": {"type": "boolean"},
                     "altitude": {"type": "number", "minimum": 0.2, "maximum": 100},
+                    "crossEvery": {
+                        "type": "number",
+                        "minimum": 0,
+                        "maximum": 3600,
+                        "description": "airborne row neighbours swap every S s; 0: hover",
+                    },
                     "resources": _RESOURCES,
                     **_PLACEMENT,
                 },
@@ -181,6 +207,9 @@ operator:
   watchNamespaces: []
   # Port of /healthz (a node port on the host network).
   healthPort: 17900
+  # Adapt CNMPC CPU to measured solve times for Fleets with spec.adaptive.enabled (subscribes
+  # to /fleet/controller_status over ROS 2; operator/fleet_operator/adaptive.py).
+  adaptive: false
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}
@@ -208,6 +237,9 @@ planner:
   enabled: true
   # Hover height after take-off [m].
   altitude: 1.0
+  # Airborne, neighbours in a grid row swap places every crossEvery seconds, rows taking
+  # turns, so agents really move and cross; 0: hover at the take-off points.
+  crossEvery: 0
   resources:
     requests: {cpu: 100m, memory: 128Mi}
     limits: {cpu: 500m, memory: 256Mi}

@@ -28,7 +28,8 @@ rules:
   - apiGroups: [""]
     resources: ["services"]
     verbs: ["list", "watch", "create", "patch", "delete"]
-  # Pending CNMPC pods are reported as Degraded with the scheduler's message.
+  # Pending CNMPC pods are reported as Degraded with the scheduler's message; the adaptive
+  # loop (`--adaptive`) lists every pod to sum the CPU requested on each node.
   - apiGroups: [""]
     resources: ["pods"]
     verbs: ["list"]

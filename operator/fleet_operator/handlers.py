@@ -19,6 +19,7 @@ from typing import Any
 import kopf
 from kubernetes.client.exceptions import ApiException
 
+from fleet_operator.adaptive_loop import AdaptiveLoop
 from fleet_operator.desired import FLEET_LABEL, MANAGED_BY, FleetRef
 from fleet_operator.events import assignment_events
 from fleet_operator.kube import GROUP, PLURAL, VERSION, FleetApi, apply_all
@@ -67,11 +68,14 @@ class Reconciler:
         self._running: set[tuple[str, str]] = set()
         self._pending: set[tuple[str, str]] = set()
 
-    def run(self, namespace: str, name: str) -> None:
-        """Reconcile one Fleet now, in the calling thread (timed and counted)."""
+    def run(self, namespace: str, name: str, adaptive: dict[str, Any] | None = None) -> None:
+        """Reconcile one Fleet now, in the calling thread (timed and counted).
+
+        ``adaptive`` is a new ``status.adaptive`` block from the adaptive loop to write.
+        """
         started = time.monotonic()
         try:
-            applied, deleted = self._run(namespace, name)
+            applied, deleted = self._run(namespace, name, adaptive)
         except Exception:
             self.metrics.record(time.monotonic() - started, failed=True)
             raise
@@ -79,7 +83,9 @@ class Reconciler:
             time.monotonic() - started, failed=False, applied=applied, deleted=deleted
         )
 
-    def _run(self, namespace: str, name: str) -> tuple[int, int]:
+    def _run(
+        self, namespace: str, name: str, adaptive: dict[str, Any] | None = None
+    ) -> tuple[int, int]:
         """One pass; returns how many objects it applied and deleted."""
         body = self.api.get_fleet(namespace, name)
         if body is None:
@@ -92,7 +98,8 @@ class Reconciler:
             unschedulable=unschedulable,
             restarts=restarts,
         )
-        status = body.get("status") or {}
+        current = body.get("status") or {}
+        status = current if adaptive is None else {**current, "adaptive": adaptive}
         outcome = reconcile(
             fleet,
             body.get("spec") or {},
@@ -103,8 +110,8 @@ class Reconciler:
             adopt=lambda objects: kopf.adopt(objects, owner=body),
         )
         apply_all(self.api, namespace, outcome.changes.apply, outcome.changes.delete)
-        if changed_status(status, outcome.status):
-            self.api.replace_fleet_status(namespace, name, {**status, **outcome.status})
+        if changed_status(current, outcome.status):
+            self.api.replace_fleet_status(namespace, name, {**current, **outcome.status})
         newly_degraded = _newly_true(status, outcome.status, "Degraded")
         if newly_degraded is not None:
             self.api.post_event(body, newly_degraded["reason"], newly_degraded["message"])
@@ -145,14 +152,19 @@ class Reconciler:
                     return
                 self._pending.discard(key)
 
-    def run_exclusive(self, namespace: str, name: str) -> None:
+    def run_exclusive(
+        self, namespace: str, name: str, adaptive: dict[str, Any] | None = None
+    ) -> None:
         """Reconcile now, waiting for a background pass of the same Fleet to finish first."""
         key = (namespace, name)
         with self._idle:
             self._idle.wait_for(lambda: key not in self._running)
             self._running.add(key)
         try:
-            self.run(namespace, name)
+            if adaptive is None:
+                self.run(namespace, name)
+            else:
+                self.run(namespace, name, adaptive=adaptive)
         finally:
             with self._idle:
                 self._running.discard(key)
@@ -185,9 +197,14 @@ def configure(settings: kopf.OperatorSettings, **_: Any) -> None:
     settings.scanning.disabled = True
     settings.watching.server_timeout = 300
     reconciler()
-    global TICKER
+    global TICKER, ADAPTIVE_LOOP
     TICKER = SchedulerTicker(WATCHED_NAMESPACES)
     TICKER.start()
+    if ADAPTIVE:
+        ADAPTIVE_LOOP = AdaptiveLoop(
+            reconciler().api, reconciler().run_exclusive, WATCHED_NAMESPACES
+        )
+        ADAPTIVE_LOOP.start()
 
 
 @kopf.on.resume(GROUP, VERSION, PLURAL)
@@ -235,6 +252,9 @@ WATCHED_NAMESPACES: list[str] = []
 """Namespaces the operator serves (empty: all); set by `fleet operator` before kopf starts."""
 
 TICKER: SchedulerTicker | None = None
+ADAPTIVE = False
+"""Run the adaptive loop (solve times over ROS 2); set by `fleet operator --adaptive`."""
+ADAPTIVE_LOOP: AdaptiveLoop | None = None
 
 
 @kopf.on.cleanup()
@@ -242,6 +262,8 @@ def stop_ticker(**_: Any) -> None:
     """Stop the scheduler ticker when the operator shuts down."""
     if TICKER is not None:
         TICKER.stopped.set()
+    if ADAPTIVE_LOOP is not None:
+        ADAPTIVE_LOOP.stop()
 
 
 @kopf.on.event("apps", "v1", "deployments", labels={"app.kubernetes.io/managed-by": MANAGED_BY})

@@ -12,6 +12,13 @@ from typing import Any
 
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError, parse_spec
+from fleet_operator.adaptive import (
+    ROLLOUT,
+    AdaptiveState,
+    adapted_condition_fields,
+    boosted_plan,
+    effective_spec,
+)
 from fleet_operator.capacity import NodeCapacity, fits_somewhere
 from fleet_operator.desired import (
     AGENTS_ANNOTATION,
@@ -91,10 +98,13 @@ def reconcile(
     adopt: Adopt = lambda objects: None,
 ) -> Outcome:
     """Compute the changes and status for one Fleet."""
+    adaptive = AdaptiveState.from_status(status)
     try:
-        spec = parse_spec(raw_spec)
+        spec = effective_spec(parse_spec(raw_spec), adaptive)
         previous = previous_assignment(status, view.live)
         plan = make_plan(spec, {name: agents for name, (agents, _) in previous.items()})
+        if adaptive.mode == ROLLOUT and spec.adaptive.enabled:
+            plan = boosted_plan(plan, adaptive.boosts, round(spec.resources.cpu_cap * 1000))
         generations = next_generations(
             int(status.get("assignmentGeneration", 0)), previous, plan.assignment()
         )
@@ -117,6 +127,8 @@ def reconcile(
     adopt(objects)
     observed = _observed(view, generations, spec)
     step = _wait_for_rollouts(changes(objects, view.live), rolling)
+    step = _defer_donors(step, plan, view.live, observed, spec.replicas)
+    step = _services_follow_deployments(step, view.live)
     step = _defer_deletions(step, plan, observed, spec.replicas)
     report = fleet_status(
         plan=plan,
@@ -130,7 +142,26 @@ def reconcile(
     )
     if generations.fleet == int(status.get("assignmentGeneration", -1)):
         report["migrations"] = list(status.get("migrations") or [])
+    if spec.adaptive.enabled or "adaptive" in status:
+        _report_adaptation(report, adaptive, status, metadata_generation, now)
     return Outcome(step, report)
+
+
+def _report_adaptation(
+    report: dict[str, Any],
+    adaptive: AdaptiveState,
+    status: Mapping[str, Any],
+    metadata_generation: int,
+    now: str,
+) -> None:
+    """Carry ``status.adaptive`` through and state it as the ``Adapted`` condition."""
+    report["adaptive"] = adaptive.as_status()
+    adapted, reason, message = adapted_condition_fields(adaptive)
+    previous = status.get("conditions") or []
+    report["conditions"] = [
+        *report["conditions"],
+        condition("Adapted", adapted, reason, message, now, previous, metadata_generation),
+    ]
 
 
 def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> Observed:
@@ -163,12 +194,83 @@ def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> O
     )
 
 
+def _services_follow_deployments(
+    step: Changes, live: Mapping[ObjectKey, Mapping[str, Any]]
+) -> Changes:
+    """Hold back a controller's Service while its live Deployment is held back.
+
+    On the host network the Service's port is the Deployment's (its slot): it moves with it.
+    """
+    applied = {
+        (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        for manifest in step.apply
+        if manifest["kind"] == "Deployment"
+    }
+    live_controllers = {
+        (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        for (kind, _), manifest in live.items()
+        if kind == "Deployment"
+    }
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if manifest["kind"] != "Service"
+        or (controller := (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL))
+        in applied
+        or controller not in live_controllers
+        or ("Service", manifest["metadata"]["name"]) not in live
+    )
+    return Changes(kept, step.delete)
+
+
 def _wait_for_rollouts(step: Changes, rolling: Rollouts) -> Changes:
     """Hold back the Deployment and Service of controllers whose rollout is under way."""
     kept = tuple(
         manifest
         for manifest in step.apply
         if (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL) not in rolling.waiting
+    )
+    return Changes(kept, step.delete)
+
+
+def _live_agents(manifest: Mapping[str, Any]) -> list[int]:
+    text = (manifest["metadata"].get("annotations") or {}).get(AGENTS_ANNOTATION, "")
+    return [int(a) for a in text.split(",") if a.strip().isdigit()]
+
+
+def _defer_donors(
+    step: Changes,
+    plan: FleetPlan,
+    live: Mapping[ObjectKey, Mapping[str, Any]],
+    observed: Observed,
+    replicas: int,
+) -> Changes:
+    """Replace a controller that hands agents over only once their new controllers are ready.
+
+    Make-before-break across controllers: while agent 6 migrates from cnmpc-1 to a cnmpc-2
+    that is not ready yet, cnmpc-1's pods at the old generation keep flying it (the proxy
+    forwards the active controller's commands until the new owner's first one), so cnmpc-1's
+    Deployment keeps its old template until cnmpc-2 is ready at its generation. Then its
+    rolling update is surge-first, so its own agents stay flown too.
+    """
+    owner = {agent: c.name for c in plan.controllers for agent in c.agents}
+    waiting: set[str] = set()
+    for (kind, _), manifest in live.items():
+        controller = (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        if kind != "Deployment" or controller is None:
+            continue
+        receivers = {
+            owner[a] for a in _live_agents(manifest) if owner.get(a, controller) != controller
+        }
+        if any(observed.ready_replicas.get(r, 0) < replicas for r in receivers):
+            waiting.add(controller)
+    if not waiting:
+        return step
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if manifest["kind"] != "Deployment"
+        or manifest["metadata"]["labels"].get(CONTROLLER_LABEL) not in waiting
     )
     return Changes(kept, step.delete)
 
