@@ -12,17 +12,18 @@ export OMP_NUM_THREADS ?= 1
 # The pure core, type-checked strictly.
 MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_fleet/experiment cnmpc_node \
 	udp_proxy sim mission_planner \
-	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py adaptive.py adaptive_views.py \
+	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py ports.py adaptive.py adaptive_views.py \
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup venv build build-ros-msgs build-control-plane demo experiment test lint unit crd clean
+.PHONY: setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup image \
+	demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
 # inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
 # (flock), so two runs at once wait for each other instead of building twice. `make build`
 # runs them all; `make test` runs `make build` first.
-SLOW_BUILDS := build-ros-msgs build-control-plane
+SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image
 
 # The venv with the ROS 2 interface package: enough for `make demo` and most tests.
 setup: venv build-ros-msgs
@@ -41,8 +42,24 @@ build-ros-msgs: venv
 # The local Kubernetes control plane from Go modules (deploy/local-cluster/build.sh; 7-14 min
 # cold on 2 cores, seconds cached; it takes its own lock and prints a line per binary).
 build-control-plane: venv
-	@echo "[build] local Kubernetes control plane (etcd, kube-*, kubectl, kwok, helm)"
+	@echo "[build] local Kubernetes control plane (etcd, kube-*, kubectl, kwok, helm, kubelet, pause)"
 	bash deploy/local-cluster/build.sh >/dev/null
+
+# The Debian packages of the real node and the image build (containerd, runc, CNI plugins,
+# buildah, debootstrap; deploy/local-cluster/setup-host.sh installs what is missing as root,
+# else prints the one apt-get line to run).
+build-host:
+	bash deploy/local-cluster/setup-host.sh
+
+# The container image without Docker (fleet image build: debootstrap base + buildah; ~11 min
+# cold, about a minute after a source change, a second cached; progress lines, a lock).
+build-image: venv build-host
+	@echo "[build] container image (fleet image build)"
+	$(BIN)/fleet image build --no-import >/dev/null
+
+# The local cluster's real node needs both (and `make image` is the image alone).
+cluster-setup: build-host build-control-plane
+image: build-image
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)

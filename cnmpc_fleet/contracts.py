@@ -59,10 +59,6 @@ def agent_topic(agent: int, leaf: str) -> str:
 
 
 # --- the CNMPC command line ---------------------------------------------------------------
-CNMPC_HTTP_PORT = 8080
-"""the port of a CNMPC pod's /healthz, /readyz and /metrics"""
-
-
 def spec_flag(path: tuple[str, ...]) -> str:
     """Return the flag of a spec path: ``("nmpc", "samplingTime")`` -> ``--nmpc-sampling-time``."""
     from cnmpc_fleet.spec.fields import camel_to_kebab
@@ -98,8 +94,8 @@ def cnmpc_argv(
 ) -> list[str]:
     """The arguments of one CNMPC after the ``fleet`` executable, for a pod and the demo alike.
 
-    ``http`` is where it serves its probes: ``0.0.0.0:8080`` in a pod, ``127.0.0.1:0``
-    (a free port) on one machine.
+    ``http`` is where it serves its probes: ``$(POD_IP):<port>`` in a pod (the address the
+    kubelet probes; the port from ``spec.pods``), ``127.0.0.1:0`` (a free port) on one machine.
     """
     return [
         "cnmpc",

@@ -7,21 +7,24 @@ import sys
 from collections.abc import Sequence
 
 from cnmpc_fleet import __version__
-from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, operator_cmd, plan_cmd
+from cnmpc_fleet.cli import bench_cmd, cluster_cmd, crd_cmd, image_cmd, operator_cmd, plan_cmd
 from cnmpc_fleet.cli.errors import OneLineParser
+from cnmpc_fleet.cli.optional import optional_module
 from cnmpc_fleet.demo import cli as demo_cli
 from cnmpc_fleet.experiment import cli as experiment_cli
 from cnmpc_fleet.ros import discovery_server as discovery_cmd
 from cnmpc_node import calibrate as calibrate_cmd
 from cnmpc_node import cli as cnmpc_cli
 from mission_planner import cli as planner_cli
-from sim import cli as sim_cli
 from udp_proxy import cli as proxy_cli
+
+sim_cli = optional_module("sim.cli", "sim", "sim")
 
 SUBCOMMANDS = (
     discovery_cmd,
     plan_cmd,
     crd_cmd,
+    image_cmd,
     operator_cmd,
     cluster_cmd,
     cnmpc_cli,

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Build the local control-plane binaries (etcd, kube-apiserver,
-# kube-controller-manager, kube-scheduler, kubectl, kwok, helm) from Go
-# modules into ${CNMPC_FLEET_CACHE:-$HOME/.cache/cnmpc-fleet}/k8s/<version>/bin.
+# Build the local cluster's binaries (etcd, kube-apiserver,
+# kube-controller-manager, kube-scheduler, kubectl, kwok, helm, and the real
+# node's kubelet and pod sandbox program) from Go modules into
+# ${CNMPC_FLEET_CACHE:-$HOME/.cache/cnmpc-fleet}/k8s/<version>/bin.
 #
 # Idempotent: a binary that is already present and answers its version flag
 # is skipped. Only the module proxy is used (no Docker, no release downloads).
@@ -28,7 +29,7 @@ if ! command -v go >/dev/null 2>&1; then
     export PATH="/usr/local/go/bin:${PATH}"
 fi
 
-BINARIES=(etcd kube-apiserver kube-controller-manager kube-scheduler kubectl kwok helm)
+BINARIES=(etcd kube-apiserver kube-controller-manager kube-scheduler kubectl kwok helm kubelet pause)
 TOTAL=${#BINARIES[@]}
 START_SECONDS=${SECONDS}
 
@@ -60,6 +61,8 @@ is_runnable() {
     case "${name}" in
         kubectl) "${path}" version --client >/dev/null 2>&1 ;;
         helm) "${path}" version >/dev/null 2>&1 ;;
+        # The sandbox program has no version flag (it would sleep); a static ELF is enough.
+        pause) head -c 4 "${path}" | grep -q ELF ;;
         *) "${path}" --version >/dev/null 2>&1 ;;
     esac
 }
@@ -72,9 +75,12 @@ build_one() {
         etcd)
             (cd "${HERE}/etcd" && go build -p 2 -trimpath -ldflags "-s -w" -o "${tmp}" .)
             ;;
-        kubectl | kube-*)
+        kubectl | kubelet | kube-*)
             (cd "${HERE}/k8s" && go build -p 2 -trimpath -ldflags "$(k8s_ldflags)" \
                 -o "${tmp}" "k8s.io/kubernetes/cmd/${name}")
+            ;;
+        pause)
+            (cd "${HERE}/pause" && go build -trimpath -ldflags "-s -w" -o "${tmp}" .)
             ;;
         kwok)
             GOBIN="${BIN_DIR}/.gobin" go install -p 2 -trimpath -ldflags "-s -w" \

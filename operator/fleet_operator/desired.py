@@ -6,12 +6,12 @@ the plan and return manifests; the kopf shell applies them.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from cnmpc_fleet.contracts import (
     AGENTS_ANNOTATION,
-    CNMPC_HTTP_PORT,
     CONTROLLER_LABEL,
     FLEET_LABEL,
     GENERATION_ANNOTATION,
@@ -19,7 +19,7 @@ from cnmpc_fleet.contracts import (
     PART_OF,
     cnmpc_argv,
 )
-from cnmpc_fleet.spec.model import FleetSpec
+from cnmpc_fleet.spec.model import FleetSpec, PodSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
 from fleet_operator.resources import Quantities
 
@@ -30,13 +30,16 @@ __all__ = [
     "GENERATION_ANNOTATION",
     "MANAGED_BY",
 ]
-HTTP_PORT = CNMPC_HTTP_PORT
 HTTP_PORT_NAME = "http-metrics"
 MAX_NAME_LENGTH = 63
+MAX_PORT = 65535
+POD_IP_ENV = "POD_IP"
+TMP_VOLUME = "tmp"
+PROGRESS_DEADLINE_SECONDS = 120
 
 
 class NamingError(ValueError):
-    """The Fleet's name is too long to derive valid object names from."""
+    """The Fleet's name (or its size) does not allow valid object names or ports."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,59 @@ def common_labels(fleet: FleetRef, controller: str) -> dict[str, str]:
     }
 
 
+def controller_index(controller: str) -> int:
+    """Return ``k`` of a controller named ``cnmpc-<k>``."""
+    index = controller.rpartition("-")[2]
+    if not index.isdigit():
+        raise NamingError(f"controller name {controller!r} does not end in -<index>")
+    return int(index)
+
+
+def http_port(pods: PodSpec, controller: str, slot: int = 0) -> int:
+    """The controller's probe/metrics port: distinct per controller on the host network.
+
+    On the host network every pod of a node shares the node's ports, so ``cnmpc-k`` serves
+    on ``httpPort + 2k + slot``; ``slot`` (0 or 1) alternates with each rollout, so the
+    surge pod of make-before-break never needs the port of the pod it replaces
+    (``fleet_operator.ports``). With a pod network every pod uses ``httpPort``.
+    """
+    if pods.network != "host":
+        return pods.http_port
+    port = pods.http_port + 2 * controller_index(controller) + slot
+    if port > MAX_PORT:
+        raise NamingError(
+            f"pods.httpPort: {pods.http_port} + 2 x {controller_index(controller)} for "
+            f"{controller} exceeds port {MAX_PORT}; lower pods.httpPort"
+        )
+    return port
+
+
+def node_selector(pods: PodSpec) -> dict[str, str]:
+    """``pods.nodeSelector`` (``label=value,...``) as a map."""
+    pairs = (item.split("=", 1) for item in pods.node_selector.split(",") if item)
+    return {key: value for key, value in pairs}
+
+
+def placement(pods: PodSpec) -> dict[str, Any]:
+    """Pod-spec fields for the network and the nodes (only those that are set).
+
+    Selecting nodes by a label also tolerates a NoSchedule taint with the same label and
+    value: the dedicated-node pattern, so a node reserved that way takes these pods only.
+    """
+    fields: dict[str, Any] = {}
+    if pods.network == "host":
+        fields["hostNetwork"] = True
+        fields["dnsPolicy"] = "ClusterFirstWithHostNet"
+    selector = node_selector(pods)
+    if selector:
+        fields["nodeSelector"] = selector
+        fields["tolerations"] = [
+            {"key": key, "operator": "Equal", "value": value, "effect": "NoSchedule"}
+            for key, value in selector.items()
+        ]
+    return fields
+
+
 def kube_quantities(quantities: Quantities) -> dict[str, str]:
     """Render CPU/memory the way the apiserver canonicalises them (``1000m`` is ``1``)."""
     cores, rest = divmod(quantities.millicores, 1000)
@@ -86,17 +142,33 @@ def kube_quantities(quantities: Quantities) -> dict[str, str]:
 
 
 def container(
-    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int, slot: int = 0
 ) -> dict[str, Any]:
-    """Return the CNMPC container: args carry the controller id, agents and NMPC arguments."""
+    """Return the CNMPC container: args carry the controller id, agents and NMPC arguments.
+
+    The probes bind the pod's own IP (``--http $(POD_IP):port``): the address the kubelet
+    probes, on a pod network and on the host network alike.
+    """
+    port = http_port(spec.pods, controller.name, slot)
     probe = {"httpGet": {"path": "/healthz", "port": HTTP_PORT_NAME}, "periodSeconds": 5}
+    container_port: dict[str, Any] = {"name": HTTP_PORT_NAME, "containerPort": port}
+    if spec.pods.network == "host":
+        container_port["hostPort"] = port
     return {
         "name": "cnmpc",
         "image": spec.image,
         "args": cnmpc_argv(
-            controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
+            controller.name,
+            controller.agents,
+            generation,
+            spec.nmpc,
+            f"$({POD_IP_ENV}):{port}",
         ),
-        "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
+        "env": [
+            {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
+        ],
+        "ports": [{**container_port, "protocol": "TCP"}],
+        "volumeMounts": [{"name": TMP_VOLUME, "mountPath": "/tmp"}],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),
             "limits": kube_quantities(controller.resources.limits),
@@ -117,7 +189,7 @@ def container(
 
 
 def deployment(
-    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int, slot: int = 0
 ) -> dict[str, Any]:
     """Return the Deployment of one controller (rolling update: make before break)."""
     labels = common_labels(fleet, controller.name)
@@ -140,19 +212,26 @@ def deployment(
                 "type": "RollingUpdate",
                 "rollingUpdate": {"maxSurge": 1, "maxUnavailable": 0},
             },
+            # A rollout whose new pods are not ready after this long is stuck: the operator
+            # then replaces it instead of waiting for it (fleet_operator.ports).
+            "progressDeadlineSeconds": PROGRESS_DEADLINE_SECONDS,
             "template": {
                 "metadata": {"labels": labels},
                 "spec": {
-                    "containers": [container(fleet, spec, controller, generation)],
+                    "containers": [container(fleet, spec, controller, generation, slot)],
+                    "volumes": [{"name": TMP_VOLUME, "emptyDir": {"sizeLimit": "64Mi"}}],
                     "terminationGracePeriodSeconds": 5,
                     "securityContext": {"runAsNonRoot": True, "runAsUser": 10001},
+                    **placement(spec.pods),
                 },
             },
         },
     }
 
 
-def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
+def service(
+    fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, slot: int = 0
+) -> dict[str, Any]:
     """Return the Service exposing one controller's health and metrics port."""
     return {
         "apiVersion": "v1",
@@ -167,7 +246,7 @@ def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
             "ports": [
                 {
                     "name": HTTP_PORT_NAME,
-                    "port": HTTP_PORT,
+                    "port": http_port(spec.pods, controller.name, slot),
                     "targetPort": HTTP_PORT_NAME,
                     "protocol": "TCP",
                 }
@@ -177,12 +256,17 @@ def service(fleet: FleetRef, controller: ControllerPlan) -> dict[str, Any]:
 
 
 def desired_objects(
-    fleet: FleetRef, spec: FleetSpec, plan: FleetPlan, generations: dict[str, int]
+    fleet: FleetRef,
+    spec: FleetSpec,
+    plan: FleetPlan,
+    generations: dict[str, int],
+    slots: Mapping[str, int] | None = None,
 ) -> list[dict[str, Any]]:
-    """Return every object the Fleet should own; ``generations`` is per controller."""
+    """Return every object the Fleet should own; ``generations`` and ``slots`` per controller."""
     objects: list[dict[str, Any]] = []
     for controller in plan.controllers:
         generation = generations[controller.name]
-        objects.append(deployment(fleet, spec, controller, generation))
-        objects.append(service(fleet, controller))
+        slot = (slots or {}).get(controller.name, 0)
+        objects.append(deployment(fleet, spec, controller, generation, slot))
+        objects.append(service(fleet, spec, controller, slot))
     return objects

@@ -91,10 +91,12 @@ class Reconciler:
         if body is None:
             return 0, 0
         fleet = FleetRef(name, namespace)
+        unschedulable, restarts = self.api.pod_states(namespace, name)
         view = ClusterView(
             live=self.api.owned(namespace, name),
             nodes=self.api.nodes(),
-            unschedulable=self.api.unschedulable(namespace, name),
+            unschedulable=unschedulable,
+            restarts=restarts,
         )
         current = body.get("status") or {}
         status = current if adaptive is None else {**current, "adaptive": adaptive}

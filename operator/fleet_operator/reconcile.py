@@ -32,6 +32,7 @@ from fleet_operator.diff import Changes, ObjectKey, changes
 from fleet_operator.generations import Generations, next_generations
 from fleet_operator.partition import PartitionError
 from fleet_operator.plan import FleetPlan, make_plan
+from fleet_operator.ports import Rollouts, rollouts
 from fleet_operator.resources import ResourceModelError
 from fleet_operator.status import Observed, Problem, condition, fleet_status
 
@@ -45,6 +46,7 @@ class ClusterView:
     live: Mapping[ObjectKey, Mapping[str, Any]]
     nodes: Sequence[NodeCapacity] = ()
     unschedulable: Mapping[str, str] = field(default_factory=dict)
+    restarts: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -106,7 +108,8 @@ def reconcile(
         generations = next_generations(
             int(status.get("assignmentGeneration", 0)), previous, plan.assignment()
         )
-        objects = desired_objects(fleet, spec, plan, generations.per_controller)
+        rolling = rollouts(fleet, spec, plan, generations.per_controller, view.live)
+        objects = desired_objects(fleet, spec, plan, generations.per_controller, rolling.slots)
     except (SpecError, PartitionError, ResourceModelError, NamingError) as error:
         return _keep_running(status, metadata_generation, now, Problem("InvalidSpec", str(error)))
     too_big = [
@@ -123,8 +126,9 @@ def reconcile(
         return _keep_running(status, metadata_generation, now, problem)
     adopt(objects)
     observed = _observed(view, generations, spec)
-    step = changes(objects, view.live)
+    step = _wait_for_rollouts(changes(objects, view.live), rolling)
     step = _defer_donors(step, plan, view.live, observed, spec.replicas)
+    step = _services_follow_deployments(step, view.live)
     step = _defer_deletions(step, plan, observed, spec.replicas)
     report = fleet_status(
         plan=plan,
@@ -176,9 +180,57 @@ def _observed(view: ClusterView, generations: Generations, spec: FleetSpec) -> O
             continue
         state = manifest.get("status") or {}
         rolled = manifest["metadata"].get("generation") == state.get("observedGeneration")
-        count = min(int(state.get("readyReplicas", 0)), int(state.get("updatedReplicas", 0)))
+        # Pods of an older template may be among the ready ones: count them out (as if ready).
+        older = int(state.get("replicas", 0)) - int(state.get("updatedReplicas", 0))
+        count = min(
+            int(state.get("readyReplicas", 0)) - max(older, 0),
+            int(state.get("updatedReplicas", 0)),
+        )
         ready[controller] = count if rolled and count >= 0 else 0
-    return Observed(ready_replicas=ready, unschedulable=dict(view.unschedulable))
+    return Observed(
+        ready_replicas=ready,
+        unschedulable=dict(view.unschedulable),
+        restarts=dict(view.restarts),
+    )
+
+
+def _services_follow_deployments(
+    step: Changes, live: Mapping[ObjectKey, Mapping[str, Any]]
+) -> Changes:
+    """Hold back a controller's Service while its live Deployment is held back.
+
+    On the host network the Service's port is the Deployment's (its slot): it moves with it.
+    """
+    applied = {
+        (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        for manifest in step.apply
+        if manifest["kind"] == "Deployment"
+    }
+    live_controllers = {
+        (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL)
+        for (kind, _), manifest in live.items()
+        if kind == "Deployment"
+    }
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if manifest["kind"] != "Service"
+        or (controller := (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL))
+        in applied
+        or controller not in live_controllers
+        or ("Service", manifest["metadata"]["name"]) not in live
+    )
+    return Changes(kept, step.delete)
+
+
+def _wait_for_rollouts(step: Changes, rolling: Rollouts) -> Changes:
+    """Hold back the Deployment and Service of controllers whose rollout is under way."""
+    kept = tuple(
+        manifest
+        for manifest in step.apply
+        if (manifest["metadata"].get("labels") or {}).get(CONTROLLER_LABEL) not in rolling.waiting
+    )
+    return Changes(kept, step.delete)
 
 
 def _live_agents(manifest: Mapping[str, Any]) -> list[int]:

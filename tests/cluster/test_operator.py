@@ -144,13 +144,13 @@ def test_owned_objects_carry_labels_owner_probes_and_args(
         "--generation",
         "1",
         "--http",
-        "0.0.0.0:8080",
+        "$(POD_IP):18002",  # the address the kubelet probes; cnmpc-1's first host port
     ]
     assert args[args.index("--nmpc-horizon") + 1] == "25"
     assert container["readinessProbe"]["httpGet"]["path"] == "/readyz"
     assert container["livenessProbe"]["httpGet"]["path"] == "/healthz"
     service = cluster.kubectl_json("-n", namespace, "get", "service", "fleet-cnmpc-1")
-    assert service["spec"]["ports"][0]["port"] == 8080
+    assert service["spec"]["ports"][0]["port"] == 18002
     assert service["metadata"]["ownerReferences"][0]["uid"] == fleet_uid
 
 

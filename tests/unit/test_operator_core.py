@@ -25,7 +25,12 @@ def live_from(objects: list[dict[str, Any]], ready: bool = True) -> dict[Any, An
     for manifest in objects:
         copy = {**manifest, "metadata": {**manifest["metadata"], "generation": 1}}
         if manifest["kind"] == "Deployment" and ready:
-            copy["status"] = {"observedGeneration": 1, "readyReplicas": 1, "updatedReplicas": 1}
+            copy["status"] = {
+                "observedGeneration": 1,
+                "replicas": 1,
+                "readyReplicas": 1,
+                "updatedReplicas": 1,
+            }
         live[key_of(manifest)] = copy
     return live
 
@@ -51,7 +56,7 @@ def test_one_deployment_and_service_per_controller() -> None:
     assert deployment["spec"]["strategy"]["rollingUpdate"] == {"maxSurge": 1, "maxUnavailable": 0}
     args = deployment["spec"]["template"]["spec"]["containers"][0]["args"]
     assert args[args.index("--agent-ids") + 1] == "1,2,3,4,5"
-    assert args[args.index("--http") + 1] == "0.0.0.0:8080"  # the probes reach the pod's port
+    assert args[args.index("--http") + 1] == "$(POD_IP):18002"  # where the kubelet probes
     env_names = {
         e["name"] for e in deployment["spec"]["template"]["spec"]["containers"][0].get("env", [])
     }
@@ -112,7 +117,11 @@ def test_surplus_controllers_wait_for_the_new_owner_to_be_ready() -> None:
     live = live_from(list(big.changes.apply))
     shrink = reconcile(FLEET, raw7, 2, big.status, ClusterView(live=live, nodes=NODES), "t1")
     assert shrink.changes.delete == ()  # agents 6, 7 move to cnmpc-1 first
-    assert [key_of(o) for o in shrink.changes.apply] == [("Deployment", "demo-cnmpc-1")]
+    # cnmpc-1 rolls to its other host port (fleet_operator.ports); its Service follows.
+    assert [key_of(o) for o in shrink.changes.apply] == [
+        ("Deployment", "demo-cnmpc-1"),
+        ("Service", "demo-cnmpc-1"),
+    ]
     rolled = live_from(list(shrink.changes.apply))
     live.update(rolled)
     done = reconcile(FLEET, raw7, 2, shrink.status, ClusterView(live=live, nodes=NODES), "t2")
@@ -178,6 +187,8 @@ def test_a_controller_handing_agents_over_waits_for_their_new_controller() -> No
     assert starting.changes.apply == (), "cnmpc-2 not ready yet: cnmpc-1 keeps flying 6, 7"
     live.update(live_from(list(grow.changes.apply)))
     ready = reconcile(FLEET, raw10, 2, starting.status, ClusterView(live=live, nodes=NODES), "t3")
-    (rolled,) = ready.changes.apply
+    # cnmpc-1 rolls, and its Service follows it to its other host port (fleet_operator.ports).
+    rolled, service = ready.changes.apply
     assert key_of(rolled) == ("Deployment", "demo-cnmpc-1")
+    assert key_of(service) == ("Service", "demo-cnmpc-1")
     assert rolled["metadata"]["annotations"]["cnmpc.io/agents"] == "1,2,3,4,5"

@@ -85,10 +85,8 @@ spec:
         app.kubernetes.io/component: operator
     spec:
       serviceAccountName: {{ include "cnmpc-fleet.operatorName" . }}
-      {{- with .Values.operator.nodeSelector }}
-      nodeSelector:
-        {{- toYaml . | nindent 8 }}
-      {{- end }}
+      {{- include "cnmpc-fleet.podPlacement" .Values.operator | nindent 6 }}
+      {{- include "cnmpc-fleet.podNetwork" $ | nindent 6 }}
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
@@ -99,7 +97,7 @@ spec:
           args:
             - operator
             - --health
-            - 0.0.0.0:8080
+            - 0.0.0.0:{{ .Values.operator.healthPort }}
             {{- if .Values.operator.adaptive }}
             - --adaptive
             {{- end }}
@@ -109,7 +107,7 @@ spec:
             {{- end }}
           ports:
             - name: health
-              containerPort: 8080
+              containerPort: {{ .Values.operator.healthPort }}
           livenessProbe:
             httpGet: {path: /healthz, port: health}
             periodSeconds: 10
