@@ -114,3 +114,11 @@ def _set_path(data: dict[str, Any], path: tuple[str, ...], value: Any) -> None:
             node[part] = child
         node = child
     node[path[-1]] = value
+
+
+def section_given(args: argparse.Namespace, section: str) -> bool:
+    """True when ``--spec`` or a flag of spec section ``section`` (``resources``) set a value."""
+    prefix = f"{_DEST_PREFIX}{section}__"
+    return args.spec is not None or any(
+        dest.startswith(prefix) and value is not None for dest, value in vars(args).items()
+    )

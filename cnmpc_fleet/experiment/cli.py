@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.cli.errors import fail
-from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
+from cnmpc_fleet.cli.spec_args import add_spec_arguments, section_given, spec_from_args
 from cnmpc_fleet.experiment.link import Direction, LinkProfile, LinkProfileError
 from cnmpc_fleet.experiment.mission import ExperimentMission, MissionError
 from cnmpc_fleet.spec.parse import SpecError
@@ -101,6 +101,18 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="DIR",
         help="output folder (default results/experiment)",
     )
+    parser.add_argument(
+        "--cluster",
+        action="store_true",
+        help="fly with the operator's CNMPC pods on the local cluster's real node (the chart "
+        "installed with helm, the mission through the planner pod; needs `fleet image build`); "
+        "default: the local scheduler's processes",
+    )
+    parser.add_argument(
+        "--keep-cluster",
+        action="store_true",
+        help="with --cluster: leave a cluster this run started running (default: stop it)",
+    )
     add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources"))
     parser.set_defaults(func=run)
 
@@ -117,6 +129,15 @@ def _private_namespace_argv() -> list[str] | None:
     script = 'ip link set lo up && exec "$@"'
     command = [sys.executable, "-m", "cnmpc_fleet.cli.main", *sys.argv[1:]]
     return ["unshare", "-n", "sh", "-c", script, "sh", *command]
+
+
+def _explicit_resources(args: argparse.Namespace, spec: Any) -> dict[str, Any] | None:
+    """The spec's resources when a flag or --spec set them, else None (the node's defaults)."""
+    if not section_given(args, "resources"):
+        return None
+    from cnmpc_fleet.spec.parse import spec_to_dict
+
+    return dict(spec_to_dict(spec.resources))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -152,12 +173,26 @@ def run(args: argparse.Namespace) -> int:
     settings = ExperimentSettings(
         spec, mission, link, args.out, args.bench_steps, args.ready_timeout
     )
+    from cnmpc_fleet.cluster.local import ClusterError
     from cnmpc_fleet.demo.scheduler import SchedulerError
     from cnmpc_fleet.experiment.run import ExperimentError
 
+    def say(line: str) -> None:
+        print(line, flush=True)
+
     try:
-        summary = run_experiment(settings, lambda line: print(line, flush=True))
-    except (SchedulerError, ExperimentError) as error:
+        if args.cluster:
+            from cnmpc_fleet.experiment.cluster_run import run_cluster_experiment
+
+            summary = run_cluster_experiment(
+                settings,
+                say,
+                resources=_explicit_resources(args, spec),
+                keep_cluster=args.keep_cluster,
+            )
+        else:
+            summary = run_experiment(settings, say)
+    except (SchedulerError, ExperimentError, ClusterError, subprocess.CalledProcessError) as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

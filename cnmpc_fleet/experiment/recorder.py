@@ -23,8 +23,9 @@ from cnmpc_fleet.experiment.record import (
     ExperimentRecord,
     Tracking,
 )
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import ControllerStatus, LinkState
-from cnmpc_fleet.ros.msgs import Odometry
+from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry
 from cnmpc_fleet.ros.transport import Subscription, Transport
 
 TRACKING_STEP = 0.1
@@ -55,8 +56,18 @@ class _Errors:
 class ExperimentRecorder:
     """Subscribes for one mission; call `start` at mission time 0 and `record` at the end."""
 
-    def __init__(self, transport: Transport, mission: ExperimentMission) -> None:
+    def __init__(
+        self,
+        transport: Transport,
+        mission: ExperimentMission,
+        *,
+        follow_references: bool = False,
+    ) -> None:
+        """``follow_references``: the target of an agent is the last ``/uav<i>/reference``
+        received (someone else, the planner pod, flies the mission), not ``mission``'s own."""
         self.transport, self.mission = transport, mission
+        self.follow_references = follow_references
+        self._references: dict[int, tuple[float, float, float]] = {}
         self.mission_start: float | None = None
         """wall-clock (epoch) seconds of mission time 0"""
         self.together: Callable[[int, int], bool] = lambda a, b: True
@@ -79,6 +90,15 @@ class ExperimentRecorder:
             self._subscriptions.append(
                 transport.subscribe(agent_topic(agent, "link"), LinkState, self._link_of(agent))
             )
+            if follow_references:
+                self._subscriptions.append(
+                    transport.subscribe(
+                        agent_topic(agent, "reference"),
+                        MultiDOFJointTrajectory,
+                        self._reference_of(agent),
+                        topics.REFERENCE_QOS,
+                    )
+                )
         self._subscriptions.append(
             transport.subscribe(CONTROLLER_STATUS_TOPIC, ControllerStatus, self._status)
         )
@@ -140,13 +160,25 @@ class ExperimentRecorder:
             now = self.mission_time(stamp)
             if now < 0 or now > self.mission.duration:
                 return
-            target = self.mission.targets(now, self.together).get(agent)
+            if self.follow_references:
+                target = self._references.get(agent)
+            else:
+                target = self.mission.targets(now, self.together).get(agent)
             if target is None:
                 return
             p = msg.pose.pose.position
             error = math.dist((p.x, p.y, p.z), target)
             with self._lock:
                 self._errors.bins.setdefault(agent, {})[int(now // TRACKING_STEP)] = error
+
+        return take
+
+    def _reference_of(self, agent: int) -> Callable[[MultiDOFJointTrajectory], None]:
+        def take(msg: MultiDOFJointTrajectory) -> None:
+            if not msg.points or not msg.points[0].transforms:
+                return
+            t = msg.points[0].transforms[0].translation
+            self._references[agent] = (float(t.x), float(t.y), float(t.z))
 
         return take
 

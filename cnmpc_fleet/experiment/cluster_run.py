@@ -1,0 +1,423 @@
+"""`fleet experiment --cluster`: the paper's experiment with the operator's pods flying the swarm.
+
+What runs where (no local scheduler anywhere in this path):
+
+* the **cluster**: the local control plane and its real kubelet node (`fleet cluster up`,
+  issue 10's namespace holder); the chart installed with helm
+  (`deploy/local-cluster/values-local.yaml`): the operator, the proxy and the planner pods from
+  this checkout's image on the real node, and the Fleet. The operator's CNMPC pods fly.
+* the **robots**: `fleet sim` in their own network namespace, joined by the veth to the
+  cluster's namespace (given as ``/proc/<holder>/ns/net``), reaching the proxy pod where a robot
+  reaches a hostPort: the node's end of the veth, port 9000 (the pods share the node's
+  network); every packet through the emulated link;
+* the **mission**, through the planner pod over ROS 2: ``/fleet/mission/desired_agents`` and
+  ``/fleet/mission/command`` (takeoff, land) published by this process, in the cluster's
+  namespace (DDS on its loopback, the pods' domain 0); the planner patches the Fleet, the
+  operator re-partitions (make-before-break), and the planner's own crossing moves the agents;
+* the **record**: tracking error against the references the planner publishes, the proxy's
+  measured delays, each CNMPC pod's CPU from its container's ``cpuacct`` cgroup against its
+  ``/fleet/controller_status`` solve times; migrations from the Fleet's status.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import logging
+import os
+import signal
+import subprocess
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cnmpc_fleet.cluster import image, local
+from cnmpc_fleet.cluster import node as real_node
+from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.contracts import (
+    DESIRED_AGENTS_TOPIC,
+    FLEET_LABEL,
+    MISSION_COMMAND_TOPIC,
+)
+from cnmpc_fleet.demo.scheduler import Handover
+from cnmpc_fleet.experiment.recorder import ExperimentRecorder, Watched
+from cnmpc_fleet.experiment.robotnet import RobotNetConfig, RobotNetwork
+from cnmpc_fleet.experiment.run import (
+    ROBOTS_TIMEOUT,
+    ExperimentError,
+    ExperimentSettings,
+    _check_sim,
+    _finish,
+    _sim_argv,
+)
+from cnmpc_fleet.experiment.scheduling_bench import run_bench
+from cnmpc_fleet.ros.msgs import String, UInt32
+from cnmpc_fleet.ros.transport import DEFAULT, Transport, open_transport
+from cnmpc_fleet.spec.parse import spec_to_dict
+
+LOG = logging.getLogger("fleet.experiment.cluster")
+ROOT = Path(__file__).resolve().parents[2]
+CHART = ROOT / "charts" / "cnmpc-fleet"
+LOCAL_VALUES = ROOT / "deploy" / "local-cluster" / "values-local.yaml"
+RELEASE = "exp"
+FLEET = "experiment"
+NAMESPACE = "fleets"
+PROXY_PORT = 9000
+"""the proxy pod's UDP port on the node (chart: FLEET_PROXY_LISTEN 0.0.0.0:9000)"""
+POD_DOMAIN = "0"
+"""the pods' ROS domain (they set no ROS_DOMAIN_ID)"""
+POLL_PERIOD = 1.0
+LOOP_PERIOD = 0.1
+INSTALL_TIMEOUT = 600.0
+
+
+def local_resources() -> dict[str, Any]:
+    """Eq. 1-2 constants of values-local.yaml: sized for the real node's 2 cores."""
+    values = yaml.safe_load(LOCAL_VALUES.read_text())
+    return dict(values["fleet"]["spec"]["resources"])
+
+
+def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None) -> dict[str, Any]:
+    """The helm values beside values-local.yaml: the Fleet's spec, the planner's crossing."""
+    spec = spec_to_dict(settings.spec)
+    spec["agents"] = settings.mission.schedule[0]
+    spec["pods"] = {**spec.get("pods", {}), "nodeSelector": real_node.NODE_SELECTOR}
+    spec["resources"] = resources if resources is not None else local_resources()
+    cross_every = settings.mission.phase_seconds / 5
+    return {
+        "fleet": {"create": True, "name": FLEET, "spec": spec},
+        "planner": {"crossEvery": round(cross_every, 3)},
+    }
+
+
+def parse_controller_args(args: list[str]) -> tuple[str, tuple[int, ...], int] | None:
+    """Return (controller, agents, generation) from a CNMPC container's args, or None."""
+    found: dict[str, str] = {}
+    for flag, value in itertools.pairwise(args):
+        if flag in ("--controller", "--agent-ids", "--generation"):
+            found[flag] = value
+    if len(found) != 3:
+        return None
+    agents = tuple(int(a) for a in found["--agent-ids"].split(",") if a.strip())
+    return found["--controller"], agents, int(found["--generation"])
+
+
+def cpu_cores(quantity: str | None) -> float:
+    """Return a Kubernetes CPU quantity (``500m``, ``1``, ``1.5``) in cores; 0 when unset."""
+    if not quantity:
+        return 0.0
+    text = str(quantity)
+    return float(text[:-1]) / 1000 if text.endswith("m") else float(text)
+
+
+def handover_from_status(status: dict[str, Any], seconds: float) -> Handover:
+    """The Fleet status's controllers as a `Handover` (what the checks and figures take)."""
+    controllers = {
+        str(c["name"]): (tuple(int(a) for a in c.get("agents", [])), int(c.get("generation", 0)))
+        for c in status.get("controllers") or []
+    }
+    return Handover(
+        agents=int(status.get("agents", 0)),
+        generation=int(status.get("assignmentGeneration", 0)),
+        controllers=controllers,
+        started=(),
+        stopped=(),
+        migrations=(),
+        seconds=seconds,
+    )
+
+
+def settled(status: dict[str, Any] | None, agents: int) -> bool:
+    """True when the Fleet's status says ``agents`` agents are flown by ready controllers."""
+    if not status or int(status.get("agents", -1)) != agents:
+        return False
+    entries = status.get("controllers") or []
+    return bool(entries) and all(
+        int(e.get("readyReplicas", 0)) >= int(e.get("replicas", 1)) for e in entries
+    )
+
+
+class _CpuOfPod:
+    """A container's CPU seconds so far, read from its cpuacct cgroup on the node."""
+
+    def __init__(self, root: Path, container_id: str) -> None:
+        self.root, self.container_id = root, container_id
+        self.path: Path | None = None
+
+    def __call__(self) -> float:
+        if self.path is None:
+            found = list(self.root.rglob(self.container_id))
+            if not found:
+                raise FileNotFoundError(self.container_id)
+            self.path = found[0] / "cpuacct.usage"
+        return int(self.path.read_text()) / 1e9
+
+
+class ClusterWatch:
+    """Polls the Fleet and its CNMPC pods once a second; feeds the recorder new pods."""
+
+    def __init__(self, cluster: KubeCluster, recorder: ExperimentRecorder) -> None:
+        self.cluster, self.recorder = cluster, recorder
+        self.status: dict[str, Any] | None = None
+        self.errors = 0
+        self._seen: set[str] = set()
+        self._cgroups = (
+            Path("/sys/fs/cgroup/cpuacct") / real_node.cgroup_root(cluster.info.state_dir)[1:]
+        )
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def start(self) -> None:
+        self.poll()
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(POLL_PERIOD):
+            self.poll()
+
+    def poll(self) -> None:
+        try:
+            fleet = self.cluster.kubectl_json("get", "fleet", FLEET, "-n", NAMESPACE)
+            pods = self.cluster.kubectl_json(
+                "get", "pods", "-n", NAMESPACE, "-l", f"{FLEET_LABEL}={FLEET}"
+            )
+        except (subprocess.SubprocessError, json.JSONDecodeError, OSError):
+            self.errors += 1
+            LOG.warning("cannot read the Fleet or its pods", exc_info=True)
+            return
+        self.status = fleet.get("status") or {}
+        for pod in pods.get("items", []):
+            self._watch_pod(pod)
+
+    def _watch_pod(self, pod: dict[str, Any]) -> None:
+        name = pod["metadata"]["name"]
+        statuses = pod.get("status", {}).get("containerStatuses") or []
+        if name in self._seen or not statuses or not statuses[0].get("containerID"):
+            return
+        container = pod["spec"]["containers"][0]
+        parsed = parse_controller_args([str(a) for a in container.get("args", [])])
+        if parsed is None:
+            return
+        self._seen.add(name)
+        controller, agents, generation = parsed
+        limit = cpu_cores(container.get("resources", {}).get("limits", {}).get("cpu"))
+        container_id = str(statuses[0]["containerID"]).removeprefix("containerd://")
+        self.recorder.watch(
+            Watched(controller, generation, agents, _CpuOfPod(self._cgroups, container_id), limit)
+        )
+
+
+def _install(cluster: KubeCluster, values: dict[str, Any], out: Path, progress: Any) -> None:
+    values_file = out / "helm-values.yaml"
+    values_file.write_text(yaml.safe_dump(values, sort_keys=False))
+    progress(f"helm install {RELEASE} (values {values_file})")
+    cluster.helm(
+        "upgrade",
+        "--install",
+        RELEASE,
+        str(CHART),
+        "-n",
+        NAMESPACE,
+        "--create-namespace",
+        "-f",
+        str(LOCAL_VALUES),
+        "-f",
+        str(values_file),
+        "--wait",
+        "--timeout",
+        f"{int(INSTALL_TIMEOUT)}s",
+        timeout=INSTALL_TIMEOUT + 60,
+    )
+
+
+def _link_key(cluster: KubeCluster, key_file: Path) -> None:
+    secret = cluster.kubectl_json("get", "secret", f"{RELEASE}-link-key", "-n", NAMESPACE)
+    key = base64.b64decode(secret["data"]["link.key"]).decode().strip()
+    key_file.unlink(missing_ok=True)
+    with os.fdopen(os.open(key_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w") as f:
+        f.write(key + "\n")
+
+
+def _image_on_node(cluster: KubeCluster, progress: Any) -> None:
+    key = image.build_key(ROOT)
+    archive = image.archive_path(key)
+    if not archive.exists():
+        raise ExperimentError(
+            f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image "
+            "build` (`make image`) first"
+        )
+    reference = image.image_reference()
+    progress(f"image {reference} from {archive.name} on the node")
+    local.ensure_image(
+        archive, reference, image.marker_reference(reference, key), cluster.info.state_dir
+    )
+
+
+def run_cluster_experiment(
+    settings: ExperimentSettings,
+    progress: Callable[[str], None],
+    *,
+    resources: dict[str, Any] | None = None,
+    state_dir: Path | None = None,
+    keep_cluster: bool = False,
+) -> dict[str, Any]:
+    """Install the chart, fly the mission through the planner pod, bench, figures, checks."""
+    mission = settings.mission
+    mission.validate()
+    settings.link.validate()
+    out = settings.out_dir
+    out.mkdir(parents=True, exist_ok=True)
+    info = local.up(state_dir, progress=progress)  # this process joins the cluster's namespace
+    cluster = KubeCluster(info)
+    handovers: list[tuple[float, Handover]] = []
+    recorder: ExperimentRecorder | None = None
+    watch: ClusterWatch | None = None
+    transport: Transport | None = None
+    sim: subprocess.Popen[bytes] | None = None
+    try:
+        _image_on_node(cluster, progress)
+        _install(cluster, fleet_values(settings, resources), out, progress)
+        key_file = out / "link.key"
+        _link_key(cluster, key_file)
+        net_config = RobotNetConfig(
+            name=f"fleet-robots-{uuid.uuid4().hex[:4]}",
+            cluster_netns=f"/proc/{info.holder}/ns/net",
+            profile=settings.link,
+        )
+        os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
+        transport = open_transport("experiment_mission")
+        recorder = ExperimentRecorder(transport, mission, follow_references=True)
+        watch = ClusterWatch(cluster, recorder)
+        with RobotNetwork(net_config) as net:
+            proxy = f"{net_config.cluster_address}:{PROXY_PORT}"
+            progress(
+                f"robots' namespace {net_config.name}: proxy pod at {proxy} (the node's end of "
+                f"the veth), link {json.dumps(settings.link.as_dict())}"
+            )
+            try:
+                sim = net.popen(
+                    _sim_argv(settings, proxy, key_file),
+                    stdout=(out / "sim.log").open("wb"),
+                    stderr=subprocess.STDOUT,
+                )
+                _wait_for_robots(sim, recorder, out / "sim.log")
+                watch.start()
+                handovers = _fly(settings, transport, recorder, watch, sim, progress)
+            finally:
+                if sim is not None and sim.poll() is None:
+                    sim.send_signal(signal.SIGINT)
+                    try:
+                        sim.wait(timeout=30)
+                    except subprocess.TimeoutExpired:
+                        sim.kill()
+                watch.close()
+                recorder.close()
+        link_stats = net.link_stats
+    finally:
+        if transport is not None:
+            transport.close()
+        _collect_logs(cluster, out)
+        cluster.helm("uninstall", RELEASE, "-n", NAMESPACE, "--wait", check=False, timeout=300)
+        if info.started and not keep_cluster:
+            progress("stopping the cluster this run started")
+            local.down(info.state_dir)
+    bench = {}
+    if settings.bench_steps:
+        progress("Fig. 5 bench: 3 x 7 against 1 x 21, each controller in its cgroup")
+        bench = run_bench(
+            settings.spec.resources, settings.bench_steps, settings.spec.nmpc.horizon, progress
+        )
+    summary = _finish(settings, recorder, handovers, bench, link_stats, progress)
+    return summary
+
+
+def _collect_logs(cluster: KubeCluster, out: Path) -> None:
+    """Keep every pod's log of the release (the operator's decisions, the proxy's counters)."""
+    logs = out / "pod-logs"
+    logs.mkdir(exist_ok=True)
+    result = cluster.kubectl("get", "pods", "-n", NAMESPACE, "-o", "name", check=False)
+    for name in result.stdout.split():
+        text = cluster.kubectl("logs", name, "-n", NAMESPACE, "--all-containers", check=False)
+        (logs / f"{name.removeprefix('pod/')}.log").write_text(text.stdout + text.stderr)
+
+
+def _wait_for_robots(sim: subprocess.Popen[bytes], recorder: ExperimentRecorder, log: Path) -> None:
+    deadline = time.monotonic() + ROBOTS_TIMEOUT
+    while recorder.first_odometry_stamp is None:
+        _check_sim(sim, log)
+        if time.monotonic() > deadline:
+            raise ExperimentError(
+                f"no odometry from the swarm through the proxy pod after {ROBOTS_TIMEOUT:.0f} s; "
+                f"{log}"
+            )
+        time.sleep(0.1)
+
+
+def _fly(
+    settings: ExperimentSettings,
+    transport: Transport,
+    recorder: ExperimentRecorder,
+    watch: ClusterWatch,
+    sim: subprocess.Popen[bytes],
+    progress: Callable[[str], None],
+) -> list[tuple[float, Handover]]:
+    """Drive the planner pod: desired agents per phase, takeoff, land; note each settled change."""
+    mission = settings.mission
+    desired = transport.publisher(DESIRED_AGENTS_TOPIC, UInt32, DEFAULT)
+    command = transport.publisher(MISSION_COMMAND_TOPIC, String, DEFAULT)
+    log = settings.out_dir / "sim.log"
+    first = mission.schedule[0]
+    progress(f"phase 0: desired_agents {first}, takeoff (the operator's pods start)")
+    asked = time.monotonic()
+    deadline = asked + settings.ready_timeout
+    while not settled(watch.status, first):
+        desired.publish(UInt32(first))
+        command.publish(String("takeoff"))
+        _check_sim(sim, log)
+        if time.monotonic() > deadline:
+            raise ExperimentError(
+                f"the Fleet did not settle at {first} agents in {settings.ready_timeout:.0f} s: "
+                f"status {json.dumps(watch.status)[:600]}"
+            )
+        time.sleep(1.0)
+    assert watch.status is not None
+    recorder.start(time.time())
+    handovers = [(0.0, handover_from_status(watch.status, time.monotonic() - asked))]
+    applied, pending_since = 0, 0.0
+    next_progress = next_publish = 0.0
+    while (now := recorder.mission_time()) < mission.duration:
+        phase = mission.phase(now)
+        if phase > applied and applied == len(handovers) - 1:
+            applied, pending_since = applied + 1, time.monotonic()
+            progress(
+                f"phase {applied}: desired_agents {mission.schedule[applied]} at t={now:.1f} s"
+            )
+            next_publish = 0.0
+        if applied == len(handovers) and settled(watch.status, mission.schedule[applied]):
+            assert watch.status is not None
+            seconds = time.monotonic() - pending_since
+            handovers.append((recorder.mission_time(), handover_from_status(watch.status, seconds)))
+            progress(f"  {mission.schedule[applied]} agents settled after {seconds:.1f} s")
+        if now >= next_publish:  # repeated: a sample lost on the way costs a second, not a phase
+            desired.publish(UInt32(mission.schedule[applied]))
+            if mission.landing(now):
+                command.publish(String("land"))
+            next_publish = now + 1.0
+        if now >= next_progress:
+            controllers = len((watch.status or {}).get("controllers") or [])
+            progress(f"mission t={now:5.1f} s: {controllers} controllers")
+            next_progress = now + 5.0
+        _check_sim(sim, log)
+        time.sleep(LOOP_PERIOD)
+    return handovers

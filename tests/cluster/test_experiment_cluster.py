@@ -1,0 +1,102 @@
+"""A shortened `fleet experiment --cluster` (2 -> 4 agents) on the local cluster's real node.
+
+The chart is installed with helm (operator, proxy and planner pods from this checkout's
+image), the swarm flies in its own network namespace joined by the veth to the cluster's
+namespace, the mission goes through the planner pod over ROS 2, and the operator's CNMPC pods
+fly it. Whether the flight passes its checks depends on how busy the machine is, so the test
+asserts what does not: the planner scaled the Fleet through both phases, the pods' container
+cgroups were read, the delays were measured through the proxy pod, and nothing is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.experiment.cluster_run import (
+    NAMESPACE,
+    RELEASE,
+    cpu_cores,
+    handover_from_status,
+    parse_controller_args,
+    settled,
+)
+
+from .real_node_support import put_image_on_node
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_controller_args_and_cpu_quantities_parse() -> None:
+    args = ["cnmpc", "--controller", "cnmpc-2", "--agent-ids", "5,6", "--generation", "3"]
+    assert parse_controller_args(args) == ("cnmpc-2", (5, 6), 3)
+    assert parse_controller_args(["proxy", "--fleet", "x"]) is None
+    assert cpu_cores("500m") == 0.5 and cpu_cores("1.5") == 1.5 and cpu_cores(None) == 0.0
+
+
+def test_a_change_is_settled_only_with_every_controller_ready_for_the_count() -> None:
+    status = {
+        "agents": 4,
+        "assignmentGeneration": 2,
+        "controllers": [
+            {
+                "name": "cnmpc-1",
+                "agents": [1, 2, 3, 4],
+                "generation": 2,
+                "replicas": 1,
+                "readyReplicas": 0,
+            },
+        ],
+    }
+    assert not settled(status, 4)
+    status["controllers"][0]["readyReplicas"] = 1
+    assert settled(status, 4) and not settled(status, 2) and not settled(None, 4)
+    handover = handover_from_status(status, 1.5)
+    assert handover.agents == 4 and handover.controllers == {"cnmpc-1": ((1, 2, 3, 4), 2)}
+
+
+@pytest.mark.cluster
+@pytest.mark.slow
+@pytest.mark.dds
+@pytest.mark.netns
+@pytest.mark.timeout(1500)
+def test_a_short_cluster_experiment_flies_with_the_operators_pods(
+    kube_cluster: KubeCluster, tmp_path: Path
+) -> None:
+    put_image_on_node(kube_cluster)  # fails clearly when this checkout's image is not built
+    out = tmp_path / "experiment"
+    done = subprocess.run(
+        [
+            sys.executable, "-m", "cnmpc_fleet.cli.main", "experiment", "--cluster",
+            "--schedule", "2,4", "--phase-seconds", "25", "--land-seconds", "5",
+            "--bench-steps", "0", "--ready-timeout", "400",
+            "--uplink-delay", "15", "--uplink-jitter", "5", "--out", str(out),
+        ],
+        capture_output=True, text=True, timeout=1400, check=False, cwd=ROOT,
+        env={**os.environ, "ROS_DOMAIN_ID": "0"},
+    )  # fmt: skip
+    tail = done.stdout[-3000:] + done.stderr[-3000:]
+    assert done.returncode in (0, 1), tail
+    summary = json.loads((out / "experiment-summary.json").read_text())
+    flown = summary["settings"]["changes_completed_at"]
+    assert [agents for agents, _ in flown] == [2, 4], tail
+    numbers = summary["numbers"]
+    uplink = numbers["delays"]["uplink"]
+    assert uplink["samples"] > 0 and uplink["median_ms"] >= 15 - 5, numbers["delays"]
+    controllers = numbers["controllers"]
+    assert {c.split("@")[0] for c in controllers} == {"cnmpc-1"}, controllers
+    assert all(c["cpu_cores_mean"] is not None for c in controllers.values()), controllers
+    (migration,) = numbers["migrations"]
+    assert migration["agents"] == 4, migration
+    for name in ("fig6-tracking", "fig7-delays", "fig8-cpu-vs-solve"):
+        assert (out / f"{name}.png").stat().st_size > 0
+    assert any(p.name.startswith(f"{RELEASE}-operator") for p in (out / "pod-logs").iterdir())
+    left = kube_cluster.kubectl("get", "deploy", "-n", NAMESPACE, "-o", "name", check=False)
+    assert RELEASE not in left.stdout, "helm uninstall removed the release"
+    assert not [p for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")]
