@@ -113,7 +113,14 @@ def add_subcommand(subparsers: Any) -> None:
         action="store_true",
         help="with --cluster: leave a cluster this run started running (default: stop it)",
     )
-    add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources"))
+    parser.add_argument(
+        "--image-archive",
+        type=Path,
+        metavar="TAR",
+        help="with --cluster: the image archive to import (default: this checkout's "
+        "`fleet image build` from the image cache)",
+    )
+    add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources", "adaptive"))
     parser.set_defaults(func=run)
 
 
@@ -189,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
                 say,
                 resources=_explicit_resources(args, spec),
                 keep_cluster=args.keep_cluster,
+                image_archive=args.image_archive,
             )
         else:
             summary = run_experiment(settings, say)

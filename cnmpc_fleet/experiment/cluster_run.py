@@ -93,6 +93,7 @@ def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None)
     return {
         "fleet": {"create": True, "name": FLEET, "spec": spec},
         "planner": {"crossEvery": round(cross_every, 3)},
+        "operator": {"adaptive": settings.spec.adaptive.enabled},
     }
 
 
@@ -249,16 +250,22 @@ def _link_key(cluster: KubeCluster, key_file: Path) -> None:
         f.write(key + "\n")
 
 
-def _image_on_node(cluster: KubeCluster, progress: Any) -> None:
-    key = image.build_key(ROOT)
-    archive = image.archive_path(key)
-    if not archive.exists():
-        raise ExperimentError(
-            f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image "
-            "build` (`make image`) first"
-        )
+def _image_on_node(cluster: KubeCluster, archive: Path | None, progress: Any) -> None:
+    """Import this checkout's image build (or ``archive``, another build) into the node."""
+    if archive is None:
+        key = image.build_key(ROOT)
+        archive = image.archive_path(key)
+        if not archive.exists():
+            raise ExperimentError(
+                f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image "
+                "build` (`make image`) first, or pass --image-archive"
+            )
+    elif not archive.is_file():
+        raise ExperimentError(f"--image-archive {archive}: no such file")
+    else:
+        key = archive.stem.removeprefix("cnmpc-fleet-")
     reference = image.image_reference()
-    progress(f"image {reference} from {archive.name} on the node")
+    progress(f"image {reference} from {archive} on the node")
     local.ensure_image(
         archive, reference, image.marker_reference(reference, key), cluster.info.state_dir
     )
@@ -271,6 +278,7 @@ def run_cluster_experiment(
     resources: dict[str, Any] | None = None,
     state_dir: Path | None = None,
     keep_cluster: bool = False,
+    image_archive: Path | None = None,
 ) -> dict[str, Any]:
     """Install the chart, fly the mission through the planner pod, bench, figures, checks."""
     mission = settings.mission
@@ -286,7 +294,7 @@ def run_cluster_experiment(
     transport: Transport | None = None
     sim: subprocess.Popen[bytes] | None = None
     try:
-        _image_on_node(cluster, progress)
+        _image_on_node(cluster, image_archive, progress)
         _install(cluster, fleet_values(settings, resources), out, progress)
         key_file = out / "link.key"
         _link_key(cluster, key_file)

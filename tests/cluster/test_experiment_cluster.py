@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from real_node_support import put_image_on_node
 
 from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.experiment.cluster_run import (
@@ -27,8 +28,6 @@ from cnmpc_fleet.experiment.cluster_run import (
     parse_controller_args,
     settled,
 )
-
-from .real_node_support import put_image_on_node
 
 ROOT = Path(__file__).resolve().parents[2]
 
