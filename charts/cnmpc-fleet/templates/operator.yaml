@@ -115,3 +115,8 @@ spec:
             {{- toYaml .Values.operator.resources | nindent 12 }}
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
+          volumeMounts:
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME, ROS_LOG_DIR (rclpy with --adaptive)
+      volumes:
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}

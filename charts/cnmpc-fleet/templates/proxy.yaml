@@ -83,11 +83,14 @@ spec:
             {{- toYaml .Values.proxy.resources | nindent 12 }}
           volumeMounts:
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME, ROS_LOG_DIR: rclpy writes there
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
       volumes:
         - name: state
           emptyDir: {sizeLimit: 1Mi}
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}
 ---
 apiVersion: v1
 kind: Service
