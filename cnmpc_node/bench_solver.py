@@ -127,6 +127,9 @@ def bench_one(
     row.update(summarize(result, nominal.time_budget))
     row["cold_over_steady_p95"] = row["cold_solve_s"] * 1e3 / max(row["p95_ms"], 1e-9)
     row["first_over_steady_p95"] = row["first_solve_ms"] / max(row["p95_ms"], 1e-9)
+    from cnmpc_node.calibrate import resident_mib
+
+    row["rss_mib"] = resident_mib()
     return row
 
 
@@ -445,7 +448,6 @@ def _scenario_files(values: list[str]) -> list[Any]:
         return [load(Path(value), NmpcSpec().r_safe) for value in values]
     except ScenarioError as error:
         fail("fleet bench solver", f"--scenario: {error}")
-        raise
 
 
 def _main(args: argparse.Namespace) -> int:

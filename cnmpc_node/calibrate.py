@@ -76,6 +76,8 @@ def fit_resources(
     xs = [float(s.agents) for s in samples]
     scale = 1.0 - base.horizon_factor
     cpu_req0, cpu_slope = _line(xs, [s.median_s / sampling_time for s in samples])
+    if any(not np.isfinite(s.rss_mib) for s in samples):  # a bench report without memory
+        samples = [dataclasses.replace(s, rss_mib=float(base.mem_min)) for s in samples]
     mem0, mem_slope = _line(xs, [s.rss_mib for s in samples])
     cpu_min = max(round(cpu_req0, 3), MIN_CPU)
     mem_min = max(round(mem0), 1)
@@ -130,6 +132,26 @@ def measure(
         if samples[-1].p95_s > 2 * spec.sampling_time:
             break
     return samples
+
+
+def samples_from_bench(report: dict[str, Any], horizon: int, solver: str) -> list[Sample]:
+    """Read the samples of one solver and horizon from a ``fleet bench solver`` grid report
+    (``bench-solver.json``), so a scale run (agents 1..21, horizons 20 and 40) feeds the
+    agentMax choice without solving again. Rows without ``rss_mib`` give NaN memory."""
+    rows = [
+        r
+        for r in report.get("results", [])
+        if r.get("solver") == solver and r.get("horizon") == horizon and "p95_ms" in r
+    ]
+    return [
+        Sample(
+            int(r["agents"]),
+            r["median_ms"] / 1e3,
+            r["p95_ms"] / 1e3,
+            float(r.get("rss_mib", float("nan"))),
+        )
+        for r in sorted(rows, key=lambda r: r["agents"])
+    ]
 
 
 def add_subcommand(subparsers: Any) -> None:
@@ -187,6 +209,14 @@ def add_subcommand(subparsers: Any) -> None:
         help="where calibrate.json goes (default results)",
     )
     parser.add_argument(
+        "--from-bench",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="take the samples of --solver at --horizon from a fleet bench solver report "
+        "(bench-solver.json, e.g. the scale run) instead of measuring",
+    )
+    parser.add_argument(
         "--limits",
         action="store_true",
         help="instead: under a real CFS quota (a cgroup, root needed), bisect each count's "
@@ -202,9 +232,22 @@ def _main(args: argparse.Namespace) -> int:
     counts = sorted(args.agents)
     if args.limits:
         return _main_limits(args, counts)
-    samples = measure(
-        counts, args.horizon, args.steps, args.solver, lambda line: print(line, flush=True)
-    )
+    if args.from_bench is not None:
+        try:
+            report = json.loads(args.from_bench.read_text())
+        except (OSError, ValueError) as error:
+            fail("fleet calibrate", f"--from-bench: cannot read {args.from_bench} ({error})")
+        solver = args.solver or NmpcSpec().solver
+        samples = samples_from_bench(report, args.horizon, solver)
+        if not samples:
+            fail(
+                "fleet calibrate",
+                f"--from-bench: {args.from_bench} has no {solver} rows at horizon {args.horizon}",
+            )
+    else:
+        samples = measure(
+            counts, args.horizon, args.steps, args.solver, lambda line: print(line, flush=True)
+        )
     period = NmpcSpec().sampling_time
     agent_max = largest_agent_max(samples, period, args.fraction)
     base = dataclasses.replace(ResourceModel(), horizon_factor=args.horizon_factor)

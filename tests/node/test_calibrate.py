@@ -83,3 +83,38 @@ def test_calibrate_exits_1_when_no_count_fits(
     assert "no agent count fits" in captured.err
     assert "agentMax" not in captured.out
     assert json.loads((tmp_path / "calibrate.json").read_text())["fragment"] is None
+
+
+def test_a_scale_run_of_the_solver_benchmark_feeds_calibrate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """agentMax from a bench report's rows of one solver and horizon, no solving."""
+    from cnmpc_fleet.cli.main import main
+
+    rows = [
+        {"solver": "sqp-corridor", "horizon": 20, "agents": a, "median_ms": m, "p95_ms": p}
+        for a, m, p in [(1, 1.0, 2.0), (7, 5.0, 9.0), (14, 20.0, 45.0), (21, 50.0, 90.0)]
+    ]
+    rows.append({"solver": "ipopt-warm", "horizon": 20, "agents": 7, "median_ms": 1, "p95_ms": 1})
+    rows.append({"solver": "sqp-corridor", "horizon": 20, "agents": 28, "skipped": "too slow"})
+    report = tmp_path / "bench-solver.json"
+    report.write_text(json.dumps({"results": rows}))
+    code = main(["calibrate", "--from-bench", str(report), "--out", str(tmp_path)])
+    assert code == 0
+    assert "agentMax: 14" in capsys.readouterr().out  # 45 ms <= 50 ms < 90 ms
+    saved = json.loads((tmp_path / "calibrate.json").read_text())
+    assert [s["agents"] for s in saved["samples"]] == [1, 7, 14, 21]
+    with pytest.raises(SystemExit) as missing:
+        main(["calibrate", "--from-bench", str(report), "--horizon", "40"])
+    assert missing.value.code == 2
+    assert "no sqp-corridor rows at horizon 40" in capsys.readouterr().err
+
+
+def test_calibrate_from_a_missing_bench_report_is_one_clear_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cnmpc_fleet.cli.main import main
+
+    with pytest.raises(SystemExit) as raised:
+        main(["calibrate", "--from-bench", str(tmp_path / "absent.json")])
+    assert raised.value.code == 2 and "cannot read" in capsys.readouterr().err
