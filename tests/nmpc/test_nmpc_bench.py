@@ -77,3 +77,17 @@ def test_an_unreachable_arrival_is_null(tmp_path: Path) -> None:
     path.write_text("seconds: 0.5\nagents:\n  - {start: [0, 0, 1], goal: [3, 0, 1]}\n")
     entry = bench_file(load(path, 0.8), "sqp-corridor", 10, 1.0, 30.0)
     assert entry["arrival_s"] is None and entry["steps"] == 5
+
+
+def test_a_bad_scenario_file_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cnmpc_fleet.cli.main import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text("agents: [{start: [0, 0, 1], goal: [0, 0]}]\n")
+    with pytest.raises(SystemExit) as raised:
+        main(["bench", "solver", "--scenario", str(path), "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert raised.value.code == 2 and "bad: agents[0].goal" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "bench-scenarios.json").exists()
