@@ -21,7 +21,7 @@ from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.model import NX, FloatArray, hover_input
 from cnmpc_node.plan import Plan, shifted_plan
 from cnmpc_node.predictor import DelayPredictor, SentInput
-from cnmpc_node.progress import ProgressMonitor, ProgressSnapshot
+from cnmpc_node.progress import ProgressMonitor, ProgressSnapshot, Unjammer
 from cnmpc_node.solver import NmpcSolver, Solution
 from cnmpc_node.stats import SolveStats, StatsSnapshot
 from cnmpc_node.validation import (
@@ -72,6 +72,8 @@ class CnmpcController:
         self.predictor = DelayPredictor(self.solver.model)
         self.stats = SolveStats()
         self.progress = ProgressMonitor()
+        self.unjammer: Unjammer | None = Unjammer()
+        """Alternating height layers while stalled; None turns the remedy off."""
         self.stale_after = stale_after
         agents = len(self.agent_ids)
         self._states = np.zeros((agents, NX))
@@ -134,11 +136,16 @@ class CnmpcController:
         act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
         x0 = self._predict(now, act_at)
         refs = self._references()
+        solve_refs = refs
+        if self.unjammer is not None:
+            solve_refs = self.unjammer.references(
+                now, refs, self._states[:, :3], self.progress.snapshot()
+            )
         warm_start = self._take_handover(now, x0)
         late = None
         if self.count_solve_time:
             late = lambda elapsed: self._predict(now, act_at + elapsed)  # noqa: E731
-        solution = self.solver.solve(x0, refs, self._last_command, warm_start, late)
+        solution = self.solver.solve(x0, solve_refs, self._last_command, warm_start, late)
         self.stats.record(solution.solve_time, "deadline" in solution.status, solution.fallback)
         if self.count_solve_time:
             act_at += solution.solve_time

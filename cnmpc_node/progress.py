@@ -26,6 +26,18 @@ ARRIVED = 0.2
 """An agent within this distance [m] of its reference has arrived (no distance to go)."""
 
 
+UNJAM_AFTER = 1.0
+"""Seconds without progress after which agents still away from their goals are sent to
+alternating heights (:func:`unjam_references`): a planar crowd that stopped can then pass
+over and under, which the 3D separating planes allow."""
+UNJAM_HEIGHT = 0.45
+"""Height offset [m] of the alternating layers: 0.9 m between neighbours, above ``R``."""
+UNJAM_HOLD = 2.0
+"""Seconds the layers stay after progress resumed, so the agents finish passing."""
+UNJAM_FLOOR = 0.5
+"""Lowest reference altitude [m] a layer may ask for."""
+
+
 @dataclass(frozen=True)
 class ProgressSnapshot:
     stalled: bool
@@ -79,3 +91,34 @@ class ProgressMonitor:
     def snapshot(self) -> ProgressSnapshot:
         waiting = 0.0 if self._remaining <= 0.0 or self._since is None else self._now - self._since
         return ProgressSnapshot(self._stalled, waiting, self.stalls, self._remaining)
+
+
+class Unjammer:
+    """Offset the references of agents that are still away into alternating height layers
+    while the controller makes no progress (and ``UNJAM_HOLD`` after), then give them back.
+
+    Measured: planar crowds (a 14-agent dense grid) sometimes stop with every solve
+    'converged' (a stationary point of the corridor problem, the notes' jam); the layers
+    change the problem so that the agents pass over and under each other.
+    """
+
+    def __init__(self) -> None:
+        self._until = -float("inf")
+        self.active = False
+
+    def references(
+        self, now: float, refs: FloatArray, positions: FloatArray, progress: ProgressSnapshot
+    ) -> FloatArray:
+        """Return the references (agents, 8) to solve for at ``now``."""
+        if progress.no_progress_seconds >= UNJAM_AFTER and progress.remaining_m > 0.0:
+            self._until = now + UNJAM_HOLD
+        self.active = now <= self._until
+        if not self.active:
+            return refs
+        away = np.linalg.norm(positions - refs[:, :3], axis=1) > ARRIVED
+        sign = np.where(np.arange(len(refs)) % 2 == 0, 1.0, -1.0)
+        out = refs.copy()
+        out[:, 2] = np.where(
+            away, np.maximum(refs[:, 2] + sign * UNJAM_HEIGHT, UNJAM_FLOOR), refs[:, 2]
+        )
+        return out

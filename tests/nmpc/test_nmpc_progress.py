@@ -50,3 +50,23 @@ def test_new_references_restart_the_window_and_moving_again_ends_the_stall() -> 
         13.1, moved_goals - np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]), moved_goals
     )
     assert not snapshot.stalled
+
+
+def test_a_stalled_crowd_is_sent_to_alternating_heights_and_given_back_its_goals() -> None:
+    from cnmpc_node.progress import UNJAM_HEIGHT, UNJAM_HOLD, ProgressSnapshot, Unjammer
+
+    refs = np.zeros((3, 8))
+    refs[:, :3] = [[0.0, 0.0, 1.5], [2.0, 0.0, 1.5], [4.0, 0.0, 1.5]]
+    positions = refs[:, :3] + np.array([[1.0, 0, 0], [1.0, 0, 0], [0.0, 0, 0]])  # 2 away
+    unjammer = Unjammer()
+    moving = ProgressSnapshot(False, 0.2, 0, 2.0)
+    assert np.array_equal(unjammer.references(0.0, refs, positions, moving), refs)
+    stuck = ProgressSnapshot(False, 1.5, 0, 2.0)
+    layered = unjammer.references(1.0, refs, positions, stuck)
+    assert list(layered[:, 2]) == [1.5 + UNJAM_HEIGHT, 1.5 - UNJAM_HEIGHT, 1.5]  # arrived: kept
+    assert np.array_equal(layered[:, :2], refs[:, :2]) and unjammer.active
+    assert unjammer.references(1.0 + UNJAM_HOLD - 0.1, refs, positions, moving)[0, 2] > 1.5
+    assert np.array_equal(
+        unjammer.references(1.0 + UNJAM_HOLD + 0.1, refs, positions, moving), refs
+    )
+    assert not unjammer.active
