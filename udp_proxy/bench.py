@@ -19,6 +19,11 @@ sending authenticated odometry at 50 Hz, evenly staggered) talks to each server 
   transport's dispatch thread, a third process on the same cores). A property of the
   transport, not the proxy.
 
+``--storm RATE`` measures every (mode, count) twice in one run, without and then with a
+storm of hostile datagrams at RATE per second from another process (`storm_side`: forged
+tags on real agent ids, frames under another key, garbage), so the table shows what a storm
+does to legitimate agents' latency and loss, each pair measured minutes apart at most.
+
 ``--agents 21,50,100`` measures every mode at each count in one run (JSON, table and a PNG
 of latency and loss against the count), which shows where a mode stops keeping up.
 
@@ -52,7 +57,7 @@ from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
-from udp_proxy.bench_agents import BENCH_KEY, Load, agent_side
+from udp_proxy.bench_agents import BENCH_KEY, Load, agent_side, storm_side
 from udp_proxy.bench_dds import measure_dds_baseline
 from udp_proxy.link_state import Address
 from udp_proxy.loopback_transport import LoopbackTransport
@@ -73,6 +78,7 @@ def run(
     modes: Sequence[str],
     out_dir: Path | None,
     progress: Callable[[str], None],
+    storm: float = 0.0,
 ) -> dict[str, Any]:
     """Measure every mode at every load; write ``bench-proxy.json`` (and a PNG) to ``out_dir``.
 
@@ -82,14 +88,21 @@ def run(
         "loads": [asdict(load) for load in loads],
         "load_average_at_start": [round(v, 2) for v in os.getloadavg()],
         "target_p99_us": TARGET_P99_US,
+        "storm_rate": storm,
         "runs": [],
     }
     for load in loads:
         for mode in modes:
-            progress(f"{mode}: {load.agents} agents x {load.rate:g} Hz for {load.seconds:g} s ...")
-            figures = {"mode": mode, "agents": load.agents, **measure(mode, load)}
-            result["runs"].append(figures)
-            progress(f"{mode}: {figures}")
+            storms = (0.0, storm) if storm > 0 and mode != "dds-baseline" else (0.0,)
+            for storm_rate in storms:
+                progress(
+                    f"{mode}: {load.agents} agents x {load.rate:g} Hz for {load.seconds:g} s, "
+                    f"storm {storm_rate:g}/s ..."
+                )
+                measured = measure(mode, load, storm_rate)
+                figures = {"mode": mode, "agents": load.agents, "storm": storm_rate, **measured}
+                result["runs"].append(figures)
+                progress(f"{mode}: {figures}")
     largest = max(load.agents for load in loads)
     target_run = _find(result, "loopback", largest)
     if target_run is not None:
@@ -104,7 +117,14 @@ def run(
 
 
 def _find(result: dict[str, Any], mode: str, agents: int) -> dict[str, Any] | None:
-    return next((r for r in result["runs"] if r["mode"] == mode and r["agents"] == agents), None)
+    return next(
+        (
+            r
+            for r in result["runs"]
+            if r["mode"] == mode and r["agents"] == agents and not r.get("storm")
+        ),
+        None,
+    )
 
 
 def plot(result: dict[str, Any], path: Path) -> Path:
@@ -141,12 +161,13 @@ DDS_MODES = ("dds-baseline", "dds", "dds-sharded")
 """Modes whose controller side is the DDS echo controller in a process of its own."""
 
 
-def measure(mode: str, load: Load) -> dict[str, Any]:
-    """Run the agent side against one server; return its figures."""
+def measure(mode: str, load: Load, storm: float = 0.0) -> dict[str, Any]:
+    """Run the agent side against one server (under a storm of ``storm`` hostile datagrams
+    per second if above 0); return its figures."""
     with _echo_controller_process(mode, load.agents):
         if mode == "dds-baseline":
             return measure_dds_baseline(load)
-        return _measure_udp(mode, load)
+        return _measure_udp(mode, load, storm)
 
 
 @contextlib.contextmanager
@@ -166,12 +187,17 @@ def _echo_controller_process(mode: str, agents: int) -> Iterator[None]:
         process.join(timeout=30)
 
 
-def _measure_udp(mode: str, load: Load) -> dict[str, Any]:
-    """Drive one server with the synthetic agents (a child process) over UDP."""
+def _measure_udp(mode: str, load: Load, storm: float = 0.0) -> dict[str, Any]:
+    """Drive one server with the synthetic agents (a child process) over UDP, and with a
+    storm process beside them when ``storm`` > 0."""
     context = multiprocessing.get_context("spawn")
     server = _start_server(mode, load)
     ours, theirs = context.Pipe()
     agents = context.Process(target=agent_side, args=(theirs, server.address, load, mode))
+    stop_storm = context.Event()
+    storm_process = context.Process(target=storm_side, args=(server.address, storm, stop_storm))
+    if storm > 0:
+        storm_process.start()
     agents.start()
     try:
         _expect(ours, "measuring")
@@ -181,6 +207,9 @@ def _measure_udp(mode: str, load: Load) -> dict[str, Any]:
         figures: dict[str, Any] = ours.recv()
     finally:
         agents.join(timeout=30)
+        if storm > 0:
+            stop_storm.set()
+            storm_process.join(timeout=30)
         server.close()
     figures["cpu_ms_per_1000_frames"] = round(cpu * 1e6 / max(figures["frames"], 1), 3)
     return figures
@@ -340,6 +369,7 @@ def dds_echo_controller(agents: int) -> None:
 TABLE_COLUMNS = (
     "server",
     "agents",
+    "storm /s",
     "frames",
     "lost",
     "rate Hz",
@@ -359,6 +389,7 @@ def table_rows(result: dict[str, Any]) -> list[list[Any]]:
             [
                 figures["mode"],
                 figures["agents"],
+                figures.get("storm", 0),
                 figures["frames"],
                 figures["lost"],
                 figures["achieved_rate_hz"],
@@ -404,6 +435,13 @@ def add_bench(subparsers: Any) -> None:
         help=f"servers to measure, comma-separated, of {', '.join(MODES)}",
     )
     parser.add_argument(
+        "--storm",
+        type=bounded_float(0.0, 1e6),
+        default=0.0,
+        metavar="RATE",
+        help="also measure each mode under a storm of RATE hostile datagrams/s (0: off)",
+    )
+    parser.add_argument(
         "--out",
         type=Path,
         default=Path("results"),
@@ -415,7 +453,9 @@ def add_bench(subparsers: Any) -> None:
 
 def _main(args: argparse.Namespace) -> int:
     loads = [Load(count, args.rate, args.seconds) for count in args.agents]
-    result = run(loads, args.modes, args.out, lambda line: print(line, flush=True))
+    result = run(
+        loads, args.modes, args.out, lambda line: print(line, flush=True), storm=args.storm
+    )
     print_table(
         f"fleet bench proxy: {','.join(map(str, args.agents))} agents x {args.rate:g} Hz, "
         f"{args.seconds:g} s per "

@@ -8,7 +8,10 @@ answer is not counted against the server.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing.connection
+import multiprocessing.synchronize
+import random
 import selectors
 import socket
 import struct
@@ -201,3 +204,39 @@ def _paced(
 def rounded_summary(values: dict[str, float]) -> dict[str, float]:
     """Round a `summary` to 0.1 us, as every mode of the bench reports it."""
     return {key: round(value, 1) for key, value in values.items()}
+
+
+def storm_side(server: Address, rate: float, stop: multiprocessing.synchronize.Event) -> None:
+    """Child process: hostile datagrams at ``rate`` per second until ``stop``.
+
+    A third of each kind: frames with a valid header for a real agent id and a forged tag
+    (the expensive case: each costs the proxy an HMAC), valid frames signed with another key
+    for random agent ids, and garbage of random lengths. None can be accepted; all are
+    counted by the proxy under a drop reason.
+    """
+    rng = random.Random(13)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setblocking(False)
+    other_key = bytes(range(100, 132))
+    start = time.monotonic()
+    sent = 0
+    while not stop.is_set():
+        due = int((time.monotonic() - start) * rate)
+        while sent < due:
+            kind = sent % 3
+            agent = rng.randint(1, 100)
+            frame = OdometryFrame(
+                agent, rng.getrandbits(62), time.time_ns(), (0.0, 0.0, 1.0), (0.0,) * 3,
+                (1.0, 0.0, 0.0, 0.0), (0.0,) * 3,
+            )  # fmt: skip
+            if kind == 0:
+                data = encode(frame, BENCH_KEY)[:-16] + rng.randbytes(16)
+            elif kind == 1:
+                data = encode(frame, other_key)
+            else:
+                data = rng.randbytes(rng.randint(1, 200))
+            with contextlib.suppress(BlockingIOError):
+                sock.sendto(data, server)
+            sent += 1
+        time.sleep(0.001)
+    sock.close()

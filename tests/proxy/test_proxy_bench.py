@@ -63,3 +63,17 @@ def test_the_dds_modes_round_trip_through_the_echo_controller() -> None:
         assert figures["lost"] == 0 and figures["frames"] >= 50
         assert figures["round_trip_us"]["median"] > 0 and figures["cpu_ms_per_1000_frames"] > 0
     assert sharded["proxy_us"]["count"] == sharded["frames"], "the workers stamp every command"
+
+
+@pytest.mark.slow
+def test_the_storm_option_measures_each_mode_without_and_with_a_storm(tmp_path: Path) -> None:
+    """F5: legitimate latency with and without a storm of hostile datagrams, in one run."""
+    load = Load(agents=3, rate=50.0, seconds=1.0, warmup=0.2)
+    result = run([load], ["loopback"], tmp_path, print, storm=2000.0)
+    calm, stormy = result["runs"]
+    assert (calm["storm"], stormy["storm"]) == (0.0, 2000.0)
+    for figures in (calm, stormy):
+        assert figures["frames"] >= 3 * 40
+        assert figures["lost"] <= figures["frames"] // 20, "legitimate agents keep getting answers"
+        assert figures["round_trip_us"]["p99"] > 0
+    assert [row[2] for row in table_rows(result)] == [0.0, 2000.0]
