@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
+from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError
+from udp_proxy.wire.keys import LinkKeyError, load_optional_key
 
 LOG = logging.getLogger("cnmpc_node")
 
@@ -26,6 +30,7 @@ class CnmpcSettings:
     spec: FleetSpec
     http_host: str
     http_port: int
+    command_key_file: Path | None = None
 
 
 def add_subcommand(subparsers: Any) -> None:
@@ -57,6 +62,13 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="HOST:PORT",
         help="health/metrics endpoint (0.0.0.0:8080 in a pod)",
     )
+    parser.add_argument(
+        "--command-key",
+        type=Path,
+        metavar="FILE",
+        help="sign every command with the fleet's command key (default: "
+        "$FLEET_COMMAND_KEY_FILE, $FLEET_COMMAND_KEY; none: commands are unsigned)",
+    )
     add_spec_arguments(parser, sections=("nmpc",))
     parser.set_defaults(func=run)
 
@@ -77,7 +89,9 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
     if not host or not port.isdigit():
         raise SpecError("--http", f"must be HOST:PORT (got {args.http!r})")
     spec = spec_from_args(args, fixed={"agents": len(agents)})
-    return CnmpcSettings(args.controller, agents, args.generation, spec, host, int(port))
+    return CnmpcSettings(
+        args.controller, agents, args.generation, spec, host, int(port), args.command_key
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -89,7 +103,10 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         settings = settings_from_args(args)
-    except SpecError as error:
+        command_key = load_optional_key(
+            settings.command_key_file, os.environ, ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
+        )
+    except (SpecError, LinkKeyError) as error:
         fail("fleet cnmpc", str(error))
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     LOG.info("settings: %s", settings)
@@ -99,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         NodeIdentity(settings.controller, settings.agents, settings.generation),
         transport,
         controller,
+        command_key=command_key,
     )
     probes = ProbeServer(
         settings.http_host,

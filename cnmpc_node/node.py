@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from cnmpc_fleet.command_auth import sign
 from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport
@@ -58,9 +59,13 @@ class CnmpcNode:
         transport: Transport,
         controller: CnmpcController,
         clock: Callable[[], float] = time.time,
+        command_key: bytes | None = None,
     ) -> None:
+        """``command_key``: sign every command with the fleet's command key (the proxy
+        forwards only verified commands when it has the key, `cnmpc_fleet.command_auth`)."""
         self.identity, self.transport, self.controller = identity, transport, controller
         self.clock = clock
+        self.command_key = command_key
         self.inbox: deque[tuple[str, int, Any]] = deque()
         self.ready = False
         """True from a valid solution until ``READY_LOST_AFTER`` steps in a row without one."""
@@ -68,7 +73,9 @@ class CnmpcNode:
         self.last_tick = 0.0
         self.commands_published = 0
         self.overruns = 0
-        self._sequence = 0
+        self._sequence = int(clock() * 1e6)
+        """Per-controller command sequence, from the wall clock in microseconds so that a
+        restarted controller still counts upwards (the proxy refuses a sequence it saw)."""
         self._odometry_stamps: dict[int, Time] = {}
         self._yaw: dict[int, float] = dict.fromkeys(identity.agents, 0.0)
         self._round_trips: dict[int, float] = {}
@@ -123,19 +130,20 @@ class CnmpcNode:
         bounds = self.controller.spec.input_bounds
         for agent, command in result.commands.items():
             self._sequence += 1
-            self._publishers[agent].publish(
-                command_message(
-                    agent_id=agent,
-                    controller=self.identity.controller,
-                    generation=self.identity.generation,
-                    sequence=self._sequence,
-                    now=now,
-                    odometry_stamp=self._odometry_stamps.get(agent, Time()),
-                    command=command,
-                    yaw=self._yaw[agent],
-                    yaw_rate_max=bounds.yaw_rate_max,
-                )
+            msg = command_message(
+                agent_id=agent,
+                controller=self.identity.controller,
+                generation=self.identity.generation,
+                sequence=self._sequence,
+                now=now,
+                odometry_stamp=self._odometry_stamps.get(agent, Time()),
+                command=command,
+                yaw=self._yaw[agent],
+                yaw_rate_max=bounds.yaw_rate_max,
             )
+            if self.command_key is not None:
+                sign(self.command_key, msg)
+            self._publishers[agent].publish(msg)
             self.commands_published += 1
         solution = result.solution
         valid = solution is not None and solution.success and not result.missing

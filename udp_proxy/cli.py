@@ -8,6 +8,7 @@ logged at start, and refused with a one-line message naming the flag.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import signal
@@ -19,6 +20,7 @@ from typing import Any
 
 from cnmpc_fleet.cli.errors import OneLineParser, fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments
+from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
 from cnmpc_fleet.ros.transport import open_transport
 from udp_proxy.link_state import LinkWindows
 from udp_proxy.proxy import Proxy
@@ -35,7 +37,7 @@ from udp_proxy.settings import (
     SettingsError,
     default,
 )
-from udp_proxy.wire import DEFAULT_WINDOW, LinkKeyError, load_key
+from udp_proxy.wire import DEFAULT_WINDOW, LinkKeyError, load_key, load_optional_key
 
 LOG = logging.getLogger("fleet.proxy")
 PROG = "fleet proxy"
@@ -65,6 +67,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         metavar="FILE",
         help="link key file (default: $FLEET_LINK_KEY_FILE, $FLEET_LINK_KEY)",
+    )
+    add(
+        "--command-key",
+        type=Path,
+        metavar="FILE",
+        help=f"the fleet's command key: forward only commands it verifies "
+        f"(${ENV_COMMAND_KEY}_FILE, "
+        f"${ENV_COMMAND_KEY}; none: commands are not authenticated)",
     )
     add(
         "--metrics",
@@ -159,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         settings = ProxySettings.from_args(args, os.environ)
         key = load_key(settings.key_file)
+        command_key = load_optional_key(
+            settings.command_key_file, os.environ, ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
+        )
+        settings = dataclasses.replace(settings, command_key=command_key)
     except (SettingsError, LinkKeyError) as error:
         fail(PROG, str(error))
     logging.basicConfig(
@@ -167,6 +181,12 @@ def run(args: argparse.Namespace) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     LOG.info("settings: %s", settings.describe())
+    if command_key is None:
+        LOG.warning(
+            "no command key (--command-key, $%s): commands from any DDS participant are "
+            "forwarded unauthenticated",
+            ENV_COMMAND_KEY,
+        )
     stop = threading.Event()
     _stop_on_signals(stop)
     if settings.workers > 1:

@@ -15,6 +15,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from cnmpc_fleet.command_auth import verified
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.spec.model import FailsafeSpec
@@ -67,6 +68,9 @@ class CoreConfig:
     replay_window: int = DEFAULT_WINDOW
     failsafe: FailsafeSpec | None = None
     """The Fleet's ``spec.failsafe``, sent to every agent; None: agents keep their own."""
+    command_key: bytes | None = field(default=None, repr=False)
+    """The fleet's command key: a command is forwarded only if its tag verifies under it
+    and its sequence is new for its (controller, generation); None: not checked."""
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,7 @@ class ProxyCore:
             self.stats.dropped[routed] += 1
             return routed
         assert link.address is not None
+        link.command_sequences[(msg.controller_id, msg.generation)] = msg.sequence
         frame = command_frame(msg, agent_id, link.commands.take(), now_ns, odometry)
         link.packets_down += 1
         self.stats.forwarded[routed.controller] += 1
@@ -212,9 +217,15 @@ class ProxyCore:
             return CommandDrop.MALFORMED
         if msg.agent_id != agent_id:
             return CommandDrop.WRONG_AGENT
+        key = self.config.command_key
+        if key is not None and not verified(key, msg):
+            return CommandDrop.BAD_SIGNATURE
         link = self.links.get(agent_id)
         if link is None or link.address is None:
             return CommandDrop.UNKNOWN_AGENT
+        pair = (msg.controller_id, msg.generation)
+        if key is not None and msg.sequence <= link.command_sequences.get(pair, -1):
+            return CommandDrop.REPLAYED
         odometry = link.odometry.find(msg.odometry_stamp.to_ns())
         if odometry is None:
             return CommandDrop.UNKNOWN_ODOMETRY

@@ -248,6 +248,9 @@ class AgentLink:
         self.failsafe_sequence = SequenceCounter(initial_sequence(now_ns))
         """Numbering of the failsafe frames to this agent (its own replay window there)."""
         self.failsafe_sent_ns: int | None = None
+        self.command_sequences: dict[tuple[str, int], int] = {}
+        """Highest command sequence forwarded per (controller, generation): with command
+        authentication a captured command cannot be replayed on DDS."""
 
     def on_frame(self, frame: UplinkFrame, address: Address, received_ns: int) -> None:
         """Account for one authenticated uplink frame from ``address``."""

@@ -37,8 +37,13 @@ class CommandDrop(StrEnum):
     """A controller id the wire cannot carry (over 32 UTF-8 bytes, or a NUL inside)."""
     WRONG_AGENT = "wrong_agent"
     """``agent_id`` differs from the agent of the topic it came on."""
+    BAD_SIGNATURE = "bad_signature"
+    """With a command key: the tag in ``header.frame_id`` is missing or does not verify."""
     UNKNOWN_AGENT = "unknown_agent"
     """No return address: the agent was never heard from, or it left."""
+    REPLAYED = "replayed"
+    """With a command key: a sequence at or below one already forwarded from the same
+    (controller, generation)."""
     UNKNOWN_ODOMETRY = "unknown_odometry"
     """``odometry_stamp`` names no recent odometry of the agent, so nothing can be echoed."""
     NO_ASSIGNMENT = "no_assignment"

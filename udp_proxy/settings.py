@@ -65,6 +65,11 @@ class ProxySettings:
     """Proxy processes sharing the UDP port, each agent steered to one (`shards`)."""
     failsafe: FailsafeSpec = field(default_factory=FailsafeSpec)
     """The Fleet's ``spec.failsafe`` (``--spec`` or ``--failsafe-*``), sent to every agent."""
+    command_key_file: Path | None = None
+    """``--command-key FILE``; else $FLEET_COMMAND_KEY_FILE or $FLEET_COMMAND_KEY."""
+    command_key: bytes | None = field(default=None, repr=False)
+    """The fleet's command key (loaded by the shell): only commands it verifies are
+    forwarded; None: commands are not authenticated (logged as a warning at start)."""
     log_level: str = "INFO"
 
     def validate(self) -> None:
@@ -103,12 +108,18 @@ class ProxySettings:
     def core(self) -> CoreConfig:
         """Return the part of the settings the pure core uses."""
         return CoreConfig(
-            self.fleet, self.max_agent_id, self.windows, self.replay_window, self.failsafe
+            self.fleet,
+            self.max_agent_id,
+            self.windows,
+            self.replay_window,
+            self.failsafe,
+            self.command_key,
         )
 
     def describe(self) -> str:
         """Return the settings as one line of JSON, for the start log."""
         data: dict[str, Any] = asdict(self)
+        data["command_key"] = "set" if self.command_key else None
         data["listen"] = format_address(self.listen)
         data["metrics"] = METRICS_OFF if self.metrics is None else format_address(self.metrics)
         return json.dumps(data, default=str, sort_keys=True)
@@ -148,6 +159,7 @@ class ProxySettings:
             state_interval=args.state_interval,
             workers=int(workers),
             failsafe=failsafe,
+            command_key_file=args.command_key,
             log_level=args.log_level,
         )
         settings.validate()

@@ -100,6 +100,8 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
     scenario.validate()
     settings.out_dir.mkdir(parents=True, exist_ok=True)
     key = secrets.token_bytes(32)
+    command_key = secrets.token_bytes(32)
+    """The controllers sign their commands with it; the proxy forwards only what verifies."""
     transports: list[Transport] = []
     scheduler: LocalScheduler | None = None
     proxy: Proxy | None = None
@@ -108,7 +110,12 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
         proxy_node = open_transport("demo_proxy")
         transports.append(proxy_node)
         proxy_settings = ProxySettings(
-            ("127.0.0.1", 0), None, None, FLEET, failsafe=settings.spec.failsafe
+            ("127.0.0.1", 0),
+            None,
+            None,
+            FLEET,
+            failsafe=settings.spec.failsafe,
+            command_key=command_key,
         )
         proxy = Proxy(proxy_settings, key, proxy_node).start()
         planner = open_transport("demo_planner")
@@ -120,6 +127,7 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             settings.out_dir / "logs",
             ready_timeout=settings.ready_timeout,
             progress=progress,
+            command_key=command_key,
         )
         capacity = max(scenario.schedule)
         config = SimConfig(

@@ -15,6 +15,7 @@ per controller with the operator's own NMPC arguments, and the assignment on the
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import subprocess
 import sys
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from cnmpc_fleet.command_auth import ENV_COMMAND_KEY
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, CONTROLLER_STATUS_TOPIC, cnmpc_argv
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
 from cnmpc_fleet.ros.transport import LATCHED, Transport
@@ -88,7 +90,11 @@ class LocalScheduler:
         ready_timeout: float = 120.0,
         handover_grace: float = 1.0,
         progress: Callable[[str], None] = lambda _line: None,
+        command_key: bytes | None = None,
     ) -> None:
+        """``command_key``: handed to every controller process ($FLEET_COMMAND_KEY) to
+        sign its commands with."""
+        self.command_key = command_key
         self.spec = spec
         self.fleet = fleet
         self.log_dir = log_dir
@@ -181,7 +187,10 @@ class LocalScheduler:
             "cnmpc_fleet.cli.main",
             *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0"),
         ]
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        env = dict(os.environ)
+        if self.command_key is not None:
+            env[ENV_COMMAND_KEY] = self.command_key.hex()
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
         self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")
         controller = ControllerProcess(name, agents, generation, process, log)
         self.started.append(controller)

@@ -2,6 +2,8 @@
 # system node, one UDP port for every agent, the link key from a Secret you create first:
 #   python -c "import secrets; print(secrets.token_hex(32))" > link.key
 #   kubectl -n default create secret generic demo-link-key --from-file=link.key
+#   python -c "import secrets; print(secrets.token_hex(32))" > command.key
+#   kubectl -n default create secret generic demo-command-key --from-file=command.key
 #   kubectl apply -f deploy/proxy/
 apiVersion: apps/v1
 kind: Deployment
@@ -46,6 +48,11 @@ spec:
             # the fsGroup, which the proxy refuses for a key file (udp_proxy/wire/README.md).
             - name: FLEET_LINK_KEY
               valueFrom: {secretKeyRef: {name: demo-link-key, key: link.key}}
+            # The command key the controllers sign with (the operator gives it to every
+            # CNMPC pod from the same Secret); without it commands are not authenticated.
+            - name: FLEET_COMMAND_KEY
+              valueFrom:
+                secretKeyRef: {name: demo-command-key, key: command.key, optional: true}
             # emptyDir: survives a crash of the container (restartPolicy), not a new pod.
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
           ports:

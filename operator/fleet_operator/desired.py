@@ -85,6 +85,22 @@ def kube_quantities(quantities: Quantities) -> dict[str, str]:
     return {"cpu": cpu, "memory": f"{quantities.mebibytes}Mi"}
 
 
+COMMAND_KEY_SECRET_KEY = "command.key"
+
+
+def command_key_secret(fleet: FleetRef) -> str:
+    """Return ``<fleet>-command-key``: the Secret whose ``command.key`` the controllers sign
+    their commands with and the proxy verifies them with (docs/architecture.md)."""
+    return f"{fleet.name}-command-key"
+
+
+def command_key_env(fleet: FleetRef) -> dict[str, Any]:
+    """$FLEET_COMMAND_KEY from the fleet's command-key Secret (optional: without it the
+    controllers publish unsigned commands, which a proxy holding the key drops)."""
+    ref = {"name": command_key_secret(fleet), "key": COMMAND_KEY_SECRET_KEY, "optional": True}
+    return {"name": "FLEET_COMMAND_KEY", "valueFrom": {"secretKeyRef": ref}}
+
+
 def container(
     fleet: FleetRef, spec: FleetSpec, controller: ControllerPlan, generation: int
 ) -> dict[str, Any]:
@@ -97,6 +113,7 @@ def container(
             controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
         ),
         "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
+        "env": [command_key_env(fleet)],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),
             "limits": kube_quantities(controller.resources.limits),

@@ -5,6 +5,7 @@ The ROS side is the in-process loopback transport (no DDS); the controller is th
 
 from __future__ import annotations
 
+from cnmpc_fleet.command_auth import verified
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion
 from cnmpc_fleet.spec.model import NmpcSpec
@@ -73,3 +74,29 @@ def test_an_absurd_round_trip_is_refused_and_readyz_follows_the_solutions() -> N
     odometry_topic.publish(odometry(clock.now))
     node.tick()
     assert node.ready
+
+
+def test_the_node_signs_every_command_with_the_command_key() -> None:
+    """F3: the controller's half of command authentication."""
+    key = bytes(range(50, 82))
+    transport = LoopbackTransport()
+    clock = SteppedClock()
+    spec = NmpcSpec(horizon=10)
+    node = CnmpcNode(
+        NodeIdentity("cnmpc-1", (AGENT,), 1),
+        transport,
+        CnmpcController(spec, (AGENT,)),
+        clock,
+        command_key=key,
+    )
+    node.start()
+    commands: list[AttitudeThrustCommand] = []
+    transport.subscribe(f"/uav{AGENT}/command", AttitudeThrustCommand, commands.append)
+    odometry_topic = transport.publisher(f"/uav{AGENT}/odometry", Odometry)
+    for _ in range(3):
+        clock.now += spec.sampling_time
+        odometry_topic.publish(odometry(clock.now))
+        node.tick()
+    assert len(commands) == 3 and all(verified(key, c) for c in commands)
+    sequences = [c.sequence for c in commands]
+    assert sequences == sorted(set(sequences)) and sequences[0] > 10**15, "from the clock"

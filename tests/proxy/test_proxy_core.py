@@ -21,6 +21,7 @@ from proxy_samples import (
     report,
 )
 
+from cnmpc_fleet.command_auth import sign, verified
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Time
 from cnmpc_fleet.ros.odometry import rotate, world_velocity
@@ -224,6 +225,49 @@ def test_the_fleet_failsafe_goes_to_each_agent_on_join_and_once_a_second() -> No
     assert later is not None and later.reply is not None
     assert core.snapshot().stats.failsafe_sent == 2
     assert ProxyCore(KEY).on_datagram(encode(hello(99), KEY), AGENT, T0).reply is None  # type: ignore[union-attr]
+
+
+COMMAND_KEY = bytes(range(100, 132))
+
+
+def test_with_a_command_key_only_signed_fresh_commands_are_forwarded() -> None:
+    """F3: a DDS participant without the command key cannot pose as the assigned
+    controller and generation, nor replay a command it captured."""
+    core = ProxyCore(KEY, CoreConfig(fleet="demo", command_key=COMMAND_KEY))
+    core.on_datagram(encode(hello(99), KEY), AGENT, T0)
+    core.on_datagram(encode(odometry(100), KEY), AGENT, T0 + 3 * MS)
+    core.on_assignment(assignment(1, {"cnmpc-1": ([1], 1)}))
+    impostor = command()  # the right controller and generation, no key
+    assert core.on_command(1, impostor, T0) is CommandDrop.BAD_SIGNATURE
+    wrong_key = sign(bytes(range(1, 33)), dataclasses.replace(command(), sequence=7))
+    assert core.on_command(1, wrong_key, T0) is CommandDrop.BAD_SIGNATURE
+    genuine = sign(COMMAND_KEY, dataclasses.replace(command(), sequence=7))
+    assert not isinstance(core.on_command(1, genuine, T0), CommandDrop)
+    assert core.on_command(1, genuine, T0) is CommandDrop.REPLAYED
+    tampered = dataclasses.replace(genuine, sequence=8, thrust=15.0)  # tag of the old one
+    assert core.on_command(1, tampered, T0) is CommandDrop.BAD_SIGNATURE
+    newer = sign(COMMAND_KEY, dataclasses.replace(command(), sequence=8))
+    assert not isinstance(core.on_command(1, newer, T0), CommandDrop)
+    dropped = core.snapshot().stats.dropped
+    assert (dropped["bad_signature"], dropped["replayed"]) == (3, 1)
+
+
+def test_every_field_that_steers_the_agent_is_covered_by_the_command_tag() -> None:
+    signed = sign(COMMAND_KEY, dataclasses.replace(command(), sequence=3))
+    assert verified(COMMAND_KEY, signed)
+    changes = {
+        "agent_id": 2,
+        "controller_id": "cnmpc-2",
+        "generation": 2,
+        "sequence": 4,
+        "odometry_stamp": Time.from_ns(T0 + 1),
+        "roll": 0.2,
+        "pitch": 0.2,
+        "yaw_rate": 0.1,
+        "thrust": 9.0,
+    }
+    for name, value in changes.items():
+        assert not verified(COMMAND_KEY, dataclasses.replace(signed, **{name: value})), name
 
 
 def test_link_states_are_published_for_reachable_agents_only() -> None:

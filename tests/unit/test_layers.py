@@ -51,6 +51,7 @@ COMPONENT_USES = {
     ("sim", "udp_proxy"),  # the agent end of the tunnel speaks the proxy's wire codec
     ("fleet_operator", "cnmpc_fleet.cluster"),  # `fleet bench reconcile` runs on it
     ("cnmpc_node", "fleet_operator"),  # `fleet calibrate --limits` checks Eq. 1-2's limits
+    ("cnmpc_node", "udp_proxy"),  # the command key loads with the link key's checks (wire.keys)
 }
 """The only imports between components: each a decision, not an accident."""
 

@@ -18,7 +18,14 @@ from udp_proxy.wire.frames import (
     LinkReportFrame,
     OdometryFrame,
 )
-from udp_proxy.wire.keys import ENV_KEY, ENV_KEY_FILE, LinkKeyError, check_key, load_key
+from udp_proxy.wire.keys import (
+    ENV_KEY,
+    ENV_KEY_FILE,
+    LinkKeyError,
+    check_key,
+    load_key,
+    load_optional_key,
+)
 from udp_proxy.wire.replay import DEFAULT_WINDOW, ReplayWindow, SequenceCounter, initial_sequence
 
 __all__ = [
@@ -47,6 +54,7 @@ __all__ = [
     "encode",
     "initial_sequence",
     "load_key",
+    "load_optional_key",
     "tag",
     "verify",
 ]

@@ -36,25 +36,48 @@ class LinkKeyError(ValueError):
     """The link key is missing, unreadable, not hexadecimal where it must be, or weak."""
 
 
-def load_key(path: str | Path | None = None, environ: Mapping[str, str] | None = None) -> bytes:
+def load_key(
+    path: str | Path | None = None,
+    environ: Mapping[str, str] | None = None,
+    *,
+    env_key: str = ENV_KEY,
+    env_file: str = ENV_KEY_FILE,
+    flag: str = "--key",
+    what: str = "link key",
+) -> bytes:
     """Return the link key from ``path``, else $FLEET_LINK_KEY_FILE, else $FLEET_LINK_KEY.
 
     A key file holds either hexadecimal text (``openssl rand -hex 32 > key``) or raw bytes
     (``head -c 32 /dev/urandom > key``); it is read as hex when its stripped content is an
-    even number of hex digits. The variable FLEET_LINK_KEY must be hex.
+    even number of hex digits. The variable FLEET_LINK_KEY must be hex. ``env_key``,
+    ``env_file`` and ``flag`` name another key's sources (the command key's).
     """
     env = os.environ if environ is None else environ
     if path is not None:
         return _key_from_file(Path(path), source=str(path))
-    if env.get(ENV_KEY_FILE):
-        file_name = env[ENV_KEY_FILE]
-        return _key_from_file(Path(file_name), source=f"{ENV_KEY_FILE}={file_name}")
-    if env.get(ENV_KEY):
-        return check_key(_from_hex(env[ENV_KEY].strip(), ENV_KEY), ENV_KEY)
+    if env.get(env_file):
+        file_name = env[env_file]
+        return _key_from_file(Path(file_name), source=f"{env_file}={file_name}")
+    if env.get(env_key):
+        return check_key(_from_hex(env[env_key].strip(), env_key), env_key)
     raise LinkKeyError(
-        f"no link key: pass --key FILE, or set {ENV_KEY_FILE} to a key file, or {ENV_KEY} to "
+        f"no {what}: pass {flag} FILE, or set {env_file} to a key file, or {env_key} to "
         f"at least {MIN_KEY_BYTES} bytes of hex (e.g. `openssl rand -hex 32`)"
     )
+
+
+def load_optional_key(
+    path: str | Path | None,
+    environ: Mapping[str, str] | None,
+    env_key: str,
+    env_file: str,
+) -> bytes | None:
+    """Return a key from ``path``, else $``env_file``, else hex in $``env_key``, or None
+    when none is configured; a configured key gets every check of the link key."""
+    env = os.environ if environ is None else environ
+    if path is None and not env.get(env_file) and not env.get(env_key):
+        return None
+    return load_key(path, env, env_key=env_key, env_file=env_file, what="command key")
 
 
 def check_key(key: bytes, source: str) -> bytes:

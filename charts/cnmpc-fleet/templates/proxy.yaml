@@ -17,6 +17,21 @@ data:
   link.key: {{ if $existing }}{{ index $existing.data "link.key" }}{{ else }}{{ randBytes 32 | sha256sum | b64enc }}{{ end }}
 ---
 {{- end }}
+{{- $commandSecret := printf "%s-command-key" .Values.fleet.name }}
+{{- $existingCommand := lookup "v1" "Secret" .Release.Namespace $commandSecret }}
+apiVersion: v1
+kind: Secret
+metadata:
+  name: {{ $commandSecret }}
+  labels:
+    {{- include "cnmpc-fleet.labels" . | nindent 4 }}
+    app.kubernetes.io/component: proxy
+type: Opaque
+data:
+  # The controllers sign their commands with it (the operator mounts it into every CNMPC pod
+  # as $FLEET_COMMAND_KEY); the proxy forwards only commands it verifies.
+  command.key: {{ if $existingCommand }}{{ index $existingCommand.data "command.key" }}{{ else }}{{ randBytes 32 | sha256sum | b64enc }}{{ end }}
+---
 # The proxy of fleet {{ .Values.fleet.name }} (same settings as deploy/proxy/, udp_proxy/README.md).
 apiVersion: apps/v1
 kind: Deployment
@@ -70,6 +85,9 @@ spec:
             - name: FLEET_LINK_KEY
               valueFrom:
                 secretKeyRef: {name: {{ include "cnmpc-fleet.linkKeySecret" . }}, key: link.key}
+            - name: FLEET_COMMAND_KEY
+              valueFrom:
+                secretKeyRef: {name: {{ $commandSecret }}, key: command.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
             - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
           ports:
