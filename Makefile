@@ -16,7 +16,7 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/dem
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup venv build build-ros-msgs build-control-plane demo test lint unit crd clean
+.PHONY: setup venv build build-ros-msgs build-control-plane demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
 # inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
@@ -52,6 +52,11 @@ $(STAMP): pyproject.toml
 
 demo: setup
 	$(BIN)/fleet demo --out results/demo
+
+# The paper's experiment (root): the swarm in its own network namespace over an emulated
+# cloud link, Fig. 5-8 and the checks in results/experiment/.
+experiment: setup
+	$(BIN)/fleet experiment --out results/experiment
 
 lint: setup
 	$(BIN)/ruff check .

@@ -92,6 +92,8 @@ class ClosedLoopResult:
     reach_time: float | None = None
     positions: list[FloatArray] = field(default_factory=list)
     build_time: float = 0.0
+    stalls: int = 0
+    """Times the controller reported no progress for its window (a jam)."""
 
 
 class Plant:
@@ -145,14 +147,23 @@ def simulate(
     reach_tolerance: float = 0.1,
     cold_start: str = "hover",
     handover: Plan | None = None,
+    stop_after_arrival: float | None = None,
     paced: bool = False,
+    late_commands: bool = False,
+    on_loop: Callable[[], None] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
     ``handover`` is a plan made at time 0 by another controller (as after a migration);
-    without it the first solve starts cold. ``paced`` waits out each period on the wall
-    clock, as a deployed controller does: under a CPU quota only that measures what the
-    quota does to a controller (back-to-back solves would exhaust it and stall).
+    without it the first solve starts cold. With ``stop_after_arrival`` [s] the run ends
+    that long after every agent first came within ``reach_tolerance`` of its goal.
+    ``paced`` waits out each period on the wall clock, as a deployed controller does: under
+    a CPU quota only that measures what the quota does to a controller (back-to-back solves
+    would exhaust it and stall). With ``late_commands`` each command acts when its solve has
+    ended (``solve_time`` after its planned time, the previous command holding until then),
+    as on a vehicle that applies what it receives: a slow or starved solve then moves the
+    plant, and the controller knows it (:attr:`CnmpcController.count_solve_time`).
+    ``on_loop`` is called once the controller is built, right before the first period.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -160,13 +171,17 @@ def simulate(
     result = ClosedLoopResult(scenario.name, controller.solver.name)
     result.build_time = time.perf_counter() - built
     controller.delay = delay
+    controller.count_solve_time = late_commands
     if handover is not None:
         controller.handover(handover, 0.0)
     plant = Plant(spec, scenario.start, plant_rate)
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
     dt = spec.sampling_time
+    if on_loop is not None:
+        on_loop()
     started = time.perf_counter()
+    acts = 0.0
     for k in range(steps):
         if paced:
             time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
@@ -183,13 +198,22 @@ def simulate(
             step.solution.status,
             step.solution.fallback,
         )
-        plant.command(now + delay / 2, np.stack([step.commands[a] for a in ids]))
+        late = step.solution.solve_time if late_commands else 0.0
+        acts = max(acts, now + delay / 2 + late)  # published in order: never overtakes
+        plant.command(acts, np.stack([step.commands[a] for a in ids]))
         result.min_separation = min(result.min_separation, plant.advance(now + dt))
         result.positions.append(plant.x[:, POSITION].copy())
         error = float(np.max(np.linalg.norm(plant.x[:, POSITION] - scenario.goals, axis=1)))
         if result.reach_time is None and error < reach_tolerance:
             result.reach_time = (k + 1) * dt
         result.final_error = error
+        result.stalls = controller.progress.stalls
+        if (
+            stop_after_arrival is not None
+            and result.reach_time is not None
+            and (k + 1) * dt >= result.reach_time + stop_after_arrival
+        ):
+            break
     return result
 
 
