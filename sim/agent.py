@@ -37,6 +37,8 @@ from udp_proxy.wire import (
 
 Vector3 = tuple[float, float, float]
 Quaternion = tuple[float, float, float, float]
+SENT_TIMES_KEPT = 256
+"""Recent odometry send times an agent keeps (5 s at 50 Hz) to age the answers."""
 
 
 @dataclass(frozen=True)
@@ -149,9 +151,19 @@ class Agent:
         """Times the proxy's failsafe frame changed this agent's failsafe settings."""
         self._sequence = SequenceCounter(initial_sequence(self._clock_ns()))
         self._session_start = self._sequence.next_value
+        self._sent_at: dict[int, float] = {}
+        """failsafe-clock time each recent odometry sequence was sent at"""
 
-    def odometry(self, state: AgentState) -> bytes:
-        """Return the authenticated odometry frame reporting ``state`` now."""
+    def odometry(self, state: AgentState, now: float | None = None) -> bytes:
+        """Return the authenticated odometry frame reporting ``state`` now.
+
+        ``now``: the failsafe clock's time (sim time), kept to measure the age of the
+        commands that answer this frame on the clock the failsafe runs on.
+        """
+        if now is not None:
+            self._sent_at[self._sequence.next_value] = now
+            while len(self._sent_at) > SENT_TIMES_KEPT:
+                del self._sent_at[next(iter(self._sent_at))]
         frame = OdometryFrame(
             self.agent_id,
             self._sequence.take(),
@@ -210,7 +222,7 @@ class Agent:
         self.downlink.on_command(frame.sequence, round_trip, arrival_ns - frame.sent_ns)
         if not self._fresh(frame):
             return None, None
-        if arrival_ns - frame.odom_sent_ns > self.failsafe.spec.max_command_age * 1e9:
+        if self._answer_age(frame, now, arrival_ns) > self.failsafe.spec.max_command_age:
             self.stats.stale_answer += 1
             return None, None
         self.command = frame
@@ -219,6 +231,16 @@ class Agent:
             now, frame, round_trip * 1e-9, (arrival_ns - frame.odom_sent_ns) * 1e-9
         )
         return applied, transition
+
+    def _answer_age(self, frame: CommandFrame, now: float, arrival_ns: int) -> float:
+        """Seconds from the odometry a command answers to the command's arrival: on the
+        failsafe clock when this agent noted when it sent that odometry (a simulation whose
+        clock waits for the cloud must not age answers by wall time), else on its own wall
+        clock (``odom_sent_ns`` is this agent's stamp: no sync needed)."""
+        sent = self._sent_at.get(frame.odom_sequence)
+        if sent is not None:
+            return now - sent
+        return (arrival_ns - frame.odom_sent_ns) * 1e-9
 
     def _take_failsafe(self, frame: FailsafeFrame) -> None:
         """Fly from now on with the fleet's failsafe settings the proxy sent (verified,

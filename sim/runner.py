@@ -301,7 +301,7 @@ class SwarmRunner:
                 _quaternion(state.quaternions, agent_id),
                 _row(state.angular_velocities, agent_id),
             )
-            self.links.send(agent_id, agent.odometry(report))
+            self.links.send(agent_id, agent.odometry(report, self.time))
 
     def _resize(self, capacity: int) -> None:
         grow = capacity - len(self._armed)

@@ -7,9 +7,9 @@ import time
 import pytest
 
 from cnmpc_fleet.spec.model import FailsafeSpec
-from sim.agent import Agent
+from sim.agent import Agent, AgentState
 from sim.failsafe import Failsafe, Mode, Transition
-from udp_proxy.wire import CommandFrame, FailsafeFrame, HelloState, encode
+from udp_proxy.wire import CommandFrame, FailsafeFrame, HelloState, Receiver, encode
 
 AIR = (1.0, 2.0, 1.0)
 
@@ -164,3 +164,22 @@ def test_the_proxy_failsafe_frame_sets_the_agent_failsafe(key: bytes) -> None:
     agent.receive(encode(bad, key), now=0.0)
     assert agent.receiver.counters.out_of_bounds == 1
     assert agent.failsafe.spec.hold_after == 0.2
+
+
+def test_answers_are_aged_on_the_failsafe_clock_when_the_agent_noted_the_send(key: bytes) -> None:
+    """A simulation whose clock waits for the cloud ages answers in sim time, not wall time."""
+    agent = Agent(1, key)
+    state = AgentState(AIR, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    sent = Receiver(key).accept(agent.odometry(state, now=10.0))
+    assert sent is not None
+    long_ago = time.time_ns() - 5_000_000_000  # 5 s of wall time: stale by the wall clock
+
+    def answer(sequence: int) -> bytes:
+        frame = CommandFrame(
+            1, sequence, long_ago, 0.0, 0.0, 0.0, 9.81, sent.sequence, long_ago, long_ago, 1, "c"
+        )
+        return encode(frame, key)
+
+    assert agent.receive(answer(1), now=10.1)[0] is not None, "0.1 s of sim time: fresh"
+    assert agent.receive(answer(2), now=10.5)[0] is None, "0.5 s of sim time: stale"
+    assert agent.stats.stale_answer == 1
