@@ -39,20 +39,23 @@ PART_OF = "cnmpc-fleet"
 """``app.kubernetes.io/part-of`` of everything the project deploys"""
 
 # --- ROS 2 topics -------------------------------------------------------------------------
-ASSIGNMENT_TOPIC = "/fleet/assignment"
-CONTROLLER_STATUS_TOPIC = "/fleet/controller_status"
-DESIRED_AGENTS_TOPIC = "/fleet/mission/desired_agents"
-MISSION_COMMAND_TOPIC = "/fleet/mission/command"
-MISSION_STATE_TOPIC = "/fleet/mission/state"
+# Relative names: resolved in the node's namespace (`/uav3/odometry` in the root namespace,
+# `/<fleet>/uav3/odometry` under `--ros-args -r __ns:=/<fleet>`). Their QoS is in
+# cnmpc_fleet/ros/topics.py.
+ASSIGNMENT_TOPIC = "fleet/assignment"
+CONTROLLER_STATUS_TOPIC = "fleet/controller_status"
+DESIRED_AGENTS_TOPIC = "fleet/mission/desired_agents"
+MISSION_COMMAND_TOPIC = "fleet/mission/command"
+MISSION_STATE_TOPIC = "fleet/mission/state"
 AGENT_LEAVES = ("odometry", "reference", "command", "link")
-"""the per-agent topics, each ``/uav<i>/<leaf>``"""
+"""the per-agent topics, each ``uav<i>/<leaf>``"""
 
 
 def agent_topic(agent: int, leaf: str) -> str:
-    """Return ``/uav<agent>/<leaf>`` for one of :data:`AGENT_LEAVES`."""
+    """Return ``uav<agent>/<leaf>`` for one of :data:`AGENT_LEAVES` (relative)."""
     if leaf not in AGENT_LEAVES:
         raise ValueError(f"unknown agent topic {leaf!r}; one of {', '.join(AGENT_LEAVES)}")
-    return f"/uav{agent}/{leaf}"
+    return f"uav{agent}/{leaf}"
 
 
 # --- the CNMPC command line ---------------------------------------------------------------

@@ -15,6 +15,7 @@ from typing import Any
 
 from cnmpc_fleet.bench.report import summary
 from cnmpc_fleet.contracts import agent_topic
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
 from cnmpc_fleet.ros.transport import open_transport
@@ -32,13 +33,18 @@ def measure_dds_baseline(load: Load) -> dict[str, Any]:
         with lock:
             answered[msg.odometry_stamp.to_ns()] = arrival
 
-    with open_transport("bench_dds_driver", "cyclonedds") as transport:
+    with open_transport("bench_dds_driver") as transport:
         publishers = [
-            transport.publisher(agent_topic(agent, "odometry"), Odometry)
+            transport.publisher(agent_topic(agent, "odometry"), Odometry, topics.STREAM_PUBLISHER)
             for agent in range(1, load.agents + 1)
         ]
         for agent in range(1, load.agents + 1):
-            transport.subscribe(agent_topic(agent, "command"), AttitudeThrustCommand, on_command)
+            transport.subscribe(
+                agent_topic(agent, "command"),
+                AttitudeThrustCommand,
+                on_command,
+                topics.STREAM_SUBSCRIBER,
+            )
         _paced(publishers, load, WARMUP_LIMIT_S, until=lambda: len(answered) >= load.agents)
         _paced(publishers, load, load.warmup)
         cpu = time.process_time()

@@ -28,8 +28,9 @@ from typing import IO
 
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, CONTROLLER_STATUS_TOPIC, cnmpc_argv
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
-from cnmpc_fleet.ros.transport import LATCHED, Transport
+from cnmpc_fleet.ros.transport import Transport
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_operator.generations import next_generations
 from fleet_operator.partition import Migration
@@ -110,9 +111,9 @@ class LocalScheduler:
         """every process ever started, running or not"""
         self.statuses: dict[tuple[str, int], ControllerStatus] = {}
         self._status_lock = threading.Lock()
-        self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED)
+        self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
         self._subscription = transport.subscribe(
-            CONTROLLER_STATUS_TOPIC, ControllerStatus, self._on_status
+            CONTROLLER_STATUS_TOPIC, ControllerStatus, self._on_status, topics.STATUS_QOS
         )
 
     def _on_status(self, status: ControllerStatus) -> None:
