@@ -173,6 +173,8 @@ def run(args: argparse.Namespace) -> int:
         f"failsafe events {len(summary['failsafe_events'])}, "
         f"missed cycles at migrations {summary['missed_cycles_at_migrations']}"
     )
+    if summary.get("failure"):
+        print(f"mission stopped early: {summary['failure']}")
     failed = [name for name, passed in summary["checks"].items() if not passed]
     print("checks: " + ("all passed" if not failed else "FAILED " + ", ".join(failed)))
     return 1 if failed else 0

@@ -43,7 +43,7 @@ import numpy as np
 
 from cnmpc_fleet.bench.report import environment
 from cnmpc_fleet.contracts import agent_topic
-from cnmpc_fleet.demo.scheduler import ControllerProcess, Handover, LocalScheduler
+from cnmpc_fleet.demo.scheduler import ControllerProcess, Handover, LocalScheduler, SchedulerError
 from cnmpc_fleet.experiment.checks import checks, failsafe_events, missed_cycles
 from cnmpc_fleet.experiment.figures import write_figures
 from cnmpc_fleet.experiment.link import LinkProfile
@@ -136,6 +136,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
     net_config = RobotNetConfig(name=f"fleet-robots-{uuid.uuid4().hex[:4]}", profile=settings.link)
     cloud = _Cloud()
     handovers: list[tuple[float, Handover]] = []
+    failure: str | None = None
     sim: subprocess.Popen[bytes] | None = None
     with RobotNetwork(net_config) as net:
         progress(
@@ -163,7 +164,13 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
                 stderr=subprocess.STDOUT,
             )
             _wait_for_robots(sim, cloud, out / "sim.log")
-            handovers = _fly(settings, cloud, planner, sim, progress)
+            try:
+                _fly(settings, cloud, planner, sim, progress, handovers)
+            except (SchedulerError, ExperimentError) as error:
+                if not handovers:
+                    raise
+                failure = str(error)
+                progress(f"mission stopped: {failure}; recording what was flown")
         finally:
             if sim is not None and sim.poll() is None:
                 sim.send_signal(signal.SIGINT)
@@ -178,7 +185,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         progress("Fig. 5 bench: 3 x 7 against 1 x 21, each controller in its cgroup")
         bench = run_bench(spec.resources, settings.bench_steps, spec.nmpc.horizon, progress)
     assert cloud.recorder is not None
-    return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress)
+    return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress, failure)
 
 
 def _start_proxy(
@@ -272,8 +279,9 @@ def _fly(
     planner: Transport,
     sim: subprocess.Popen[bytes],
     progress: Callable[[str], None],
-) -> list[tuple[float, Handover]]:
-    """Run the mission; return each handover with the mission time it was published at."""
+    handovers: list[tuple[float, Handover]],
+) -> None:
+    """Run the mission; append each handover with the mission time it was published at."""
     mission = settings.mission
     scheduler, recorder = cloud.scheduler, cloud.recorder
     assert scheduler is not None and recorder is not None
@@ -281,7 +289,7 @@ def _fly(
     first = scheduler.apply(mission.schedule[0])
     start = time.time()
     recorder.start(start)
-    handovers = [(0.0, first)]
+    handovers.append((0.0, first))
     errors: list[BaseException] = []
     worker: threading.Thread | None = None
     applied = 0
@@ -320,7 +328,6 @@ def _fly(
         worker.join(timeout=settings.ready_timeout)
     if errors:
         raise errors[0]
-    return handovers
 
 
 def handed_over(
@@ -372,6 +379,7 @@ def _finish(
     bench: dict[str, Any],
     link_stats: dict[str, Any],
     progress: Callable[[str], None],
+    failure: str | None = None,
 ) -> dict[str, Any]:
     """Assemble the record, draw the figures, run the checks, write the summary."""
     mission, spec, out = settings.mission, settings.spec, settings.out_dir
@@ -412,13 +420,16 @@ def _finish(
         "r_safe": spec.nmpc.r_safe,
         "failsafe_events": failsafe,
         "missed_cycles_at_migrations": misses,
+        "failure": failure,
         "settings": record.settings,
         "environment": environment(),
     }
     flown = [(h.agents, at) for at, h in handovers]
-    summary["checks"] = checks(
+    verdicts = checks(
         record, mission.schedule, flown, min_distance, spec.nmpc.r_safe, failsafe, misses
     )
+    verdicts["mission_completed"] = failure is None
+    summary["checks"] = verdicts
     (out / "experiment-summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     progress(f"checks: {summary['checks']}")
     return summary
