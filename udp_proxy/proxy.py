@@ -30,6 +30,7 @@ from typing import Any
 
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import ProbeServer
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
@@ -246,16 +247,21 @@ class Proxy:
     def _open_agent(self, agent_id: int) -> _Endpoints:
         """Create the ROS endpoints of an agent heard from for the first time."""
         endpoints = _Endpoints(
-            self._transport.publisher(agent_topic(agent_id, "odometry"), Odometry),
-            self._transport.publisher(agent_topic(agent_id, "link"), LinkState),
+            self._transport.publisher(
+                agent_topic(agent_id, "odometry"), Odometry, topics.STREAM_PUBLISHER
+            ),
+            self._transport.publisher(
+                agent_topic(agent_id, "link"), LinkState, topics.STREAM_PUBLISHER
+            ),
         )
         self._endpoints[agent_id] = endpoints
         endpoints.command = self._transport.subscribe(
             agent_topic(agent_id, "command"),
             AttitudeThrustCommand,
             lambda msg: self._on_command(agent_id, msg),
+            topics.STREAM_SUBSCRIBER,
         )
-        LOG.info("agent %d: heard first frame; /uav%d/* open", agent_id, agent_id)
+        LOG.info("agent %d: heard first frame; uav%d/* open", agent_id, agent_id)
         return endpoints
 
     def _on_command(self, agent_id: int, msg: AttitudeThrustCommand) -> None:

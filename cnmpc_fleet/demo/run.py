@@ -41,6 +41,7 @@ from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.demo.scenario import Scenario
 from cnmpc_fleet.demo.scheduler import Handover, LocalScheduler, SchedulerError
 from cnmpc_fleet.demo.summary import PhaseResult, summarise
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
 from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
@@ -100,18 +101,25 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
     scenario.validate()
     settings.out_dir.mkdir(parents=True, exist_ok=True)
     key = secrets.token_bytes(32)
+    command_key = secrets.token_bytes(32)
+    """The controllers sign their commands with it; the proxy forwards only what verifies."""
     transports: list[Transport] = []
     scheduler: LocalScheduler | None = None
     proxy: Proxy | None = None
     runner: SwarmRunner | None = None
     try:
-        proxy_node = open_transport("demo_proxy")
+        proxy_node = open_transport("fleet_udp_proxy")
         transports.append(proxy_node)
         proxy_settings = ProxySettings(
-            ("127.0.0.1", 0), None, None, FLEET, failsafe=settings.spec.failsafe
+            ("127.0.0.1", 0),
+            None,
+            None,
+            FLEET,
+            failsafe=settings.spec.failsafe,
+            command_key=command_key,
         )
         proxy = Proxy(proxy_settings, key, proxy_node).start()
-        planner = open_transport("demo_planner")
+        planner = open_transport("demo_mission")
         transports.append(planner)
         scheduler = LocalScheduler(
             dataclasses.replace(settings.spec, agents=scenario.schedule[0]),
@@ -120,6 +128,7 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             settings.out_dir / "logs",
             ready_timeout=settings.ready_timeout,
             progress=progress,
+            command_key=command_key,
         )
         capacity = max(scenario.schedule)
         config = SimConfig(
@@ -287,7 +296,7 @@ def _publish_references(
     for agent_id, target in targets.items():
         if agent_id not in publishers:
             publishers[agent_id] = planner.publisher(
-                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory
+                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory, topics.REFERENCE_QOS
             )
         publishers[agent_id].publish(reference_message(agent_id, target, stamp))
 

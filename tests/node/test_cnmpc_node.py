@@ -1,4 +1,4 @@
-"""The CNMPC node over the cyclonedds backend on loopback: odometry in, commands out."""
+"""The CNMPC node over rclpy (Fast DDS) on loopback: odometry in, commands out."""
 
 from __future__ import annotations
 
