@@ -62,6 +62,7 @@ spec:
             limits: {cpu: "1", memory: 256Mi}
           volumeMounts:
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
@@ -69,3 +70,5 @@ spec:
       volumes:
         - name: state
           emptyDir: {sizeLimit: 1Mi}
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}

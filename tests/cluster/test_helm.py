@@ -161,9 +161,12 @@ def test_helm_on_the_real_node_runs_every_pod_and_its_test_passes(
             )
             assert status["readyControllers"] == status["controllerCount"] == 1
         wait_until(
-            lambda: is_ready(_running_on_the_real_node(cluster)["cnmpc-fleet-proxy"]),  # type: ignore[index]
-            60,
-            "the proxy pod Ready",
+            lambda: (
+                (found := _running_on_the_real_node(cluster))
+                and all(is_ready(found[name]) for name in SYSTEM_PODS)
+            ),
+            120,
+            "the operator, proxy and planner pods Ready",
         )
         tested = cluster.helm(
             "test", "fleet-r", "-n", REAL_NAMESPACE, "--timeout", "180s", timeout=240

@@ -14,6 +14,7 @@ import time
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -233,7 +234,7 @@ def test_scale_4_7_10_removes_old_pods_only_after_the_new_ones_are_ready(
 
     def record() -> None:
         while not stop.wait(0.25):
-            snapshots.append((time.monotonic(), pods(cluster, namespace)))
+            snapshots.append((time.time(), pods(cluster, namespace)))
 
     def converged(agents: int) -> bool:
         status = fleet_status(cluster, namespace, "grow")
@@ -271,28 +272,54 @@ def controller_of(pod: dict[str, Any]) -> str:
     return str(pod["metadata"]["labels"]["cnmpc.io/controller"])
 
 
+def _seconds(stamp: str) -> float:
+    return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
+
+
 def make_before_break_violations(snapshots: list[tuple[float, list[dict[str, Any]]]]) -> list[str]:
-    """Each time a controller's pod is going (terminating, or gone since the last look), a
-    newer pod of the same controller must be Ready and not going."""
-    violations = []
-    previous: dict[str, dict[str, Any]] = {}
+    """Every replaced pod's deletion came after a newer pod of its controller was Ready.
+
+    The moment of the deletion is the pod's ``deletionTimestamp`` minus its grace period;
+    a successor counts from the first Ready transition any snapshot showed (the apiserver's
+    stamps, one-second resolution, so one second of slack). A pod that vanished between two
+    looks counts as deleted at the second look.
+    """
+    first_ready: dict[str, tuple[str, float]] = {}
+    seen: dict[str, dict[str, Any]] = {}
+    deleted_at: dict[str, float] = {}
     for at, snapshot in snapshots:
-        current = {p["metadata"]["name"]: p for p in snapshot}
-        going = [p for p in snapshot if p["metadata"].get("deletionTimestamp")]
-        going += [p for name, p in previous.items() if name not in current]
-        for old in going:
-            successors = [
-                p
-                for p in snapshot
-                if controller_of(p) == controller_of(old)
-                and p["metadata"]["name"] != old["metadata"]["name"]
-                and not p["metadata"].get("deletionTimestamp")
-                and is_ready(p)
-            ]
-            if not successors:
-                violations.append(
-                    f"t={at:.1f}: {old['metadata']['name']} ({controller_of(old)}, agents "
-                    f"{pod_agents(old)}) went before a new pod of its controller was Ready"
-                )
-        previous = current
+        names = {p["metadata"]["name"] for p in snapshot}
+        for name in set(seen) - names - set(deleted_at):
+            deleted_at[name] = at
+        for pod in snapshot:
+            name = pod["metadata"]["name"]
+            seen[name] = pod
+            meta = pod["metadata"]
+            if meta.get("deletionTimestamp") and name not in deleted_at:
+                grace = float(meta.get("deletionGracePeriodSeconds") or 0)
+                deleted_at[name] = _seconds(meta["deletionTimestamp"]) - grace
+            ready = next(
+                (c for c in pod.get("status", {}).get("conditions") or [] if c["type"] == "Ready"),
+                None,
+            )
+            if ready and ready["status"] == "True" and name not in first_ready:
+                first_ready[name] = (controller_of(pod), _seconds(ready["lastTransitionTime"]))
+    violations = []
+    for name, when in sorted(deleted_at.items(), key=lambda item: item[1]):
+        old = seen[name]
+        created = _seconds(old["metadata"]["creationTimestamp"])
+        successors = [
+            other
+            for other, (controller, ready_at) in first_ready.items()
+            if other != name
+            and controller == controller_of(old)
+            and _seconds(seen[other]["metadata"]["creationTimestamp"]) >= created
+            and ready_at <= when + 1.0
+        ]
+        if not successors:
+            violations.append(
+                f"{name} ({controller_of(old)}, agents {pod_agents(old)}) was deleted at "
+                f"{when:.0f} before a newer pod of its controller was Ready "
+                f"(Ready at: { {k: v for k, v in first_ready.items() if k != name} })"
+            )
     return violations

@@ -108,10 +108,22 @@ spec:
           ports:
             - name: health
               containerPort: {{ .Values.operator.healthPort }}
+          # kopf serves /healthz once it has started (tens of seconds on a busy node): ready
+          # then, and restarted only when it stops answering for a minute.
+          readinessProbe:
+            httpGet: {path: /healthz, port: health}
+            periodSeconds: 5
           livenessProbe:
             httpGet: {path: /healthz, port: health}
+            initialDelaySeconds: 30
             periodSeconds: 10
+            failureThreshold: 6
           resources:
             {{- toYaml .Values.operator.resources | nindent 12 }}
+          volumeMounts:
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
+      volumes:
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}

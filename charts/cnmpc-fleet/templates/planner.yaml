@@ -86,6 +86,11 @@ spec:
             - {{ .Values.planner.crossEvery | quote }}
           resources:
             {{- toYaml .Values.planner.resources | nindent 12 }}
+          volumeMounts:
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
+      volumes:
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}
 {{- end }}

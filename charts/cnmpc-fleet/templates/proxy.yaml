@@ -82,10 +82,13 @@ spec:
           resources:
             {{- toYaml .Values.proxy.resources | nindent 12 }}
           volumeMounts:
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
       volumes:
+        - name: tmp
+          emptyDir: {sizeLimit: 64Mi}
         - name: state
           emptyDir: {sizeLimit: 1Mi}
 ---

@@ -71,5 +71,10 @@ spec:
       resources:
         requests: {cpu: 50m, memory: 64Mi}
         limits: {cpu: 500m, memory: 256Mi}
+      volumeMounts:
+        - {name: tmp, mountPath: /tmp}
       securityContext:
         {{- include "cnmpc-fleet.containerSecurity" . | nindent 8 }}
+  volumes:
+    - name: tmp
+      emptyDir: {sizeLimit: 16Mi}
