@@ -8,6 +8,7 @@ import signal
 from dataclasses import dataclass
 from typing import Any
 
+from cnmpc_fleet.cli.argtypes import int_list
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.spec.model import FleetSpec
@@ -41,6 +42,7 @@ def add_subcommand(subparsers: Any) -> None:
     parser.add_argument(
         "--agent-ids",
         dest="agent_ids",
+        type=int_list(1, 100_000),
         required=True,
         metavar="I,J,...",
         help="ids of the agents this controller flies, comma-separated, e.g. 3,4,5",
@@ -63,14 +65,7 @@ def add_subcommand(subparsers: Any) -> None:
 
 def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
     """Validate the arguments; raise SpecError naming the bad one."""
-    try:
-        agents = tuple(int(part) for part in args.agent_ids.split(",") if part.strip())
-    except ValueError:
-        raise SpecError(
-            "--agent-ids", f"must be integers separated by commas (got {args.agent_ids!r})"
-        ) from None
-    if not agents or min(agents) < 1 or len(set(agents)) != len(agents):
-        raise SpecError("--agent-ids", "must list distinct agent ids >= 1")
+    agents = tuple(args.agent_ids)
     if args.generation < 0:
         raise SpecError("--generation", "must be >= 0")
     host, _, port = args.http.rpartition(":")

@@ -10,8 +10,11 @@ import argparse
 from collections.abc import Callable, Sequence
 
 
-def int_list(low: int = 1, high: int = 100_000) -> Callable[[str], list[int]]:
-    """Return a type for ``1,2,4``: distinct integers in ``low..high``, kept in order given."""
+def int_list(
+    low: int = 1, high: int = 100_000, *, distinct: bool = True
+) -> Callable[[str], list[int]]:
+    """Return a type for ``1,2,4``: integers in ``low..high`` (distinct unless told otherwise),
+    kept in the order given."""
 
     def parse(text: str) -> list[int]:
         try:
@@ -24,7 +27,7 @@ def int_list(low: int = 1, high: int = 100_000) -> Callable[[str], list[int]]:
             raise argparse.ArgumentTypeError("must name at least one integer")
         if any(not low <= value <= high for value in values):
             raise argparse.ArgumentTypeError(f"every value must be {low}..{high}, got {text!r}")
-        if len(set(values)) != len(values):
+        if distinct and len(set(values)) != len(values):
             raise argparse.ArgumentTypeError(f"values must be distinct, got {text!r}")
         return values
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.bench.report import machine_load, print_table
+from cnmpc_fleet.cli.argtypes import int_list
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
@@ -29,7 +30,8 @@ def add_subcommand(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--schedule",
-        default="4,7,10",
+        type=int_list(0, 100_000, distinct=False),
+        default=[4, 7, 10],
         metavar="N,N,...",
         help="agents flying in each phase (default 4,7,10)",
     )
@@ -52,13 +54,7 @@ def add_subcommand(subparsers: Any) -> None:
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """Build and check the scenario; raise ScenarioError naming the bad flag."""
-    try:
-        schedule = tuple(int(part) for part in args.schedule.split(",") if part.strip())
-    except ValueError:
-        raise ScenarioError(
-            f"--schedule: must be comma-separated integers, got {args.schedule!r}"
-        ) from None
-    scenario = Scenario(schedule=schedule, phase_seconds=args.phase_seconds)
+    scenario = Scenario(schedule=tuple(args.schedule), phase_seconds=args.phase_seconds)
     scenario.validate()
     return scenario
 

@@ -75,5 +75,5 @@ def test_a_bad_schedule_exits_with_one_line_naming_the_flag() -> None:
     )
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
-        "fleet demo: error: --schedule: must be comma-separated integers, got '4,x'"
+        "fleet demo: error: argument --schedule: must be comma-separated integers, got '4,x'"
     ]

@@ -94,6 +94,9 @@ def test_the_demo_takes_the_failsafe_it_flies_with() -> None:
         ["planner", "--fleet", "f", "--altitude", "0"],
         ["planner", "--fleet", "f", "--http", "nowhere"],
         ["operator", "--metrics", "1.2.3.4"],
+        ["cnmpc", "--controller", "c", "--agent-ids", "0,1"],
+        ["cnmpc", "--controller", "c", "--agent-ids", "2,2"],
+        ["demo", "--schedule", "4,x"],
     ],
 )
 def test_bad_arguments_are_one_line_and_exit_2(
