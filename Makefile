@@ -16,7 +16,7 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/dem
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
 
-.PHONY: setup venv build build-ros-msgs build-control-plane demo experiment test lint unit crd clean
+.PHONY: deploy setup venv build build-ros-msgs build-control-plane demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
 # inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
@@ -70,8 +70,14 @@ test: lint build
 unit: setup
 	$(BIN)/pytest tests/unit
 
+# The CRD and the chart's generated files (values.schema.json, crds/) from the spec model.
 crd: setup
 	$(BIN)/fleet crd --write deploy/crds/fleets.cnmpc.io.yaml --chart charts/cnmpc-fleet
+
+# deploy/ rendered from the chart with its defaults (helm from the control-plane build).
+deploy: crd build-control-plane
+	$(BIN)/python -m cnmpc_fleet.spec.manifests \
+	  --helm "$$(bash deploy/local-cluster/build.sh --check)/helm"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

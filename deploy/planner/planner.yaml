@@ -1,60 +1,76 @@
-# The mission planner of the example Fleet `demo`: reads the Fleet (its status carries the
-# operator's assignment) and sets spec.agents. One pod on the system node.
+# Rendered from charts/cnmpc-fleet by `make deploy`. Do not edit by hand.
+# The mission planner of the example Fleet: get and patch on that Fleet only.
 apiVersion: v1
 kind: ServiceAccount
 metadata:
+  namespace: fleets
   name: demo-planner
-  namespace: default
   labels:
-    app.kubernetes.io/name: cnmpc-fleet-planner
-    app.kubernetes.io/instance: demo
-    app.kubernetes.io/component: planner
     app.kubernetes.io/part-of: cnmpc-fleet
+    app.kubernetes.io/instance: demo
+    app.kubernetes.io/managed-by: Helm
+    helm.sh/chart: cnmpc-fleet-0.1.0
+    app.kubernetes.io/name: cnmpc-fleet-planner
+    app.kubernetes.io/component: planner
 ---
-# Least privilege: the planner GETs its Fleet each loop and merge-patches spec.agents.
 apiVersion: rbac.authorization.k8s.io/v1
 kind: Role
 metadata:
+  namespace: fleets
   name: demo-planner
-  namespace: default
   labels:
-    app.kubernetes.io/name: cnmpc-fleet-planner
     app.kubernetes.io/part-of: cnmpc-fleet
+    app.kubernetes.io/instance: demo
+    app.kubernetes.io/managed-by: Helm
+    helm.sh/chart: cnmpc-fleet-0.1.0
+    app.kubernetes.io/name: cnmpc-fleet-planner
+    app.kubernetes.io/component: planner
 rules:
-  - apiGroups: ["cnmpc.io"]
-    resources: ["fleets"]
-    resourceNames: ["demo"]
-    verbs: ["get", "patch"]
+- apiGroups:
+  - cnmpc.io
+  resources:
+  - fleets
+  resourceNames:
+  - demo
+  verbs:
+  - get
+  - patch
 ---
 apiVersion: rbac.authorization.k8s.io/v1
 kind: RoleBinding
 metadata:
+  namespace: fleets
   name: demo-planner
-  namespace: default
   labels:
-    app.kubernetes.io/name: cnmpc-fleet-planner
     app.kubernetes.io/part-of: cnmpc-fleet
+    app.kubernetes.io/instance: demo
+    app.kubernetes.io/managed-by: Helm
+    helm.sh/chart: cnmpc-fleet-0.1.0
+    app.kubernetes.io/name: cnmpc-fleet-planner
+    app.kubernetes.io/component: planner
 roleRef:
   apiGroup: rbac.authorization.k8s.io
   kind: Role
   name: demo-planner
 subjects:
-  - kind: ServiceAccount
-    name: demo-planner
-    namespace: default
+- kind: ServiceAccount
+  name: demo-planner
+  namespace: fleets
 ---
 apiVersion: apps/v1
 kind: Deployment
 metadata:
+  namespace: fleets
   name: demo-planner
-  namespace: default
   labels:
-    app.kubernetes.io/name: cnmpc-fleet-planner
-    app.kubernetes.io/instance: demo
-    app.kubernetes.io/component: planner
     app.kubernetes.io/part-of: cnmpc-fleet
+    app.kubernetes.io/instance: demo
+    app.kubernetes.io/managed-by: Helm
+    helm.sh/chart: cnmpc-fleet-0.1.0
+    app.kubernetes.io/name: cnmpc-fleet-planner
+    app.kubernetes.io/component: planner
 spec:
-  replicas: 1  # two planners would both publish references
+  replicas: 1
   strategy:
     type: Recreate
   selector:
@@ -64,10 +80,12 @@ spec:
   template:
     metadata:
       labels:
-        app.kubernetes.io/name: cnmpc-fleet-planner
-        app.kubernetes.io/instance: demo
-        app.kubernetes.io/component: planner
         app.kubernetes.io/part-of: cnmpc-fleet
+        app.kubernetes.io/instance: demo
+        app.kubernetes.io/managed-by: Helm
+        helm.sh/chart: cnmpc-fleet-0.1.0
+        app.kubernetes.io/name: cnmpc-fleet-planner
+        app.kubernetes.io/component: planner
     spec:
       serviceAccountName: demo-planner
       nodeSelector:
@@ -76,13 +94,29 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
       containers:
-        - name: planner
-          image: cnmpc-fleet:0.1.0
-          args: ["planner", "--fleet", "demo", "--namespace", "default"]
-          resources:
-            requests: {cpu: 100m, memory: 128Mi}
-            limits: {cpu: 500m, memory: 256Mi}
-          securityContext:
-            allowPrivilegeEscalation: false
-            readOnlyRootFilesystem: true
-            capabilities: {drop: ["ALL"]}
+      - name: planner
+        image: cnmpc-fleet:0.1.0
+        imagePullPolicy: IfNotPresent
+        args:
+        - planner
+        - --fleet
+        - demo
+        - --namespace
+        - fleets
+        - --altitude
+        - '1'
+        - --cross-every
+        - '0'
+        resources:
+          limits:
+            cpu: 500m
+            memory: 256Mi
+          requests:
+            cpu: 100m
+            memory: 128Mi
+        securityContext:
+          allowPrivilegeEscalation: false
+          readOnlyRootFilesystem: true
+          capabilities:
+            drop:
+            - ALL

@@ -32,18 +32,6 @@ def test_a_bad_value_fails_the_install_naming_it(kube_cluster: KubeCluster) -> N
     assert "/fleet/spec/resources/horizonFactor" in result.stderr
 
 
-def test_the_chart_rbac_is_the_deploy_rbac(kube_cluster: KubeCluster) -> None:
-    rendered = list(yaml.safe_load_all(kube_cluster.helm("template", "t", CHART).stdout))
-    deploy = [
-        *yaml.safe_load_all((ROOT / "deploy/operator/rbac.yaml").read_text()),
-        *yaml.safe_load_all((ROOT / "deploy/planner/planner.yaml").read_text()),
-    ]
-    for kind in ("ClusterRole", "Role"):
-        (chart_role,) = [d for d in rendered if d and d["kind"] == kind]
-        (deploy_role,) = [d for d in deploy if d and d["kind"] == kind]
-        assert chart_role["rules"] == deploy_role["rules"], kind
-
-
 def _link_key(cluster: KubeCluster) -> bytes:
     secret = cluster.kubectl_json("-n", NAMESPACE, "get", "secret", "fleet-a-link-key")
     return base64.b64decode(secret["data"]["link.key"])

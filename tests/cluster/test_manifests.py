@@ -9,9 +9,25 @@ import pytest
 from operator_support import wait_until
 
 from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.spec import manifests
 
 pytestmark = pytest.mark.cluster
 ROOT = Path(__file__).resolve().parents[2]
+DEPLOY = ROOT / "deploy"
+NAMESPACE = manifests.NAMESPACE
+
+
+def test_deploy_is_the_chart_rendered_with_its_defaults(kube_cluster: KubeCluster) -> None:
+    """`deploy/` says nothing the chart does not: `make deploy` renders it, this renders again."""
+    rendered = manifests.render(kube_cluster.bin_dir / "helm")
+    on_disk = {
+        str(path.relative_to(DEPLOY)): path.read_text()
+        for path in sorted(DEPLOY.rglob("*.yaml"))
+        if path.relative_to(DEPLOY).parts[0] not in {"crds", "local-cluster"}
+    }
+    assert sorted(on_disk) == sorted(rendered), "a file in deploy/ the chart does not render"
+    for relative, text in rendered.items():
+        assert on_disk[relative] == text, f"deploy/{relative} differs: run `make deploy`"
 
 
 def test_deploy_manifests_apply_and_the_operator_lands_on_the_system_node(
@@ -21,19 +37,21 @@ def test_deploy_manifests_apply_and_the_operator_lands_on_the_system_node(
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
     cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/namespace.yaml"))
-    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator"))
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/serviceaccount.yaml"))
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/rbac.yaml"))
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/deployment.yaml"))
     cluster.kubectl("apply", "--dry-run=server", "-f", str(ROOT / "deploy/examples/fleet.yaml"))
     try:
 
         def operator_node() -> str | None:
-            pods = cluster.kubectl_json("-n", "cnmpc-system", "get", "pods")["items"]
+            pods = cluster.kubectl_json(
+                "-n", NAMESPACE, "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-operator"
+            )["items"]
             return next((p["spec"].get("nodeName") for p in pods), None)
 
         assert wait_until(operator_node, 60, "operator pod scheduled") == "worker-3"
     finally:
-        cluster.kubectl(
-            "-n", "cnmpc-system", "delete", "deployment", "cnmpc-fleet-operator", check=False
-        )
+        cluster.kubectl("-n", NAMESPACE, "delete", "deployment", "demo-operator", check=False)
 
 
 def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_node(
@@ -43,15 +61,16 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
     key_file = tmp_path / "link.key"
     key_file.write_text(secrets.token_hex(32) + "\n")
     cluster.kubectl(
-        "-n", "default", "create", "secret", "generic", "demo-link-key",
+        "-n", NAMESPACE, "create", "secret", "generic", "demo-link-key",
         f"--from-file=link.key={key_file}",
     )  # fmt: skip
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/namespace.yaml"))
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/proxy"))
     try:
 
         def proxy_pod() -> dict | None:
             pods = cluster.kubectl_json(
-                "-n", "default", "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-proxy"
+                "-n", NAMESPACE, "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-proxy"
             )["items"]
             return next((p for p in pods if p["spec"].get("nodeName")), None)
 
@@ -62,12 +81,12 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
         key_ref = env["FLEET_LINK_KEY"]["valueFrom"]["secretKeyRef"]
         assert (key_ref["name"], key_ref["key"]) == ("demo-link-key", "link.key")
         assert "emptyDir" in volumes["state"]
-        service = cluster.kubectl_json("-n", "default", "get", "service", "demo-proxy")
+        service = cluster.kubectl_json("-n", NAMESPACE, "get", "service", "demo-proxy")
         agents = next(p for p in service["spec"]["ports"] if p["name"] == "agents")
         assert (agents["protocol"], agents["nodePort"]) == ("UDP", 30900)
     finally:
         cluster.kubectl("delete", "-f", str(ROOT / "deploy/proxy"), check=False)
-        cluster.kubectl("-n", "default", "delete", "secret", "demo-link-key", check=False)
+        cluster.kubectl("-n", NAMESPACE, "delete", "secret", "demo-link-key", check=False)
 
 
 def test_the_planner_may_read_and_patch_its_fleet_and_nothing_else(
@@ -75,12 +94,13 @@ def test_the_planner_may_read_and_patch_its_fleet_and_nothing_else(
 ) -> None:
     cluster = kube_cluster
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/namespace.yaml"))
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/planner"))
-    planner = "system:serviceaccount:default:demo-planner"
+    planner = f"system:serviceaccount:{NAMESPACE}:demo-planner"
     try:
 
         def can(*request: str) -> bool:
-            done = cluster.kubectl("auth", "can-i", *request, "-n", "default", f"--as={planner}",
+            done = cluster.kubectl("auth", "can-i", *request, "-n", NAMESPACE, f"--as={planner}",
                                    check=False)  # fmt: skip
             return done.stdout.strip() == "yes"
 
@@ -90,7 +110,7 @@ def test_the_planner_may_read_and_patch_its_fleet_and_nothing_else(
 
         def planner_node() -> str | None:
             pods = cluster.kubectl_json(
-                "-n", "default", "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-planner"
+                "-n", NAMESPACE, "get", "pods", "-l", "app.kubernetes.io/name=cnmpc-fleet-planner"
             )["items"]
             nodes = [p["spec"].get("nodeName") for p in pods]
             return next((node for node in nodes if node), None)

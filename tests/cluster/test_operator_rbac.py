@@ -28,7 +28,7 @@ from cnmpc_fleet.cluster.local import AUDIT_LOG
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
-USER = "system:serviceaccount:cnmpc-system:cnmpc-fleet-operator"
+USER = "system:serviceaccount:fleets:demo-operator"
 Grant = tuple[str, str, str]
 
 
@@ -67,7 +67,7 @@ def used(audit_log: Path, since: str) -> tuple[set[Grant], list[dict[str, Any]]]
 
 def service_account_kubeconfig(cluster: KubeCluster, path: Path) -> Path:
     token = cluster.kubectl(
-        "-n", "cnmpc-system", "create", "token", "cnmpc-fleet-operator", "--duration=1h"
+        "-n", "fleets", "create", "token", "demo-operator", "--duration=1h"
     ).stdout.strip()
     path.write_text(
         yaml.safe_dump(

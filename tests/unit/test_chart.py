@@ -70,3 +70,17 @@ def test_openapi_exclusive_bounds_become_draft7_bounds() -> None:
     translated = to_json_schema(nested)
     assert translated["additionalProperties"] is False
     assert "x-kubernetes-validations" not in translated
+
+
+def test_values_yaml_is_written_for_its_readers_every_spec_field_commented() -> None:
+    """Hand-written: each key under fleet.spec has a comment line right above it."""
+    lines = (CHART / "values.yaml").read_text().splitlines()
+    start = lines.index("  spec:")
+    keys = [
+        i
+        for i in range(start + 1, len(lines))
+        if lines[i].strip() and not lines[i].lstrip().startswith("#")
+    ]
+    assert keys, "fleet.spec has keys"
+    for index in keys:
+        assert lines[index - 1].lstrip().startswith("#"), f"uncommented: {lines[index].strip()}"
