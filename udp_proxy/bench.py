@@ -14,7 +14,7 @@ sending authenticated odometry at 50 Hz, evenly staggered) talks to each server 
 * ``dds-sharded``: as ``dds``, but `fleet proxy --workers 2` (`workers`): two proxy
   processes on the one port, each agent steered to one of them by its id; CPU is the sum
   of both workers';
-* ``dds``: the real `Proxy` on the cyclonedds backend and a DDS echo controller in another
+* ``dds``: the real `Proxy` on rclpy (Fast DDS) and a DDS echo controller in another
   process: adds what the middleware costs (a DDS write and take per message each way, the
   transport's dispatch thread, a third process on the same cores). A property of the
   transport, not the proxy.
@@ -49,9 +49,10 @@ from typing import Any
 from cnmpc_fleet.bench.report import print_table, write_json
 from cnmpc_fleet.cli.argtypes import bounded_float, choice_list, int_list
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
+from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment
 from cnmpc_fleet.ros.msgs import Odometry
-from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
+from cnmpc_fleet.ros.transport import Transport, open_transport
 from udp_proxy.bench_agents import BENCH_KEY, Load, agent_side
 from udp_proxy.bench_dds import measure_dds_baseline
 from udp_proxy.link_state import Address
@@ -219,7 +220,7 @@ def _start_server(mode: str, load: Load) -> _Server:
         transport = LoopbackTransport("bench_proxy")
         _echo_controller(transport, load.agents)
     else:
-        transport = open_transport("bench_proxy", "cyclonedds")
+        transport = open_transport("bench_proxy")
     proxy = Proxy(settings, BENCH_KEY, transport).start()
 
     def close() -> None:
@@ -302,7 +303,7 @@ def _start_echo() -> _Server:
 
 def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     """Answer each odometry message with a hover command, as a CNMPC would (no solving)."""
-    transport.publisher(ASSIGNMENT_TOPIC, Assignment, LATCHED).publish(
+    transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS).publish(
         Assignment(
             generation=1,
             fleet="bench",
@@ -311,7 +312,9 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
     )
     handles: list[Any] = []
     for agent in range(1, agents + 1):
-        publisher = transport.publisher(agent_topic(agent, "command"), AttitudeThrustCommand)
+        publisher = transport.publisher(
+            agent_topic(agent, "command"), AttitudeThrustCommand, topics.STREAM_PUBLISHER
+        )
 
         def answer(msg: Odometry, agent: int = agent, publisher: Any = publisher) -> None:
             publisher.publish(
@@ -324,13 +327,17 @@ def _echo_controller(transport: Transport, agents: int) -> list[Any]:
                 )
             )
 
-        handles.append(transport.subscribe(agent_topic(agent, "odometry"), Odometry, answer))
+        handles.append(
+            transport.subscribe(
+                agent_topic(agent, "odometry"), Odometry, answer, topics.STREAM_SUBSCRIBER
+            )
+        )
     return handles
 
 
 def dds_echo_controller(agents: int) -> None:
     """Child process of the ``dds`` mode: the echo controller as a DDS node of its own."""
-    with open_transport("bench_echo_controller", "cyclonedds") as transport:
+    with open_transport("bench_echo_controller") as transport:
         _echo_controller(transport, agents)
         threading.Event().wait()
 
