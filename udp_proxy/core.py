@@ -47,7 +47,11 @@ UPLINK_TYPES = frozenset({FrameType.ODOMETRY, FrameType.HELLO, FrameType.LINK_RE
 
 
 class UplinkDrop(StrEnum):
-    """Why the proxy dropped an authenticated uplink frame (the codec's reasons aside)."""
+    """Why the proxy dropped an uplink frame (the codec's reasons aside)."""
+
+    RATE_LIMITED = "rate_limited"
+    """Over ``source_rate`` datagrams per second from one address, before any check: a storm
+    from one source costs the proxy a dictionary lookup per datagram, not an HMAC."""
 
     AGENT_OUT_OF_RANGE = "agent_out_of_range"
     """Agent id 0 or above ``max_agent_id``: each agent costs ROS endpoints, so the proxy
@@ -68,6 +72,11 @@ class CoreConfig:
     replay_window: int = DEFAULT_WINDOW
     failsafe: FailsafeSpec | None = None
     """The Fleet's ``spec.failsafe``, sent to every agent; None: agents keep their own."""
+    source_rate: float = 500.0
+    """Datagrams per second one source address may send (an agent sends about 56: odometry
+    at 50 Hz, link reports at 5 Hz); above it the excess is dropped before the HMAC."""
+    source_burst: float = 100.0
+    """Datagrams one source may send at once above that rate."""
     command_key: bytes | None = field(default=None, repr=False)
     """The fleet's command key: a command is forwarded only if its tag verifies under it
     and its sequence is new for its (controller, generation); None: not checked."""
@@ -122,6 +131,41 @@ class Snapshot:
     active: dict[int, Pair]
 
 
+class SourceLimiter:
+    """A token bucket per source address, so one flooding source cannot starve the rest.
+
+    Bounded: beyond ``max_sources`` tracked addresses the full (idle) buckets are forgotten,
+    and if all are busy the table starts afresh (a storm from many spoofed sources gets
+    through this, as it would any per-source limit, and costs one HMAC each).
+    """
+
+    def __init__(self, rate: float, burst: float, max_sources: int = 4096) -> None:
+        self.rate, self.burst, self.max_sources = rate, burst, max_sources
+        self._buckets: dict[Address, tuple[float, int]] = {}
+
+    def take(self, source: Address, now_ns: int) -> bool:
+        """Spend one token of ``source``; False when it has none left."""
+        tokens, last = self._buckets.get(source, (self.burst, now_ns))
+        tokens = min(self.burst, tokens + max(0, now_ns - last) * 1e-9 * self.rate)
+        if tokens < 1.0:
+            self._buckets[source] = (tokens, now_ns)
+            return False
+        if source not in self._buckets and len(self._buckets) >= self.max_sources:
+            self._forget_idle(now_ns)
+        self._buckets[source] = (tokens - 1.0, now_ns)
+        return True
+
+    def _forget_idle(self, now_ns: int) -> None:
+        refill_ns = self.burst / self.rate * 1e9
+        self._buckets = {
+            source: bucket
+            for source, bucket in self._buckets.items()
+            if now_ns - bucket[1] < refill_ns
+        }
+        if len(self._buckets) >= self.max_sources:
+            self._buckets.clear()
+
+
 class ProxyCore:
     """Per-agent link state, routing and translation for one proxy."""
 
@@ -134,6 +178,7 @@ class ProxyCore:
         self.links: dict[int, AgentLink] = {}
         self.stats = CoreStats()
         self._key = key
+        self._sources = SourceLimiter(self.config.source_rate, self.config.source_burst)
 
     def on_datagram(self, data: bytes, address: Address, now_ns: int) -> Heard | None:
         """Handle one datagram received at ``now_ns`` from ``address``; never raises on data.
@@ -142,6 +187,9 @@ class ProxyCore:
         core's own included: a dropped frame changes no state (issue 13, F1).
         """
         self.stats.datagrams += 1
+        if not self._sources.take(address, now_ns):
+            self.stats.uplink_drops[UplinkDrop.RATE_LIMITED] += 1
+            return None
         frame = self.receiver.verify(data)
         if frame is None:
             return None

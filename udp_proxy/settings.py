@@ -113,7 +113,7 @@ class ProxySettings:
             self.windows,
             self.replay_window,
             self.failsafe,
-            self.command_key,
+            command_key=self.command_key,
         )
 
     def describe(self) -> str:

@@ -270,6 +270,21 @@ def test_every_field_that_steers_the_agent_is_covered_by_the_command_tag() -> No
         assert not verified(COMMAND_KEY, dataclasses.replace(signed, **{name: value})), name
 
 
+def test_a_flooding_source_is_rate_limited_before_the_hmac_and_others_still_get_through() -> None:
+    """F5: a storm from one address costs a lookup per datagram and starves nobody."""
+    core = ready_core()
+    forged = encode(odometry(5000), bytes(range(1, 33)))
+    for _ in range(1000):
+        core.on_datagram(forged, ELSEWHERE, T0 + 10 * MS)
+    snapshot = core.snapshot()
+    assert snapshot.stats.uplink_drops[UplinkDrop.RATE_LIMITED] == 900
+    assert snapshot.codec_drops["bad_tag"] == 100, "only the burst reached the HMAC"
+    heard = core.on_datagram(encode(odometry(101, T0), KEY), AGENT, T0 + 10 * MS)
+    assert heard is not None, "the real agent's source has its own bucket"
+    core.on_datagram(forged, ELSEWHERE, T0 + 1010 * MS)  # one second later: refilled
+    assert core.snapshot().codec_drops["bad_tag"] == 101
+
+
 def test_link_states_are_published_for_reachable_agents_only() -> None:
     core = ready_core()
     core.on_datagram(encode(odometry(1, agent_id=2), KEY), ELSEWHERE, T0)
