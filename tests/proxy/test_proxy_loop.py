@@ -136,9 +136,14 @@ def test_forged_corrupted_and_replayed_frames_are_counted_and_move_nothing(
         return after[name] - before[name]
 
     sent = attacker.sent
-    assert dropped("bad_tag") == sent["forged"] + sent["corrupted"]
-    assert dropped("replayed") + dropped("too_old") == sent["replayed"]
-    assert dropped("wrong_length") == sent["garbage"]
+    # the attacker's one socket may outrun its source budget (the sim runs faster than real
+    # time): what it sends beyond is dropped as rate_limited before any other check
+    limited = dropped("rate_limited")
+    assert dropped("bad_tag") <= sent["forged"] + sent["corrupted"]
+    assert dropped("replayed") + dropped("too_old") <= sent["replayed"]
+    assert dropped("wrong_length") <= sent["garbage"]
+    counted = sum(dropped(r) for r in ("bad_tag", "replayed", "too_old", "wrong_length"))
+    assert counted + limited == sum(sent.values()), "every hostile datagram is counted once"
     snapshot = cloud.proxy.snapshot()
     assert snapshot.links[0].address == agent_address, "the return address never moved"
     assert not attacker.received_anything(), "no command was redirected to the attacker"
