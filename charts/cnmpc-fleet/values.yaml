@@ -30,6 +30,10 @@ proxy:
   # An existing Secret with the link key under `link.key`; empty: the chart creates
   # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades.
   linkKeySecret: ""
+  # Create <fleet.name>-command-key (the key the controllers sign their commands with, which
+  # the operator gives every CNMPC pod) with 32 random bytes, kept across upgrades; false: you
+  # create that Secret yourself, so `helm template` renders the same manifests every time.
+  createCommandKey: true
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}

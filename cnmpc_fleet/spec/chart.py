@@ -128,6 +128,12 @@ def values_schema() -> dict[str, Any]:
                         "description": "an existing Secret with key link.key; empty: the chart "
                         "creates one with a random key and keeps it across upgrades",
                     },
+                    "createCommandKey": {
+                        "type": "boolean",
+                        "description": "create <fleet.name>-command-key with a random key (kept "
+                        "across upgrades); false: you create that Secret (stable helm template "
+                        "output for GitOps)",
+                    },
                     "resources": _RESOURCES,
                     "nodeSelector": _NODE_SELECTOR,
                 },

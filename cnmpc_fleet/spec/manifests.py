@@ -4,8 +4,9 @@
 
 `deploy/` is `helm template` of `charts/cnmpc-fleet` with the chart's defaults, for the
 release ``demo`` in the namespace ``fleets`` (the README's `helm install demo ... -n fleets`),
-with the link key from a Secret you create (``proxy.linkKeySecret=demo-link-key``: a rendered
-random key would change on every render) and the example Fleet. The documents are split into
+with the link and command keys from Secrets you create (``proxy.linkKeySecret=demo-link-key``,
+``proxy.createCommandKey=false``: a rendered random key would change on every render) and
+the example Fleet. The documents are split into
 the files `kubectl apply -f deploy/...` takes; `deploy/adaptive/rbac.yaml` is the
 operator's ClusterRole rendered with ``operator.adaptive=true``. A test renders again and
 compares, so `deploy/` cannot drift from the chart. The CRD is not rendered here:
@@ -29,7 +30,16 @@ CHART = ROOT / "charts" / "cnmpc-fleet"
 RELEASE = "demo"
 NAMESPACE = "fleets"
 LINK_KEY_SECRET = f"{RELEASE}-link-key"
-VALUES = ("--set", f"proxy.linkKeySecret={LINK_KEY_SECRET}", "--set", "fleet.create=true")
+COMMAND_KEY_SECRET = f"{RELEASE}-command-key"
+"""the operator's name for the Secret of the fleet ``demo`` (``<fleet>-command-key``)"""
+VALUES = (
+    "--set",
+    f"proxy.linkKeySecret={LINK_KEY_SECRET}",
+    "--set",
+    "proxy.createCommandKey=false",
+    "--set",
+    "fleet.create=true",
+)
 ADAPTIVE = ("--set", "operator.adaptive=true")
 CLUSTER_SCOPED = {"Namespace", "ClusterRole", "ClusterRoleBinding", "CustomResourceDefinition"}
 
@@ -44,10 +54,13 @@ NOTES = {
     "apply it after deploy/operator/ to enable adaptation.",
     "operator/deployment.yaml": "The operator, one pod on the system node. The Fleet CRD must "
     "exist first: `kubectl apply -f deploy/crds/`.",
-    "proxy/deployment.yaml": "The UDP proxy of the example Fleet; the link key comes from a "
-    "Secret you create first:\n"
+    "proxy/deployment.yaml": "The UDP proxy of the example Fleet; the link key and the "
+    "command key (the controllers sign with it) come from Secrets you create first:\n"
     '  python -c "import secrets; print(secrets.token_hex(32))" > link.key\n'
-    f"  kubectl -n {NAMESPACE} create secret generic {LINK_KEY_SECRET} --from-file=link.key",
+    f"  kubectl -n {NAMESPACE} create secret generic {LINK_KEY_SECRET} --from-file=link.key\n"
+    '  python -c "import secrets; print(secrets.token_hex(32))" > command.key\n'
+    f"  kubectl -n {NAMESPACE} create secret generic {COMMAND_KEY_SECRET} "
+    "--from-file=command.key",
     "proxy/service.yaml": "The agents reach the proxy on a node's UDP port; replies leave from "
     "the same socket (udp_proxy/README.md).",
     "planner/planner.yaml": "The mission planner of the example Fleet: get and patch on that "

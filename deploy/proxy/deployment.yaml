@@ -1,7 +1,10 @@
 # Rendered from charts/cnmpc-fleet by `make deploy`. Do not edit by hand.
-# The UDP proxy of the example Fleet; the link key comes from a Secret you create first:
+# The UDP proxy of the example Fleet; the link key and the command key (the controllers sign with
+# it) come from Secrets you create first:
 #   python -c "import secrets; print(secrets.token_hex(32))" > link.key
 #   kubectl -n fleets create secret generic demo-link-key --from-file=link.key
+#   python -c "import secrets; print(secrets.token_hex(32))" > command.key
+#   kubectl -n fleets create secret generic demo-command-key --from-file=command.key
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -59,6 +62,11 @@ spec:
             secretKeyRef:
               name: demo-link-key
               key: link.key
+        - name: FLEET_COMMAND_KEY
+          valueFrom:
+            secretKeyRef:
+              name: demo-command-key
+              key: command.key
         - name: FLEET_PROXY_STATE
           value: /var/lib/cnmpc-fleet/proxy-state.json
         - name: FLEET_PROXY_WORKERS
