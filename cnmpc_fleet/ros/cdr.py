@@ -1,15 +1,16 @@
 """Encode and decode message dataclasses as classic CDR (XCDR1) with compiled struct layouts.
 
-The same bytes cyclonedds' Python serialiser produces (and rmw_cyclonedds_cpp expects), about
-five times faster: a message is flattened once per class into *segments*, runs of fixed-size
-fields packed by one `struct.Struct` and the variable-length fields (strings, sequences) between
-them. CDR aligns every primitive to its size relative to the start of the payload, so a run's
-padding depends on where it starts; each run keeps one Struct per start offset modulo 8
-(built when first needed). Objects are rebuilt by one generated constructor expression per
-class, so decoding a nav_msgs/Odometry is one pass without per-field Python calls.
+The bytes rmw_fastrtps_cpp's type support reads and writes (rclpy's `serialize_message` /
+`deserialize_message`; `tests/ros/test_ros_wire.py` checks every message type both ways), about
+twenty times faster than building rclpy message objects field by field: a message is flattened
+once per class into *segments*, runs of fixed-size fields packed by one `struct.Struct` and the
+variable-length fields (strings, sequences) between them. CDR aligns every primitive to its size
+relative to the start of the payload, so a run's padding depends on where it starts; each run
+keeps one Struct per start offset modulo 8 (built when first needed). Objects are rebuilt by one
+generated constructor expression per class, so decoding a nav_msgs/Odometry is one pass without
+per-field Python calls. The rclpy transport publishes these bytes and takes them raw.
 
-Pure: no DDS import. `dds_types.encode` (the binding's serialiser) is the reference the tests
-compare against byte for byte.
+Pure: no DDS import.
 """
 
 from __future__ import annotations
@@ -219,13 +220,15 @@ def layout_of(cls: type[Any]) -> _Layout:
 
 
 def encode(msg: object) -> bytes:
-    """Serialise `msg` as XCDR1 little endian with its encapsulation header, padded to 4."""
+    """Serialise `msg` as XCDR1 little endian with its encapsulation header.
+
+    No trailing padding: the length is what rmw_fastrtps_cpp's serializer produces.
+    """
     parts = [CDR_LE_HEADER]
     try:
-        position = _encode_into(msg, 0, parts)
+        _encode_into(msg, 0, parts)
     except (struct.error, TypeError, AttributeError, UnicodeError) as error:
         raise CdrError(f"cannot encode {type(msg).__name__}: {error}") from error
-    parts.append(b"\0" * _padding(position, 4))
     return b"".join(parts)
 
 

@@ -1,6 +1,6 @@
 """The cloud side of an integration test: the real proxy, a planner and PD controllers on DDS.
 
-Everything talks over the real cyclonedds backend on loopback (tests/conftest.py confines it
+Everything talks over rclpy on Fast DDS on loopback (tests/conftest.py confines it
 to 127.0.0.1); each role is a node of its own, as separate pods would be.
 """
 
