@@ -181,6 +181,7 @@ def container(
             f"$({POD_IP_ENV}):{port}",
         ),
         "env": [
+            command_key_env(fleet),
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
             command_key_env(fleet),
         ],

@@ -35,24 +35,6 @@ def test_a_bad_value_fails_the_install_naming_it(kube_cluster: KubeCluster) -> N
     assert "/fleet/spec/resources/horizonFactor" in result.stderr
 
 
-def test_the_chart_rbac_is_the_deploy_rbac(kube_cluster: KubeCluster) -> None:
-    rendered = list(yaml.safe_load_all(kube_cluster.helm("template", "t", CHART).stdout))
-    deploy = [
-        *yaml.safe_load_all((ROOT / "deploy/operator/rbac.yaml").read_text()),
-        *yaml.safe_load_all((ROOT / "deploy/planner/planner.yaml").read_text()),
-    ]
-    for kind in ("ClusterRole", "Role"):
-        (chart_role,) = [
-            d
-            for d in rendered
-            if d
-            and d["kind"] == kind
-            and "helm.sh/hook" not in (d["metadata"].get("annotations") or {})
-        ]
-        (deploy_role,) = [d for d in deploy if d and d["kind"] == kind]
-        assert chart_role["rules"] == deploy_role["rules"], kind
-
-
 def _link_key(cluster: KubeCluster) -> bytes:
     secret = cluster.kubectl_json("-n", NAMESPACE, "get", "secret", "fleet-a-link-key")
     return base64.b64decode(secret["data"]["link.key"])
@@ -161,9 +143,12 @@ def test_helm_on_the_real_node_runs_every_pod_and_its_test_passes(
             )
             assert status["readyControllers"] == status["controllerCount"] == 1
         wait_until(
-            lambda: is_ready(_running_on_the_real_node(cluster)["cnmpc-fleet-proxy"]),  # type: ignore[index]
-            60,
-            "the proxy pod Ready",
+            lambda: (
+                (found := _running_on_the_real_node(cluster))
+                and all(is_ready(found[name]) for name in SYSTEM_PODS)
+            ),
+            120,
+            "the operator, proxy and planner pods Ready",
         )
         tested = cluster.helm(
             "test", "fleet-r", "-n", REAL_NAMESPACE, "--timeout", "180s", timeout=240

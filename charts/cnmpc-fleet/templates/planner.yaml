@@ -87,7 +87,7 @@ spec:
           resources:
             {{- toYaml .Values.planner.resources | nindent 12 }}
           volumeMounts:
-            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME, ROS_LOG_DIR: rclpy writes there
+            - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
           securityContext:
             {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
       volumes:
