@@ -183,7 +183,6 @@ def container(
         "env": [
             command_key_env(fleet),
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
-            command_key_env(fleet),
         ],
         "ports": [{**container_port, "protocol": "TCP"}],
         "volumeMounts": [{"name": TMP_VOLUME, "mountPath": "/tmp"}],

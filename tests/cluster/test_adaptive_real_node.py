@@ -1,0 +1,128 @@
+"""Adaptive scheduling's in-place resize against the real kubelet (the local cluster's node).
+
+A real CNMPC pod on the real node solves for two agents whose odometry the test publishes;
+its `/fleet/controller_status` (real solve times) reaches the real operator over DDS. The
+Fleet's threshold is the lowest allowed (5 % of the period), so the measured p95 stays over it
+whatever the machine: the operator raises the controller's CPU through the pod's ``resize``
+subresource, and the kubelet applies it to the running container's cgroup in place (same pod,
+no restart, the CFS quota the new limit). The reaction time is printed, not asserted.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
+from real_node_support import (
+    POD_DOMAIN,
+    container_cgroup,
+    is_ready,
+    odometry_flowing,
+    pods,
+    put_image_on_node,
+    real_fleet_spec,
+)
+
+from cnmpc_fleet.cluster.handle import KubeCluster
+
+pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[2]
+FLEET = "adaptive-real"
+
+
+@pytest.fixture
+def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    name = new_namespace(kube_cluster)
+    yield name
+    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
+
+
+def _cpu_limit(pod: dict[str, Any]) -> str:
+    return str(pod["spec"]["containers"][0]["resources"]["limits"]["cpu"])
+
+
+def _quota_cores(pod: dict[str, Any], cluster: KubeCluster) -> float:
+    cpu = container_cgroup("cpu", pod, cluster)
+    quota = int((cpu / "cpu.cfs_quota_us").read_text())
+    return quota / int((cpu / "cpu.cfs_period_us").read_text())
+
+
+def _millicores(quantity: str) -> int:
+    return int(quantity[:-1]) if quantity.endswith("m") else int(float(quantity) * 1000)
+
+
+@pytest.mark.timeout(900)
+def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
+    kube_cluster: KubeCluster, namespace: str, tmp_path: Path
+) -> None:
+    cluster = kube_cluster
+    put_image_on_node(cluster)
+    spec = real_fleet_spec(2, http_port=18400)
+    spec["adaptive"] = {
+        "enabled": True,
+        "threshold": 0.05,
+        "release": 0.0,
+        "window": 2,
+        "releaseWindow": 3600,
+        "cpuStep": 0.1,
+    }
+    apply_fleet(cluster, namespace, FLEET, spec)
+    session_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN  # the operator hears the pods' status
+    try:
+        operator = OperatorProcess(
+            cluster.kubeconfig, namespace, tmp_path / "operator.log", extra=("--adaptive",)
+        ).start()
+    finally:
+        if session_domain is None:
+            os.environ.pop("ROS_DOMAIN_ID")
+        else:
+            os.environ["ROS_DOMAIN_ID"] = session_domain
+    try:
+        with odometry_flowing(range(1, 3)):
+            (pod,) = wait_until(
+                lambda: [p for p in pods(cluster, namespace) if is_ready(p)] or None,
+                420,
+                f"the CNMPC pod Ready on the real node\n{operator.log()}",
+            )
+            ready_at = time.monotonic()
+            before = _cpu_limit(pod)
+            status = wait_until(
+                lambda: (
+                    s
+                    if (s := fleet_status(cluster, namespace, FLEET))
+                    .get("adaptive", {})
+                    .get("cpuBoostMillicores")
+                    else None
+                ),
+                180,
+                f"a CPU raise\n{operator.log()}",
+            )
+            assert status["adaptive"]["mode"] == "resize", status["adaptive"]
+            uid = pod["metadata"]["uid"]
+
+            def applied_in_place() -> dict[str, Any] | None:
+                """The same pod, its limit raised, and its container's quota at that limit."""
+                (now,) = [p for p in pods(cluster, namespace) if p["metadata"]["uid"] == uid]
+                limit = _millicores(_cpu_limit(now)) / 1000
+                if _cpu_limit(now) == before or abs(_quota_cores(now, cluster) - limit) > 1e-3:
+                    return None
+                return now
+
+            resized = wait_until(applied_in_place, 180, f"the raise in place\n{operator.log()}")
+            reaction = time.monotonic() - ready_at
+            print(
+                f"adaptive on the real node: {before} -> {_cpu_limit(resized)} in place, "
+                f"quota applied {reaction:.1f} s after the pod was Ready (window 2 s)"
+            )
+            assert resized["status"]["containerStatuses"][0]["restartCount"] == 0
+            assert len(pods(cluster, namespace)) == 1, "no rollout: the same pod, resized"
+    finally:
+        operator.stop()
