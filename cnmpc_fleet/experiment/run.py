@@ -128,11 +128,9 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
     settings.link.validate()
     out = settings.out_dir
     out.mkdir(parents=True, exist_ok=True)
-    key = secrets.token_bytes(32)
-    key_file = out / "link.key"
-    key_file.unlink(missing_ok=True)
-    with os.fdopen(os.open(key_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w") as f:
-        f.write(key.hex() + "\n")
+    key_file = _secret_file(out / "link.key")
+    command_key = secrets.token_bytes(32)
+    command_key_file = _secret_file(out / "command.key", command_key)
     net_config = RobotNetConfig(name=f"fleet-robots-{uuid.uuid4().hex[:4]}", profile=settings.link)
     cloud = _Cloud()
     handovers: list[tuple[float, Handover]] = []
@@ -145,7 +143,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         )
         try:
             listen = (net_config.cluster_address, PROXY_PORT)
-            cloud.proxy = _start_proxy(settings, listen, key_file)
+            cloud.proxy = _start_proxy(settings, listen, key_file, command_key_file)
             planner = open_transport("experiment_planner")
             cloud.transports.append(planner)
             cloud.recorder = ExperimentRecorder(planner, mission)
@@ -157,6 +155,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
                 ready_timeout=settings.ready_timeout,
                 progress=progress,
                 on_start=lambda c: _cgroup(c, spec, cloud),
+                command_key=command_key,
             )
             sim = net.popen(
                 _sim_argv(settings, f"{listen[0]}:{listen[1]}", key_file),
@@ -188,15 +187,26 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
     return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress, failure)
 
 
+def _secret_file(path: Path, key: bytes | None = None) -> Path:
+    """Write a fresh random key (or ``key``) as hex into ``path``, readable by root only."""
+    path.unlink(missing_ok=True)
+    with os.fdopen(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w") as f:
+        f.write((key or secrets.token_bytes(32)).hex() + "\n")
+    return path
+
+
 def _start_proxy(
-    settings: ExperimentSettings, listen: tuple[str, int], key_file: Path
+    settings: ExperimentSettings,
+    listen: tuple[str, int],
+    key_file: Path,
+    command_key_file: Path,
 ) -> subprocess.Popen[bytes]:
     """Run `fleet proxy` as its own process (as its pod would), two workers past 10 agents."""
     failsafe = settings.spec.failsafe
     workers = 2 if max(settings.mission.schedule) > 10 else 1
     argv = [sys.executable, "-m", "cnmpc_fleet.cli.main", "proxy"]
     argv += ["--listen", f"{listen[0]}:{listen[1]}", "--key", str(key_file), "--fleet", FLEET]
-    argv += ["--metrics", "off", "--workers", str(workers)]
+    argv += ["--metrics", "off", "--workers", str(workers), "--command-key", str(command_key_file)]
     argv += ["--failsafe-hold-after", str(failsafe.hold_after)]
     argv += ["--failsafe-land-after", str(failsafe.land_after)]
     argv += ["--failsafe-descent-rate", str(failsafe.descent_rate)]
