@@ -58,7 +58,7 @@ from cnmpc_fleet.experiment.run import (
 )
 from cnmpc_fleet.experiment.scheduling_bench import run_bench
 from cnmpc_fleet.ros.msgs import String, UInt32
-from cnmpc_fleet.ros.transport import DEFAULT, Transport, open_transport
+from cnmpc_fleet.ros.transport import DEFAULT, Publisher, Transport, open_transport
 from cnmpc_fleet.spec.parse import spec_to_dict
 
 LOG = logging.getLogger("fleet.experiment.cluster")
@@ -428,4 +428,38 @@ def _fly(
             next_progress = now + 5.0
         _check_sim(sim, log)
         time.sleep(LOOP_PERIOD)
+    _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
     return handovers
+
+
+def _finish_pending(
+    settings: ExperimentSettings,
+    recorder: ExperimentRecorder,
+    watch: ClusterWatch,
+    desired: Publisher[UInt32],
+    handovers: list[tuple[float, Handover]],
+    applied: int,
+    pending_since: float,
+    progress: Callable[[str], None],
+) -> None:
+    """Wait (up to the ready timeout) for a change asked for but not settled in its phase.
+
+    It is recorded at the mission time it settled, after its phase: the checks then say the
+    phase was not flown (too slow a hand-over), and the record still shows what happened.
+    """
+    if len(handovers) > applied:
+        return
+    count = settings.mission.schedule[applied]
+    progress(f"the mission ended before {count} agents settled; waiting for it")
+    deadline = time.monotonic() + settings.ready_timeout
+    while time.monotonic() < deadline:
+        if settled(watch.status, count):
+            seconds = time.monotonic() - pending_since
+            handovers.append(
+                (recorder.mission_time(), handover_from_status(watch.status or {}, seconds))
+            )
+            progress(f"  {count} agents settled after {seconds:.1f} s (after its phase)")
+            return
+        desired.publish(UInt32(count))
+        time.sleep(1.0)
+    progress(f"  {count} agents never settled in {settings.ready_timeout:.0f} s")

@@ -4,8 +4,9 @@ The chart is installed with helm (operator, proxy and planner pods from this che
 image), the swarm flies in its own network namespace joined by the veth to the cluster's
 namespace, the mission goes through the planner pod over ROS 2, and the operator's CNMPC pods
 fly it. Whether the flight passes its checks depends on how busy the machine is, so the test
-asserts what does not: the planner scaled the Fleet through both phases, the pods' container
-cgroups were read, the delays were measured through the proxy pod, and nothing is left.
+asserts what does not: the planner scaled the Fleet through both counts (settled, on a
+busy machine maybe only after its phase), the pods' container cgroups were read, the delays
+were measured through the proxy pod, and nothing is left.
 """
 
 from __future__ import annotations
