@@ -235,11 +235,20 @@ def _install(cluster: KubeCluster, values: dict[str, Any], out: Path, progress: 
         str(LOCAL_VALUES),
         "-f",
         str(values_file),
-        "--wait",
-        "--timeout",
-        f"{int(INSTALL_TIMEOUT)}s",
-        timeout=INSTALL_TIMEOUT + 60,
+        timeout=INSTALL_TIMEOUT,
     )
+    # Not `helm --wait`: helm 4 waits for the Fleet's Ready condition too, which needs the
+    # robots' odometry, and the robots start only once the proxy runs.
+    for component in ("operator", "proxy", "planner"):
+        cluster.kubectl(
+            "rollout",
+            "status",
+            f"deployment/{RELEASE}-{component}",
+            "-n",
+            NAMESPACE,
+            f"--timeout={int(INSTALL_TIMEOUT)}s",
+            timeout=INSTALL_TIMEOUT + 60,
+        )
 
 
 def _link_key(cluster: KubeCluster, key_file: Path) -> None:
