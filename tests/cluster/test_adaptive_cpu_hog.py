@@ -1,0 +1,330 @@
+"""Adaptive scheduling against a CPU hog on the real node (issue 11, deliverable 4).
+
+A real CNMPC pod flies four agents (odometry from the test) on the local cluster's real node,
+and the real operator runs with ``--adaptive``. After a baseline of its measured solve times,
+a CPU-hog pod lands on the same node: busy loops on every core, and a CPU request that leaves
+the node room for the re-partitioned controllers but not for one ``cpuStep`` more. Its CPU
+shares dwarf the controller's, so the controller's solve-time p95 goes up; then the Fleet's
+adaptive scheduling is switched on, with a threshold above the baseline. The operator must see
+the overload in the pods' ``/fleet/controller_status`` and, finding no room for a raise on
+the node, lower the effective agentMax (4 -> 3): the fleet is re-partitioned into two
+controllers, make-before-break, every agent served by a Ready pod at every poll. The hog is
+removed once the operator has decided.
+
+Adaptive scheduling is switched on only once the hog runs, so that the decision's kind
+follows from the node's room and not from the noise of a shared machine before the hog. The
+reaction time, the p95 before/under the hog and the deadline misses after the re-partition
+are printed, not asserted (tests do not depend on CPU speed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
+from real_node_support import (
+    POD_DOMAIN,
+    REAL_PODS,
+    SMALL_RESOURCES,
+    is_ready,
+    odometry_flowing,
+    pod_agents,
+    pods,
+    put_image_on_node,
+)
+
+from cnmpc_fleet.cluster import node as real_node
+from cnmpc_fleet.cluster.handle import KubeCluster
+from cnmpc_fleet.ros import open_transport
+from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
+from cnmpc_fleet.spec.parse import parse_spec
+from fleet_operator.adaptive_views import millicores
+from fleet_operator.resources import controller_resources
+
+pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
+ROOT = Path(__file__).resolve().parents[2]
+FLEET = "adaptive-hog"
+AGENTS = 4
+SAMPLING_TIME = 0.1
+BASELINE_SECONDS = 12.0
+HOG = "cpu-hog"
+
+
+@dataclass(frozen=True)
+class StatusSample:
+    at: float
+    generation: int
+    p95: float
+    deadline_misses: int
+    solves: int
+
+
+@contextmanager
+def controller_statuses() -> Iterator[dict[str, list[StatusSample]]]:
+    """Collect every ``/fleet/controller_status`` of the pods' ROS domain, per controller."""
+    samples: dict[str, list[StatusSample]] = defaultdict(list)
+    lock = threading.Lock()
+
+    def on_status(msg: Any) -> None:
+        sample = StatusSample(
+            time.monotonic(),
+            int(msg.generation),
+            float(msg.solve_time_p95),
+            int(msg.deadline_misses),
+            int(msg.solves),
+        )
+        with lock:
+            samples[str(msg.controller_id)].append(sample)
+
+    session_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
+    try:
+        transport = open_transport("adaptive_hog_test_status")
+    finally:
+        if session_domain is None:
+            os.environ.pop("ROS_DOMAIN_ID")
+        else:
+            os.environ["ROS_DOMAIN_ID"] = session_domain
+    transport.subscribe("/fleet/controller_status", ControllerStatus, on_status)
+    try:
+        yield samples
+    finally:
+        transport.close()
+
+
+def _p95s(samples: list[StatusSample], since: float) -> list[float]:
+    return [s.p95 for s in samples if s.at >= since and math.isfinite(s.p95)]
+
+
+def _misses_between(samples: list[StatusSample], start: float, end: float) -> int | None:
+    """Deadline misses counted by one controller between two moments (its counter grows)."""
+    inside = [s for s in samples if start <= s.at <= end]
+    return inside[-1].deadline_misses - inside[0].deadline_misses if len(inside) > 1 else None
+
+
+def _node_room(cluster: KubeCluster) -> int:
+    """The real node's allocatable CPU minus the requests of the pods on it [millicores]."""
+    node = cluster.kubectl_json("get", "node", real_node.NODE_NAME)
+    room = millicores(node["status"]["allocatable"]["cpu"])
+    on_node = cluster.kubectl_json(
+        "get", "pods", "-A", "--field-selector", f"spec.nodeName={real_node.NODE_NAME}"
+    )["items"]
+    for pod in on_node:
+        if pod["status"].get("phase") in ("Succeeded", "Failed"):
+            continue
+        for container in pod["spec"]["containers"]:
+            room -= millicores(
+                ((container.get("resources") or {}).get("requests") or {}).get("cpu")
+            )
+    return room
+
+
+def _request_millicores(agents: int) -> int:
+    model = parse_spec({"agents": agents, "resources": SMALL_RESOURCES}).resources
+    return controller_resources(agents, model).requests.millicores
+
+
+def hog_manifest(namespace: str, image: str, request_millicores: int, cores: int) -> str:
+    """A pod that burns ``cores`` busy loops on the real node with a large CPU request."""
+    loop = (
+        "import os\n"
+        "for _ in range(%d):\n"
+        "    if os.fork() == 0:\n"
+        "        break\n"
+        "while True:\n"
+        "    pass\n"
+    )
+    return yaml.safe_dump(
+        {
+            "apiVersion": "v1",
+            "kind": "Pod",
+            "metadata": {"name": HOG, "namespace": namespace, "labels": {"app": HOG}},
+            "spec": {
+                "nodeSelector": dict([real_node.NODE_SELECTOR.split("=")]),
+                "tolerations": [
+                    {
+                        "key": real_node.NODE_LABEL,
+                        "operator": "Equal",
+                        "value": real_node.NODE_LABEL_VALUE,
+                        "effect": "NoSchedule",
+                    }
+                ],
+                "hostNetwork": True,  # the real node runs host-network pods only
+                "terminationGracePeriodSeconds": 0,
+                "containers": [
+                    {
+                        "name": "hog",
+                        "image": image,
+                        "imagePullPolicy": "Never",
+                        "command": ["python3", "-c", loop % (cores - 1)],
+                        "resources": {
+                            "requests": {"cpu": f"{request_millicores}m", "memory": "64Mi"},
+                            "limits": {"cpu": str(cores), "memory": "256Mi"},
+                        },
+                    }
+                ],
+            },
+        }
+    )
+
+
+def _wait_hog_running(cluster: KubeCluster, namespace: str) -> None:
+    def running() -> bool:
+        pod = cluster.kubectl_json("-n", namespace, "get", "pod", HOG)
+        return bool(pod["status"].get("phase") == "Running")
+
+    try:
+        wait_until(running, 180, "the CPU hog Running")
+    except AssertionError as error:
+        described = cluster.kubectl("-n", namespace, "describe", "pod", HOG, check=False)
+        raise AssertionError(f"{error}\n{described.stdout}") from None
+
+
+@pytest.fixture
+def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    name = new_namespace(kube_cluster)
+    yield name
+    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
+
+
+def _served(ready_pods: list[dict[str, Any]]) -> set[int]:
+    return {agent for pod in ready_pods for agent in pod_agents(pod)}
+
+
+@pytest.mark.timeout(1200)
+def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
+    kube_cluster: KubeCluster, namespace: str, tmp_path: Path
+) -> None:
+    cluster = kube_cluster
+    image = put_image_on_node(cluster)
+    spec: dict[str, Any] = {
+        "agents": AGENTS,
+        "agentMax": AGENTS,
+        "pods": {**REAL_PODS, "httpPort": 18500},
+        "resources": SMALL_RESOURCES,
+        "adaptive": {"enabled": False},
+    }
+    apply_fleet(cluster, namespace, FLEET, spec)
+    session_domain = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN  # the operator hears the pods' status
+    try:
+        operator = OperatorProcess(
+            cluster.kubeconfig, namespace, tmp_path / "operator.log", extra=("--adaptive",)
+        ).start()
+    finally:
+        if session_domain is None:
+            os.environ.pop("ROS_DOMAIN_ID")
+        else:
+            os.environ["ROS_DOMAIN_ID"] = session_domain
+    try:
+        with odometry_flowing(range(1, AGENTS + 1)), controller_statuses() as statuses:
+            wait_until(
+                lambda: [p for p in pods(cluster, namespace) if is_ready(p)] or None,
+                420,
+                f"the {AGENTS}-agent CNMPC pod Ready on the real node\n{operator.log()}",
+            )
+            baseline_from = time.monotonic()
+            time.sleep(BASELINE_SECONDS)
+            baseline = _p95s(statuses["cnmpc-1"], baseline_from)
+            assert baseline, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"
+
+            # The hog leaves room for the two re-partitioned controllers (make-before-break:
+            # the old pod still holds its request meanwhile), not for one cpuStep more.
+            room_left = _request_millicores(AGENTS - 1) + _request_millicores(1) + 50
+            cpu_step = (room_left + 150) / 1000
+            hog_request = _node_room(cluster) - room_left
+            assert hog_request > 0, "the node has no room for the hog's request"
+            cluster.kubectl(
+                "apply", "-f", "-", input=hog_manifest(namespace, image, hog_request, 2)
+            )
+            _wait_hog_running(cluster, namespace)
+            hog_from = time.monotonic()
+            worst_baseline = max(baseline)
+            threshold = min(max(1.5 * worst_baseline / SAMPLING_TIME, 0.1), 0.9)
+            spec["adaptive"] = {
+                "enabled": True,
+                "threshold": round(threshold, 3),
+                "release": 0.0,
+                "window": 3,
+                "releaseWindow": 3600,
+                "cpuStep": cpu_step,
+            }
+            apply_fleet(cluster, namespace, FLEET, spec)
+            status = wait_until(
+                lambda: (
+                    s
+                    if (s := fleet_status(cluster, namespace, FLEET).get("adaptive", {})).get(
+                        "decisions"
+                    )
+                    else None
+                ),
+                300,
+                f"an adaptive decision under the hog\n{operator.log()}",
+            )
+            reaction = time.monotonic() - hog_from
+            first = status["decisions"][0]
+            under_hog = _p95s(statuses["cnmpc-1"], hog_from)
+            cluster.kubectl(
+                "-n", namespace, "delete", "pod", HOG, "--grace-period=0", "--wait=false"
+            )
+            assert first["kind"] == "LowerAgentMax", status
+            assert first["controller"] == "cnmpc-1", status
+            assert status["agentMax"] is not None and status["agentMax"] < AGENTS, status
+
+            uncovered: list[tuple[float, list[int]]] = []
+
+            def repartitioned() -> list[dict[str, Any]] | None:
+                """Every agent on a Ready pod at this poll; done when only new pods remain."""
+                fleet_pods = [p for p in pods(cluster, namespace) if p["metadata"]["name"] != HOG]
+                ready = [p for p in fleet_pods if is_ready(p)]
+                missing = sorted(set(range(1, AGENTS + 1)) - _served(ready))
+                if missing:
+                    uncovered.append((time.monotonic(), missing))
+                controllers = fleet_status(cluster, namespace, FLEET).get("controllers") or []
+                if len(controllers) < 2 or len(ready) != len(fleet_pods):
+                    return None
+                names = {c["name"] for c in controllers}
+                labels = {p["metadata"]["labels"].get("cnmpc.io/controller") for p in fleet_pods}
+                return ready if labels == names and len(fleet_pods) == len(names) else None
+
+            new_pods = wait_until(repartitioned, 480, f"the re-partition\n{operator.log()}")
+            done_at = time.monotonic()
+            assert not uncovered, f"agents without a Ready controller pod: {uncovered}"
+            assert _served(new_pods) == set(range(1, AGENTS + 1))
+            assert all(len(pod_agents(p)) < AGENTS for p in new_pods)
+
+            time.sleep(10.0)
+            after = {
+                name: _misses_between(samples, done_at, time.monotonic())
+                for name, samples in statuses.items()
+                if name != "cnmpc-1"
+            }
+            p95_after = {
+                name: max(_p95s(samples, done_at), default=math.nan) * 1e3
+                for name, samples in statuses.items()
+                if name != "cnmpc-1"
+            }
+            print(
+                f"\nCPU hog on the real node: baseline p95 max {worst_baseline * 1e3:.1f} ms, "
+                f"under the hog max {max(under_hog, default=math.nan) * 1e3:.1f} ms; threshold "
+                f"{threshold:.2f} x Ts; hog request {hog_request}m; decision "
+                f"{first['kind']} ({first['message']}) {reaction:.1f} s after the hog ran "
+                f"(window 3 s); re-partitioned into {len(new_pods)} controllers "
+                f"{done_at - hog_from:.1f} s after the hog ran; after it, 10 s: p95 max "
+                f"{ {k: round(v, 1) for k, v in p95_after.items()} } ms, deadline misses {after}"
+            )
+    finally:
+        operator.stop()
