@@ -15,6 +15,7 @@ pytestmark = pytest.mark.cluster
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
 NAMESPACE = manifests.NAMESPACE
+KWOK_NODES = {"worker-1", "worker-2", "worker-3"}
 
 
 def test_deploy_is_the_chart_rendered_with_its_defaults(kube_cluster: KubeCluster) -> None:
@@ -23,14 +24,14 @@ def test_deploy_is_the_chart_rendered_with_its_defaults(kube_cluster: KubeCluste
     on_disk = {
         str(path.relative_to(DEPLOY)): path.read_text()
         for path in sorted(DEPLOY.rglob("*.yaml"))
-        if path.relative_to(DEPLOY).parts[0] not in {"crds", "local-cluster"}
+        if path.relative_to(DEPLOY).parts[0] not in {"crds", "local-cluster", "quickstart"}
     }
     assert sorted(on_disk) == sorted(rendered), "a file in deploy/ the chart does not render"
     for relative, text in rendered.items():
         assert on_disk[relative] == text, f"deploy/{relative} differs: run `make deploy`"
 
 
-def test_deploy_manifests_apply_and_the_operator_lands_on_the_system_node(
+def test_deploy_manifests_apply_and_the_operator_lands_on_a_kwok_node(
     kube_cluster: KubeCluster,
 ) -> None:
     cluster = kube_cluster
@@ -49,12 +50,14 @@ def test_deploy_manifests_apply_and_the_operator_lands_on_the_system_node(
             )["items"]
             return next((p["spec"].get("nodeName") for p in pods), None)
 
-        assert wait_until(operator_node, 60, "operator pod scheduled") == "worker-3"
+        # No node selector by default: any node that takes it (a kwok node here; the real
+        # node is tainted for pods that ask for it).
+        assert wait_until(operator_node, 60, "operator pod scheduled") in KWOK_NODES
     finally:
         cluster.kubectl("-n", NAMESPACE, "delete", "deployment", "demo-operator", check=False)
 
 
-def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_node(
+def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_a_kwok_node(
     kube_cluster: KubeCluster, tmp_path: Path
 ) -> None:
     cluster = kube_cluster
@@ -75,7 +78,7 @@ def test_the_proxy_manifests_apply_with_the_key_secret_and_land_on_the_system_no
             return next((p for p in pods if p["spec"].get("nodeName")), None)
 
         pod = wait_until(proxy_pod, 60, "proxy pod scheduled")
-        assert pod["spec"]["nodeName"] == "worker-3"
+        assert pod["spec"]["nodeName"] in KWOK_NODES
         volumes = {v["name"]: v for v in pod["spec"]["volumes"]}
         env = {e["name"]: e for e in pod["spec"]["containers"][0]["env"]}
         key_ref = env["FLEET_LINK_KEY"]["valueFrom"]["secretKeyRef"]
@@ -115,6 +118,6 @@ def test_the_planner_may_read_and_patch_its_fleet_and_nothing_else(
             nodes = [p["spec"].get("nodeName") for p in pods]
             return next((node for node in nodes if node), None)
 
-        assert wait_until(planner_node, 60, "planner pod scheduled") == "worker-3"
+        assert wait_until(planner_node, 60, "planner pod scheduled") in KWOK_NODES
     finally:
         cluster.kubectl("delete", "-f", str(ROOT / "deploy/planner"), check=False)
