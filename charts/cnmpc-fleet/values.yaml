@@ -26,7 +26,8 @@ proxy:
   # the CPU below) past ~70 agents at 50 Hz.
   workers: 1
   # An existing Secret with the link key under `link.key`; empty: the chart creates
-  # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades.
+  # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades;
+  # when set, the Secret <fleet>-command-key (key command.key) must exist too.
   linkKeySecret: ""
   resources:
     requests: {cpu: 500m, memory: 128Mi}

@@ -146,7 +146,7 @@ def test_an_existing_link_key_secret_keeps_rendered_manifests_stable(
         return [d for d in yaml.safe_load_all(rendered) if d and d["kind"] == "Secret"]
 
     generated = [kube_cluster.helm("template", "t", CHART).stdout for _ in range(2)]
-    assert [len(secrets_in(text)) for text in generated] == [1, 1]
+    assert [len(secrets_in(text)) for text in generated] == [2, 2], "link and command keys"
     assert generated[0] != generated[1], "a fresh random key each render"
     pinned = [
         kube_cluster.helm("template", "t", CHART, "--set", "proxy.linkKeySecret=robots").stdout
@@ -160,4 +160,4 @@ def test_an_existing_link_key_secret_keeps_rendered_manifests_stable(
     ]
     env = proxy["spec"]["template"]["spec"]["containers"][0]["env"]
     refs = [e["valueFrom"]["secretKeyRef"]["name"] for e in env if "valueFrom" in e]
-    assert refs == ["robots"]
+    assert refs == ["robots", "demo-command-key"], "the command key from <fleet>-command-key"

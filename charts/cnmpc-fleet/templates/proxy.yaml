@@ -18,6 +18,8 @@ data:
 ---
 {{- end }}
 {{- $commandSecret := printf "%s-command-key" .Values.fleet.name }}
+{{- if not .Values.proxy.linkKeySecret }}
+{{- /* with linkKeySecret (GitOps: nothing random rendered) <fleet>-command-key must exist too */}}
 {{- $existingCommand := lookup "v1" "Secret" .Release.Namespace $commandSecret }}
 apiVersion: v1
 kind: Secret
@@ -32,6 +34,7 @@ data:
   # as $FLEET_COMMAND_KEY); the proxy forwards only commands it verifies.
   command.key: {{ if $existingCommand }}{{ index $existingCommand.data "command.key" }}{{ else }}{{ randBytes 32 | sha256sum | b64enc }}{{ end }}
 ---
+{{- end }}
 # The proxy of fleet {{ .Values.fleet.name }} (same settings as deploy/proxy/, udp_proxy/README.md).
 apiVersion: apps/v1
 kind: Deployment
