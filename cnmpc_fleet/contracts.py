@@ -58,6 +58,16 @@ def agent_topic(agent: int, leaf: str) -> str:
     return f"uav{agent}/{leaf}"
 
 
+# --- DDS discovery in a cluster -----------------------------------------------------------
+DISCOVERY_PORT = 11811
+"""the UDP port of a Fleet's Fast DDS discovery server (Service ``<fleet>-discovery``)"""
+
+
+def discovery_server(fleet: str, namespace: str, port: int = DISCOVERY_PORT) -> str:
+    """Return the ``ROS_DISCOVERY_SERVER`` of a Fleet's pods: its discovery Service."""
+    return f"{fleet}-discovery.{namespace}.svc:{port}"
+
+
 # --- the CNMPC command line ---------------------------------------------------------------
 CNMPC_HTTP_PORT = 8080
 """the port of a CNMPC pod's /healthz, /readyz and /metrics"""

@@ -34,6 +34,17 @@ proxy:
   nodeSelector:
     cnmpc-fleet.io/role: system
 
+discovery:
+  # The Fast DDS discovery server <fleet.name>-discovery; every ROS pod of the Fleet (CNMPCs,
+  # proxy, planner) gets ROS_DISCOVERY_SERVER=<fleet.name>-discovery.<namespace>.svc:<port>.
+  enabled: true
+  port: 11811
+  resources:
+    requests: {cpu: 50m, memory: 64Mi}
+    limits: {cpu: 500m, memory: 256Mi}
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
 planner:
   # The mission planner of fleet.name: /fleet/mission/* in, references and the assignment out.
   enabled: true

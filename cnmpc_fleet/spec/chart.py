@@ -136,6 +136,16 @@ def values_schema() -> dict[str, Any]:
                     "nodeSelector": _NODE_SELECTOR,
                 },
             },
+            "discovery": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "port": {"type": "integer", "minimum": 1, "maximum": 65535},
+                    "resources": _RESOURCES,
+                    "nodeSelector": _NODE_SELECTOR,
+                },
+            },
             "planner": {
                 "type": "object",
                 "additionalProperties": False,
@@ -204,6 +214,17 @@ proxy:
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}
+  nodeSelector:
+    cnmpc-fleet.io/role: system
+
+discovery:
+  # The Fast DDS discovery server <fleet.name>-discovery; every ROS pod of the Fleet (CNMPCs,
+  # proxy, planner) gets ROS_DISCOVERY_SERVER=<fleet.name>-discovery.<namespace>.svc:<port>.
+  enabled: true
+  port: 11811
+  resources:
+    requests: {cpu: 50m, memory: 64Mi}
+    limits: {cpu: 500m, memory: 256Mi}
   nodeSelector:
     cnmpc-fleet.io/role: system
 

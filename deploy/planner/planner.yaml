@@ -79,6 +79,9 @@ spec:
         - name: planner
           image: cnmpc-fleet:0.1.0
           args: ["planner", "--fleet", "demo", "--namespace", "default"]
+          env:
+            # the Fleet's Fast DDS discovery server (deploy/discovery/)
+            - {name: ROS_DISCOVERY_SERVER, value: "demo-discovery.default.svc:11811"}
           resources:
             requests: {cpu: 100m, memory: 128Mi}
             limits: {cpu: 500m, memory: 256Mi}

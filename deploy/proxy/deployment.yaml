@@ -48,6 +48,8 @@ spec:
               valueFrom: {secretKeyRef: {name: demo-link-key, key: link.key}}
             # emptyDir: survives a crash of the container (restartPolicy), not a new pod.
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
+            # the Fleet's Fast DDS discovery server (deploy/discovery/)
+            - {name: ROS_DISCOVERY_SERVER, value: "demo-discovery.default.svc:11811"}
           ports:
             - {name: agents, containerPort: 9000, protocol: UDP}
             - {name: metrics, containerPort: 9100, protocol: TCP}

@@ -18,6 +18,7 @@ from cnmpc_fleet.contracts import (
     MANAGED_BY,
     PART_OF,
     cnmpc_argv,
+    discovery_server,
 )
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
@@ -96,6 +97,10 @@ def container(
         "args": cnmpc_argv(
             controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
         ),
+        # DDS: the Fleet's discovery server (deploy/discovery/, the chart's discovery values).
+        "env": [
+            {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
+        ],
         "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),

@@ -55,3 +55,12 @@ capabilities: {drop: ["ALL"]}
 {{- end -}}
 {{- toYaml $out -}}
 {{- end -}}
+
+{{/* ROS_DISCOVERY_SERVER of every ROS pod of the Fleet (an env list item), when the chart
+runs the Fleet's discovery server. */}}
+{{- define "cnmpc-fleet.discoveryEnv" -}}
+{{- if .Values.discovery.enabled }}
+- name: ROS_DISCOVERY_SERVER
+  value: {{ printf "%s-discovery.%s.svc:%d" .Values.fleet.name .Release.Namespace (int .Values.discovery.port) | quote }}
+{{- end }}
+{{- end }}

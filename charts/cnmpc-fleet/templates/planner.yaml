@@ -86,6 +86,10 @@ spec:
             - {{ .Values.planner.altitude | quote }}
             - --cross-every
             - {{ .Values.planner.crossEvery | quote }}
+          {{- if .Values.discovery.enabled }}
+          env:
+            {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
+          {{- end }}
           resources:
             {{- toYaml .Values.planner.resources | nindent 12 }}
           securityContext:

@@ -72,6 +72,7 @@ spec:
                 secretKeyRef: {name: {{ include "cnmpc-fleet.linkKeySecret" . }}, key: link.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
             - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
+            {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
           ports:
             - {name: agents, containerPort: 9000, protocol: UDP}
             - {name: metrics, containerPort: 9100, protocol: TCP}
