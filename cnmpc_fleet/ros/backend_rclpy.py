@@ -20,7 +20,6 @@ the exception would end the executor's spin and all delivery.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 import logging
 import threading
@@ -199,8 +198,15 @@ class RclpyTransport(Transport):
         return str(self._node.get_fully_qualified_name())
 
     def _spin(self) -> None:
-        with contextlib.suppress(ExternalShutdownException):
+        try:
             self._executor.spin()
+        except ExternalShutdownException:
+            pass
+        except Exception:
+            # close() shuts the context down under the spinning executor; whatever rclpy raises
+            # then (an invalid context, a destroyed wait set) is the end of the spin, not a bug.
+            if not self._closed:
+                raise
 
     def check_open(self) -> None:
         """Raise RuntimeError once the transport is closed."""

@@ -55,7 +55,7 @@ def _pod_nodes(cluster: KubeCluster) -> dict[str, str] | None:
         p["metadata"]["labels"]["app.kubernetes.io/name"]: p["spec"].get("nodeName", "")
         for p in pods
     }
-    return nodes if len(nodes) == 3 and all(nodes.values()) else None
+    return nodes if len(nodes) == 4 and all(nodes.values()) else None
 
 
 def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluster) -> None:
@@ -67,6 +67,7 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
             "cnmpc-fleet-operator": "worker-3",
             "cnmpc-fleet-proxy": "worker-3",
             "cnmpc-fleet-planner": "worker-3",
+            "cnmpc-fleet-discovery": "worker-3",
         }
         planner = f"system:serviceaccount:{NAMESPACE}:fleet-a-planner"
         allowed = cluster.kubectl(
