@@ -5,7 +5,8 @@ What runs where:
 * the **robots**: `fleet sim` (MuJoCo, the agent end of the tunnel, the onboard failsafe) in
   their own network namespace, reaching the proxy at the cluster's end of the veth, every
   packet through the emulated cloud link (`robotnet.py`, `link.py`);
-* the **cloud side**, in this process's (private) namespace: the proxy, and one `fleet cnmpc`
+* the **cloud side**, in this process's (private) namespace: the proxy (`fleet proxy`, its
+  own process, two workers past 10 agents), and one `fleet cnmpc`
   process per planned controller, each in its own cgroup whose CPU quota is the limit Eq. 1
   gives it and the weight of its request, all under one parent weighted by this machine's
   cores (what the kubelet sets up for a node's pods). Controllers are started by the local
@@ -42,7 +43,7 @@ import numpy as np
 
 from cnmpc_fleet.bench.report import environment
 from cnmpc_fleet.contracts import agent_topic
-from cnmpc_fleet.demo.scheduler import ControllerProcess, Handover, LocalScheduler
+from cnmpc_fleet.demo.scheduler import ControllerProcess, Handover, LocalScheduler, SchedulerError
 from cnmpc_fleet.experiment.checks import checks, failsafe_events, missed_cycles
 from cnmpc_fleet.experiment.figures import write_figures
 from cnmpc_fleet.experiment.link import LinkProfile
@@ -57,8 +58,6 @@ from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_node.calibrate_limits import NodeGroup, QuotaGroup
 from fleet_operator.resources import controller_resources
 from mission_planner.references import reference_message
-from udp_proxy.proxy import Proxy
-from udp_proxy.settings import ProxySettings
 
 LOG = logging.getLogger("fleet.experiment")
 FLEET = "experiment"
@@ -86,7 +85,7 @@ class _Cloud:
 
     def __init__(self) -> None:
         self.transports: list[Transport] = []
-        self.proxy: Proxy | None = None
+        self.proxy: subprocess.Popen[bytes] | None = None
         self.scheduler: LocalScheduler | None = None
         self.recorder: ExperimentRecorder | None = None
         self.groups: dict[tuple[str, int], QuotaGroup] = {}
@@ -98,8 +97,13 @@ class _Cloud:
             self.recorder.close()
         if self.scheduler is not None:
             self.scheduler.close()
-        if self.proxy is not None:
-            self.proxy.close()
+        if self.proxy is not None and self.proxy.poll() is None:
+            self.proxy.send_signal(signal.SIGTERM)
+            try:
+                self.proxy.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proxy.kill()
+                self.proxy.wait()
         for transport in self.transports:
             transport.close()
         for group in self.groups.values():
@@ -132,6 +136,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
     net_config = RobotNetConfig(name=f"fleet-robots-{uuid.uuid4().hex[:4]}", profile=settings.link)
     cloud = _Cloud()
     handovers: list[tuple[float, Handover]] = []
+    failure: str | None = None
     sim: subprocess.Popen[bytes] | None = None
     with RobotNetwork(net_config) as net:
         progress(
@@ -139,11 +144,8 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
             f"link {json.dumps(settings.link.as_dict())}"
         )
         try:
-            proxy_node = open_transport("experiment_proxy")
-            cloud.transports.append(proxy_node)
             listen = (net_config.cluster_address, PROXY_PORT)
-            proxy_settings = ProxySettings(listen, None, None, FLEET, failsafe=spec.failsafe)
-            cloud.proxy = Proxy(proxy_settings, key, proxy_node).start()
+            cloud.proxy = _start_proxy(settings, listen, key_file)
             planner = open_transport("experiment_planner")
             cloud.transports.append(planner)
             cloud.recorder = ExperimentRecorder(planner, mission)
@@ -162,7 +164,13 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
                 stderr=subprocess.STDOUT,
             )
             _wait_for_robots(sim, cloud, out / "sim.log")
-            handovers = _fly(settings, cloud, planner, sim, progress)
+            try:
+                _fly(settings, cloud, planner, sim, progress, handovers)
+            except (SchedulerError, ExperimentError) as error:
+                if not handovers:
+                    raise
+                failure = str(error)
+                progress(f"mission stopped: {failure}; recording what was flown")
         finally:
             if sim is not None and sim.poll() is None:
                 sim.send_signal(signal.SIGINT)
@@ -177,7 +185,24 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         progress("Fig. 5 bench: 3 x 7 against 1 x 21, each controller in its cgroup")
         bench = run_bench(spec.resources, settings.bench_steps, spec.nmpc.horizon, progress)
     assert cloud.recorder is not None
-    return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress)
+    return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress, failure)
+
+
+def _start_proxy(
+    settings: ExperimentSettings, listen: tuple[str, int], key_file: Path
+) -> subprocess.Popen[bytes]:
+    """Run `fleet proxy` as its own process (as its pod would), two workers past 10 agents."""
+    failsafe = settings.spec.failsafe
+    workers = 2 if max(settings.mission.schedule) > 10 else 1
+    argv = [sys.executable, "-m", "cnmpc_fleet.cli.main", "proxy"]
+    argv += ["--listen", f"{listen[0]}:{listen[1]}", "--key", str(key_file), "--fleet", FLEET]
+    argv += ["--metrics", "off", "--workers", str(workers)]
+    argv += ["--failsafe-hold-after", str(failsafe.hold_after)]
+    argv += ["--failsafe-land-after", str(failsafe.land_after)]
+    argv += ["--failsafe-descent-rate", str(failsafe.descent_rate)]
+    argv += ["--failsafe-max-command-age", str(failsafe.max_command_age)]
+    log = (settings.out_dir / "proxy.log").open("wb")
+    return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
 
 
 def _sim_argv(settings: ExperimentSettings, proxy: str, key_file: Path) -> list[str]:
@@ -254,8 +279,9 @@ def _fly(
     planner: Transport,
     sim: subprocess.Popen[bytes],
     progress: Callable[[str], None],
-) -> list[tuple[float, Handover]]:
-    """Run the mission; return each handover with the mission time it was published at."""
+    handovers: list[tuple[float, Handover]],
+) -> None:
+    """Run the mission; append each handover with the mission time it was published at."""
     mission = settings.mission
     scheduler, recorder = cloud.scheduler, cloud.recorder
     assert scheduler is not None and recorder is not None
@@ -263,7 +289,7 @@ def _fly(
     first = scheduler.apply(mission.schedule[0])
     start = time.time()
     recorder.start(start)
-    handovers = [(0.0, first)]
+    handovers.append((0.0, first))
     errors: list[BaseException] = []
     worker: threading.Thread | None = None
     applied = 0
@@ -302,7 +328,6 @@ def _fly(
         worker.join(timeout=settings.ready_timeout)
     if errors:
         raise errors[0]
-    return handovers
 
 
 def handed_over(
@@ -354,6 +379,7 @@ def _finish(
     bench: dict[str, Any],
     link_stats: dict[str, Any],
     progress: Callable[[str], None],
+    failure: str | None = None,
 ) -> dict[str, Any]:
     """Assemble the record, draw the figures, run the checks, write the summary."""
     mission, spec, out = settings.mission, settings.spec, settings.out_dir
@@ -375,6 +401,7 @@ def _finish(
         "link_emulator": link_stats,
         "agent_max": spec.agent_max,
         "handover_seconds": [round(h.seconds, 3) for _, h in handovers],
+        "changes_completed_at": [[h.agents, round(at, 2)] for at, h in handovers],
     }
     (out / "experiment-record.json").write_text(json.dumps(record.to_dict()) + "\n")
     arrays = dict(np.load(out / "sim-record.npz", allow_pickle=False))
@@ -393,12 +420,16 @@ def _finish(
         "r_safe": spec.nmpc.r_safe,
         "failsafe_events": failsafe,
         "missed_cycles_at_migrations": misses,
+        "failure": failure,
         "settings": record.settings,
         "environment": environment(),
     }
-    summary["checks"] = checks(
-        record, len(mission.schedule), min_distance, spec.nmpc.r_safe, failsafe, misses
+    flown = [(h.agents, at) for at, h in handovers]
+    verdicts = checks(
+        record, mission.schedule, flown, min_distance, spec.nmpc.r_safe, failsafe, misses
     )
+    verdicts["mission_completed"] = failure is None
+    summary["checks"] = verdicts
     (out / "experiment-summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     progress(f"checks: {summary['checks']}")
     return summary
