@@ -113,12 +113,15 @@ def container(
         "args": cnmpc_argv(
             controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
         ),
-        # DDS: the Fleet's discovery server (deploy/discovery/, the chart's discovery values).
-        "env": [
-            {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
-        ],
         "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
-        "env": [command_key_env(fleet)],
+        "env": [
+            command_key_env(fleet),
+            # DDS: the Fleet's discovery server (deploy/discovery/, the chart's `discovery`).
+            {
+                "name": "ROS_DISCOVERY_SERVER",
+                "value": discovery_server(fleet.name, fleet.namespace),
+            },
+        ],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),
             "limits": kube_quantities(controller.resources.limits),
