@@ -63,7 +63,10 @@ def test_the_dds_modes_round_trip_through_the_echo_controller() -> None:
     for figures in (baseline, sharded):
         assert figures["frames"] >= 50 and 0 <= figures["lost"] < figures["frames"]
         assert figures["round_trip_us"]["median"] > 0 and figures["cpu_ms_per_1000_frames"] > 0
-    assert sharded["proxy_us"]["count"] == sharded["frames"], "the workers stamp every command"
+    # Every command that came back carries the worker's stamps (the streams are best-effort
+    # between our nodes, so a loaded machine may lose a few; `lost` counts them).
+    answered = sharded["frames"] - sharded["lost"]
+    assert sharded["proxy_us"]["count"] == answered, "the workers stamp every command"
 
 
 @pytest.mark.slow
