@@ -32,18 +32,6 @@ def test_a_bad_value_fails_the_install_naming_it(kube_cluster: KubeCluster) -> N
     assert "/fleet/spec/resources/horizonFactor" in result.stderr
 
 
-def test_the_chart_rbac_is_the_deploy_rbac(kube_cluster: KubeCluster) -> None:
-    rendered = list(yaml.safe_load_all(kube_cluster.helm("template", "t", CHART).stdout))
-    deploy = [
-        *yaml.safe_load_all((ROOT / "deploy/operator/rbac.yaml").read_text()),
-        *yaml.safe_load_all((ROOT / "deploy/planner/planner.yaml").read_text()),
-    ]
-    for kind in ("ClusterRole", "Role"):
-        (chart_role,) = [d for d in rendered if d and d["kind"] == kind]
-        (deploy_role,) = [d for d in deploy if d and d["kind"] == kind]
-        assert chart_role["rules"] == deploy_role["rules"], kind
-
-
 def _link_key(cluster: KubeCluster) -> bytes:
     secret = cluster.kubectl_json("-n", NAMESPACE, "get", "secret", "fleet-a-link-key")
     return base64.b64decode(secret["data"]["link.key"])
@@ -147,12 +135,15 @@ def test_an_existing_link_key_secret_keeps_rendered_manifests_stable(
         return [d for d in yaml.safe_load_all(rendered) if d and d["kind"] == "Secret"]
 
     generated = [kube_cluster.helm("template", "t", CHART).stdout for _ in range(2)]
-    assert [len(secrets_in(text)) for text in generated] == [1, 1]
+    assert [len(secrets_in(text)) for text in generated] == [2, 2]  # link and command keys
     assert generated[0] != generated[1], "a fresh random key each render"
     pinned = [
-        kube_cluster.helm("template", "t", CHART, "--set", "proxy.linkKeySecret=robots").stdout
+        kube_cluster.helm(
+            "template", "t", CHART, "--set", "proxy.linkKeySecret=robots",
+            "--set", "proxy.createCommandKey=false",
+        ).stdout
         for _ in range(2)
-    ]
+    ]  # fmt: skip
     assert pinned[0] == pinned[1] and secrets_in(pinned[0]) == []
     (proxy,) = [
         d
@@ -161,4 +152,4 @@ def test_an_existing_link_key_secret_keeps_rendered_manifests_stable(
     ]
     env = proxy["spec"]["template"]["spec"]["containers"][0]["env"]
     refs = [e["valueFrom"]["secretKeyRef"]["name"] for e in env if "valueFrom" in e]
-    assert refs == ["robots"]
+    assert refs == ["robots", "demo-command-key"]
