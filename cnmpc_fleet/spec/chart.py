@@ -138,6 +138,16 @@ def values_schema() -> dict[str, Any]:
                     "nodeSelector": _NODE_SELECTOR,
                 },
             },
+            "discovery": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "port": {"type": "integer", "minimum": 1, "maximum": 65535},
+                    "resources": _RESOURCES,
+                    "nodeSelector": _NODE_SELECTOR,
+                },
+            },
             "planner": {
                 "type": "object",
                 "additionalProperties": False,

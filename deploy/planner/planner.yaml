@@ -107,6 +107,9 @@ spec:
         - '1'
         - --cross-every
         - '0'
+        env:
+        - name: ROS_DISCOVERY_SERVER
+          value: demo-discovery.fleets.svc:11811
         resources:
           limits:
             cpu: 500m

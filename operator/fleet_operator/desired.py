@@ -18,6 +18,7 @@ from cnmpc_fleet.contracts import (
     MANAGED_BY,
     PART_OF,
     cnmpc_argv,
+    discovery_server,
 )
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
@@ -113,7 +114,14 @@ def container(
             controller.name, controller.agents, generation, spec.nmpc, f"0.0.0.0:{HTTP_PORT}"
         ),
         "ports": [{"name": HTTP_PORT_NAME, "containerPort": HTTP_PORT, "protocol": "TCP"}],
-        "env": [command_key_env(fleet)],
+        "env": [
+            command_key_env(fleet),
+            # DDS: the Fleet's discovery server (deploy/discovery/, the chart's `discovery`).
+            {
+                "name": "ROS_DISCOVERY_SERVER",
+                "value": discovery_server(fleet.name, fleet.namespace),
+            },
+        ],
         "resources": {
             "requests": kube_quantities(controller.resources.requests),
             "limits": kube_quantities(controller.resources.limits),
