@@ -18,8 +18,7 @@ data:
 ---
 {{- end }}
 {{- $commandSecret := printf "%s-command-key" .Values.fleet.name }}
-{{- if not .Values.proxy.linkKeySecret }}
-{{- /* with linkKeySecret (GitOps: nothing random rendered) <fleet>-command-key must exist too */}}
+{{- if .Values.proxy.createCommandKey }}
 {{- $existingCommand := lookup "v1" "Secret" .Release.Namespace $commandSecret }}
 apiVersion: v1
 kind: Secret
@@ -93,6 +92,7 @@ spec:
                 secretKeyRef: {name: {{ $commandSecret }}, key: command.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
             - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
+            {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
           ports:
             - {name: agents, containerPort: 9000, protocol: UDP}
             - {name: metrics, containerPort: 9100, protocol: TCP}
