@@ -28,8 +28,7 @@ proxy:
   # the CPU below) past ~70 agents at 50 Hz.
   workers: 1
   # An existing Secret with the link key under `link.key`; empty: the chart creates
-  # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades;
-  # when set, the Secret <fleet>-command-key (key command.key) must exist too.
+  # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades.
   linkKeySecret: ""
   # Create <fleet.name>-command-key (the key the controllers sign their commands with, which
   # the operator gives every CNMPC pod) with 32 random bytes, kept across upgrades; false: you
