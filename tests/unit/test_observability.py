@@ -101,3 +101,42 @@ def test_the_demo_says_when_the_machine_is_busy() -> None:
     assert busy_hint({"load_1min": 0.4, "cores": 2.0}) is None
     hint = busy_hint({"load_1min": 3.0, "cores": 2.0})
     assert hint is not None and "busy" in hint and "3.0 on 2 cores" in hint
+
+
+class _Fleets:
+    """One Fleet in memory, as the planner's Kubernetes client would return it."""
+
+    name = "alpha"
+
+    def __init__(self) -> None:
+        self.agents = 3
+        self.status = {
+            "assignmentGeneration": 1,
+            "controllers": [{"name": "cnmpc-1", "agents": [1, 2, 3], "generation": 1}],
+        }
+
+    def get(self) -> dict[str, object]:
+        return {"metadata": {}, "spec": {"agents": self.agents}, "status": self.status}
+
+    def set_agents(self, agents: int) -> None:
+        self.agents = agents
+
+    def set_mission_state(self, text: str) -> None:
+        """The planner's annotation; not needed here."""
+
+
+def test_the_planner_serves_its_counters_as_prometheus_metrics() -> None:
+    from mission_planner.metrics import render
+    from mission_planner.mission import Mission
+    from mission_planner.node import PlannerNode
+    from udp_proxy.loopback_transport import LoopbackTransport
+
+    node = PlannerNode(LoopbackTransport(), _Fleets(), Mission())
+    node.step()
+    node.step()
+    values = samples(render(node))
+    assert values['planner_steps_total{fleet="alpha"}'] == 2
+    assert values['planner_assignments_published_total{fleet="alpha"}'] == 1
+    assert values['planner_agents{fleet="alpha"}'] == 3
+    assert values['planner_mission_phase{fleet="alpha",phase="grounded"}'] == 1
+    node.close()
