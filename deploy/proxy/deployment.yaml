@@ -71,6 +71,8 @@ spec:
           value: /var/lib/cnmpc-fleet/proxy-state.json
         - name: FLEET_PROXY_WORKERS
           value: '1'
+        - name: ROS_DISCOVERY_SERVER
+          value: demo-discovery.fleets.svc:11811
         ports:
         - name: agents
           containerPort: 9000
