@@ -45,9 +45,13 @@ spec:
         - operator
         - --health
         - 0.0.0.0:8080
+        - --metrics
+        - 0.0.0.0:9090
         ports:
         - name: health
           containerPort: 8080
+        - name: http-metrics
+          containerPort: 9090
         livenessProbe:
           httpGet:
             path: /healthz

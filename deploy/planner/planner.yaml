@@ -107,6 +107,16 @@ spec:
         - '1'
         - --cross-every
         - '0'
+        - --http
+        - 0.0.0.0:8080
+        ports:
+        - name: http-metrics
+          containerPort: 8080
+        livenessProbe:
+          httpGet:
+            path: /healthz
+            port: http-metrics
+          periodSeconds: 10
         env:
         - name: ROS_DISCOVERY_SERVER
           value: demo-discovery.fleets.svc:11811

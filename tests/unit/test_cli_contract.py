@@ -130,3 +130,23 @@ def test_crd_write_to_a_bad_path_is_one_line_and_exit_2(
     blocker.write_text("")
     line = one_line_exit_2(["crd", "--chart", str(blocker)], capsys)
     assert "--chart" in line
+
+
+@pytest.mark.parametrize(
+    ("manifest", "command"),
+    [("deploy/operator/deployment.yaml", "operator"), ("deploy/planner/planner.yaml", "planner")],
+)
+def test_the_pods_args_are_what_the_cli_accepts(manifest: str, command: str) -> None:
+    """The operator's and planner's pods serve /metrics on the port they declare."""
+    import yaml
+
+    root = Path(__file__).resolve().parents[2]
+    (deployment,) = [
+        d for d in yaml.safe_load_all((root / manifest).read_text()) if d["kind"] == "Deployment"
+    ]
+    (container,) = deployment["spec"]["template"]["spec"]["containers"]
+    args = build_parser().parse_args(container["args"])
+    assert args.command == command
+    endpoint = args.metrics if command == "operator" else args.http
+    ports = {p["name"]: p["containerPort"] for p in container["ports"]}
+    assert endpoint == ("0.0.0.0", ports["http-metrics"])

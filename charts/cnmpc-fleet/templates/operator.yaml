@@ -100,6 +100,8 @@ spec:
             - operator
             - --health
             - 0.0.0.0:8080
+            - --metrics
+            - 0.0.0.0:9090
             {{- if .Values.operator.adaptive }}
             - --adaptive
             {{- end }}
@@ -110,6 +112,8 @@ spec:
           ports:
             - name: health
               containerPort: 8080
+            - name: http-metrics
+              containerPort: 9090
           livenessProbe:
             httpGet: {path: /healthz, port: health}
             periodSeconds: 10

@@ -86,6 +86,14 @@ spec:
             - {{ .Values.planner.altitude | quote }}
             - --cross-every
             - {{ .Values.planner.crossEvery | quote }}
+            - --http
+            - 0.0.0.0:8080
+          ports:
+            - name: http-metrics
+              containerPort: 8080
+          livenessProbe:
+            httpGet: {path: /healthz, port: http-metrics}
+            periodSeconds: 10
           {{- if .Values.discovery.enabled }}
           env:
             {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
