@@ -145,6 +145,16 @@ def values_schema() -> dict[str, Any]:
                     **_PLACEMENT,
                 },
             },
+            "discovery": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "port": {"type": "integer", "minimum": 1, "maximum": 65535},
+                    "resources": _RESOURCES,
+                    **_PLACEMENT,
+                },
+            },
             "planner": {
                 "type": "object",
                 "additionalProperties": False,

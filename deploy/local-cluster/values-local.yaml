@@ -17,6 +17,9 @@ proxy:
   tolerations: *tolerate
   resources:
     requests: {cpu: 100m, memory: 128Mi}
+discovery:
+  nodeSelector: *real
+  tolerations: *tolerate
 planner:
   nodeSelector: *real
   tolerations: *tolerate

@@ -45,9 +45,13 @@ spec:
         - operator
         - --health
         - 0.0.0.0:17900
+        - --metrics
+        - 0.0.0.0:9090
         ports:
         - name: health
           containerPort: 17900
+        - name: http-metrics
+          containerPort: 9090
         readinessProbe:
           httpGet:
             path: /healthz

@@ -18,6 +18,7 @@ from cnmpc_fleet.contracts import (
     MANAGED_BY,
     PART_OF,
     cnmpc_argv,
+    discovery_server,
 )
 from cnmpc_fleet.spec.model import FleetSpec, PodSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
@@ -182,6 +183,11 @@ def container(
         ),
         "env": [
             command_key_env(fleet),
+            # DDS: the Fleet's discovery server (deploy/discovery/, the chart's `discovery`).
+            {
+                "name": "ROS_DISCOVERY_SERVER",
+                "value": discovery_server(fleet.name, fleet.namespace),
+            },
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
         ],
         "ports": [{**container_port, "protocol": "TCP"}],

@@ -46,7 +46,7 @@ def _pod_nodes(cluster: KubeCluster) -> dict[str, str] | None:
         p["metadata"]["labels"]["app.kubernetes.io/name"]: p["spec"].get("nodeName", "")
         for p in pods
     }
-    return nodes if len(nodes) == 3 and all(nodes.values()) else None
+    return nodes if len(nodes) == 4 and all(nodes.values()) else None
 
 
 def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluster) -> None:
@@ -55,7 +55,12 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
     cluster.helm("install", *install, "--set", "fleet.create=true", "--set", "fleet.spec.agents=4")
     try:
         nodes = wait_until(lambda: _pod_nodes(cluster), 60, "system pods scheduled")
-        assert set(nodes) == {"cnmpc-fleet-operator", "cnmpc-fleet-proxy", "cnmpc-fleet-planner"}
+        assert set(nodes) == {
+            "cnmpc-fleet-operator",
+            "cnmpc-fleet-proxy",
+            "cnmpc-fleet-planner",
+            "cnmpc-fleet-discovery",
+        }
         # No node selector by default: nothing stays Pending, and only pods asking for it
         # land on the (tainted) real node.
         assert set(nodes.values()) <= {"worker-1", "worker-2", "worker-3"}
