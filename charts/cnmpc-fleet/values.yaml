@@ -191,3 +191,5 @@ fleet:
       httpPort: 18000
       # Nodes for the pods, label=value[,...], also tolerated as NoSchedule taints; empty: any
       nodeSelector: ''
+      # DDS discovery: service (the Fleet's discovery server) or loopback (one node, no DNS)
+      discovery: service

@@ -115,7 +115,7 @@ def fleet_manifest(namespace: str, agents: int) -> str:
             "spec": {
                 "agents": agents,
                 "agentMax": 7,
-                "pods": {"nodeSelector": real_node.NODE_SELECTOR},
+                "pods": {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"},
                 "resources": RESOURCES,
             },
         }

@@ -344,6 +344,11 @@ class PodSpec:
         "Nodes for the pods, label=value[,...], also tolerated as NoSchedule taints; empty: any",
         pattern=NODE_SELECTOR_PATTERN,
     )
+    discovery: str = spec_field(
+        "service",
+        "DDS discovery: service (the Fleet's discovery server) or loopback (one node, no DNS)",
+        enum=("service", "loopback"),
+    )
 
 
 @dataclass(frozen=True)

@@ -519,10 +519,19 @@ spec:
                     default: ''
                     description: 'Nodes for the pods, label=value[,...], also tolerated as NoSchedule
                       taints; empty: any'
+                  discovery:
+                    type: string
+                    enum:
+                    - service
+                    - loopback
+                    default: service
+                    description: 'DDS discovery: service (the Fleet''s discovery server) or loopback (one
+                      node, no DNS)'
                 default:
                   network: host
                   httpPort: 18000
                   nodeSelector: ''
+                  discovery: service
                 description: Network, probe port and placement of the CNMPC pods
             required:
             - agents

@@ -69,6 +69,7 @@ spec:
       - 0.2
       - 0.2
   pods:
+    discovery: service
     httpPort: 18000
     network: host
     nodeSelector: ''

@@ -18,8 +18,8 @@ proxy:
   resources:
     requests: {cpu: 100m, memory: 128Mi}
 discovery:
-  nodeSelector: *real
-  tolerations: *tolerate
+  # One node and no cluster DNS here: DDS stays on the node's loopback (fleet.spec.pods.discovery).
+  enabled: false
 planner:
   nodeSelector: *real
   tolerations: *tolerate
@@ -33,6 +33,7 @@ fleet:
     agents: 4
     pods:
       nodeSelector: cnmpc-fleet.io/node=real
+      discovery: loopback  # one node and no cluster DNS: DDS stays on the node's loopback
     # Eq. 1-2 sized for the 2-core node: four agents on one CNMPC.
     resources:
       cpuMin: 0.1

@@ -135,6 +135,17 @@ def placement(pods: PodSpec) -> dict[str, Any]:
     return fields
 
 
+def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
+    """ROS_DISCOVERY_SERVER: the Fleet's discovery server (deploy/discovery/, the chart's
+    `discovery`), unless ``pods.discovery`` is ``loopback``: then none, and the CLI's loopback
+    profile keeps DDS on the node (the local cluster: one node, no cluster DNS)."""
+    if pods.discovery == "loopback":
+        return []
+    return [
+        {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
+    ]
+
+
 def kube_quantities(quantities: Quantities) -> dict[str, str]:
     """Render CPU/memory the way the apiserver canonicalises them (``1000m`` is ``1``)."""
     cores, rest = divmod(quantities.millicores, 1000)
@@ -183,11 +194,7 @@ def container(
         ),
         "env": [
             command_key_env(fleet),
-            # DDS: the Fleet's discovery server (deploy/discovery/, the chart's `discovery`).
-            {
-                "name": "ROS_DISCOVERY_SERVER",
-                "value": discovery_server(fleet.name, fleet.namespace),
-            },
+            *discovery_env(fleet, spec.pods),
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
         ],
         "ports": [{**container_port, "protocol": "TCP"}],

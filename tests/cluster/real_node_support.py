@@ -18,7 +18,7 @@ from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovarian
 from cnmpc_node.ros_messages import time_from_seconds
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR}
+REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"}
 SMALL_RESOURCES = {
     "cpuMin": 0.1,
     "cpuPerAgent": 0.02,

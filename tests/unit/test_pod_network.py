@@ -158,3 +158,12 @@ def test_reconcile_holds_back_a_change_until_the_rollout_settled() -> None:
     shown = live({key_of(o): o for o in first.changes.apply}, "settled")
     grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
     assert ("Deployment", "demo-cnmpc-1") in [key_of(o) for o in grown.changes.apply]
+
+
+def test_discovery_server_unless_the_pods_keep_dds_on_the_node() -> None:
+    def env_names(spec: FleetSpec) -> set[str]:
+        container = pod_spec(objects_of(spec), "demo-cnmpc-1")["containers"][0]
+        return {e["name"] for e in container["env"]}
+
+    assert "ROS_DISCOVERY_SERVER" in env_names(spec_with())
+    assert "ROS_DISCOVERY_SERVER" not in env_names(spec_with(discovery="loopback"))
