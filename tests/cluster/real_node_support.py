@@ -12,6 +12,8 @@ from typing import Any
 
 from cnmpc_fleet.cluster import image, local
 from cnmpc_fleet.cluster import node as real_node
+from cnmpc_fleet.cluster.bench_pods import POD_DOMAIN
+from cnmpc_fleet.cluster.bench_pods import RESOURCES as SMALL_RESOURCES
 from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros import open_transport
 from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
@@ -19,17 +21,6 @@ from cnmpc_node.ros_messages import time_from_seconds
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"}
-SMALL_RESOURCES = {
-    "cpuMin": 0.1,
-    "cpuPerAgent": 0.02,
-    "cpuMax": 0.4,
-    "memMin": 192.0,
-    "memPerAgent": 16.0,
-    "memMax": 512.0,
-}
-"""Eq. 1-2 constants that fit a 4 -> 7 -> 10 rollout (surge pods included) on 2 cores."""
-POD_DOMAIN = "0"
-"""The pods' ROS domain: they set no ROS_DOMAIN_ID (the test session sets its own)."""
 
 
 def real_fleet_spec(agents: int, http_port: int = 18000) -> dict[str, Any]:
