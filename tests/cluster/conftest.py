@@ -13,11 +13,15 @@ import os
 import subprocess
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
+from operator_support import new_namespace
 
 from cnmpc_fleet.cluster import local
 from cnmpc_fleet.cluster.handle import KubeCluster
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _show(line: str) -> None:
@@ -45,3 +49,16 @@ def kube_cluster(pytestconfig: pytest.Config) -> Iterator[KubeCluster]:
     yield KubeCluster(info)
     if info.started and os.environ.get("CNMPC_FLEET_KEEP_CLUSTER") != "1":
         local.down(info.state_dir, progress=lambda line: None)
+
+
+@pytest.fixture
+def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
+    """A fresh namespace with the Fleet CRD established; deleted afterwards.
+
+    Modules that need another shape of namespace define their own fixture of this name.
+    """
+    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
+    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    name = new_namespace(kube_cluster)
+    yield name
+    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +22,6 @@ from operator_support import (
     condition,
     deployments,
     fleet_status,
-    new_namespace,
     wait_until,
 )
 
@@ -36,15 +34,6 @@ ROOT = Path(__file__).resolve().parents[2]
 FLEET = "adaptive"
 OVERLOADED_P95 = 0.09
 """s: over 0.6 x samplingTime (0.1 s), the default threshold"""
-
-
-@pytest.fixture
-def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
-    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
-    name = new_namespace(kube_cluster)
-    yield name
-    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
 
 
 class StatusPublisher:

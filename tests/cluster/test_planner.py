@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import json
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from kubernetes import config
-from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
+from operator_support import OperatorProcess, apply_fleet, fleet_status, wait_until
 
 from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros.fleet_msgs import Assignment
@@ -29,15 +28,6 @@ from mission_planner.node import PlannerNode
 pytestmark = [pytest.mark.cluster, pytest.mark.dds]
 ROOT = Path(__file__).resolve().parents[2]
 FLEET = "mission"
-
-
-@pytest.fixture
-def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
-    kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
-    name = new_namespace(kube_cluster)
-    yield name
-    kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
 
 
 class User:
