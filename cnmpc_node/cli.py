@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         transport.close()
         fail("fleet cnmpc", str(error))
     LOG.info("settings: %s", settings)
-    controller = CnmpcController(settings.spec.nmpc, settings.agents)
+    controller = CnmpcController(settings.spec.nmpc, settings.agents, late_safe=True)
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation),
         transport,

@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
-from cnmpc_node.controller import CnmpcController
+from cnmpc_node.controller import Answer, CnmpcController
 from cnmpc_node.model import NX, POSITION, FloatArray, ModelParameters, NumericModel, hover_input
 from cnmpc_node.plan import Plan
 from cnmpc_node.separation import min_pair_distance
+from cnmpc_node.solver import Solution
 
 ALTITUDE = 1.5
 """Flight altitude [m] of the scenarios."""
@@ -94,6 +95,8 @@ class ClosedLoopResult:
     build_time: float = 0.0
     stalls: int = 0
     """Times the controller reported no progress for its window (a jam)."""
+    late_ticks: int = 0
+    """Late-safe runs: ticks without a ready answer (the flown plan continued)."""
 
 
 class Plant:
@@ -149,7 +152,8 @@ def simulate(
     handover: Plan | None = None,
     stop_after_arrival: float | None = None,
     paced: bool = False,
-    late_commands: bool = False,
+    late_safe: bool = False,
+    stall: Callable[[int], float] | None = None,
     on_loop: Callable[[], None] | None = None,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
@@ -159,19 +163,23 @@ def simulate(
     that long after every agent first came within ``reach_tolerance`` of its goal.
     ``paced`` waits out each period on the wall clock, as a deployed controller does: under
     a CPU quota only that measures what the quota does to a controller (back-to-back solves
-    would exhaust it and stall). With ``late_commands`` each command acts when its solve has
-    ended (``solve_time`` after its planned time, the previous command holding until then),
-    as on a vehicle that applies what it receives: a slow or starved solve then moves the
-    plant, and the controller knows it (:attr:`CnmpcController.count_solve_time`).
+    would exhaust it and stall).
+
+    Without ``late_safe`` the run is lockstep: each solve's answer acts at its period as if
+    it took no time. With it the controller runs as ``fleet cnmpc`` does
+    (:class:`cnmpc_node.node.CnmpcNode`): ticks on time, the solve in a worker, an answer
+    acting at the tick after the one its solve started at if it is ready by then, and the
+    flown plan continuing at every tick it is not. A solve takes its measured wall time plus
+    ``stall(k)`` seconds for the ``k``-th solve (a solver starved or descheduled that long);
+    the next solve starts at the first tick after the previous one ended.
     ``on_loop`` is called once the controller is built, right before the first period.
     """
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
-    controller = CnmpcController(spec, ids, solver, cold_start=cold_start)
+    controller = CnmpcController(spec, ids, solver, cold_start=cold_start, late_safe=late_safe)
     result = ClosedLoopResult(scenario.name, controller.solver.name)
     result.build_time = time.perf_counter() - built
     controller.delay = delay
-    controller.count_solve_time = late_commands
     if handover is not None:
         controller.handover(handover, 0.0)
     plant = Plant(spec, scenario.start, plant_rate)
@@ -181,7 +189,7 @@ def simulate(
     if on_loop is not None:
         on_loop()
     started = time.perf_counter()
-    acts = 0.0
+    worker = _Worker(controller, stall)
     for k in range(steps):
         if paced:
             time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
@@ -189,18 +197,19 @@ def simulate(
         stamp, state = plant.measured(delay / 2)
         for i, agent in enumerate(ids):
             controller.update_odometry(agent, state[i], stamp)
-        step = controller.step(now)
-        assert step.solution is not None
-        _record(
-            result,
-            step.solution.solve_time,
-            step.solution.iterations,
-            step.solution.status,
-            step.solution.fallback,
-        )
-        late = step.solution.solve_time if late_commands else 0.0
-        acts = max(acts, now + delay / 2 + late)  # published in order: never overtakes
-        plant.command(acts, np.stack([step.commands[a] for a in ids]))
+        if late_safe:
+            answer = worker.finished(now)
+            step = controller.publish_tick(now, answer, worker.busy(now))
+            if answer is not None:
+                _record_solution(result, answer.solution)
+            if not worker.busy(now):
+                worker.start(now)
+        else:
+            step = controller.step(now)
+            assert step.solution is not None
+            _record_solution(result, step.solution)
+        if step.commands:
+            plant.command(now + delay / 2, np.stack([step.commands[a] for a in ids]))
         result.min_separation = min(result.min_separation, plant.advance(now + dt))
         result.positions.append(plant.x[:, POSITION].copy())
         error = float(np.max(np.linalg.norm(plant.x[:, POSITION] - scenario.goals, axis=1)))
@@ -214,7 +223,52 @@ def simulate(
             and (k + 1) * dt >= result.reach_time + stop_after_arrival
         ):
             break
+    result.late_ticks = controller.late_ticks
     return result
+
+
+class _Worker:
+    """The late-safe shell's solver thread, in simulated time: a solve started at a tick
+    runs to completion right away and its answer is handed over at the first tick at or
+    after its end: its measured wall time (solve and stopping tail) plus the stall."""
+
+    def __init__(self, controller: CnmpcController, stall: Callable[[int], float] | None):
+        self.controller = controller
+        self.stall = stall
+        self.solves = 0
+        self._answer: Answer | None = None
+        self._ready_at = -math.inf
+
+    def busy(self, now: float) -> bool:
+        return self._answer is not None and self._ready_at > now + 1e-9
+
+    def finished(self, now: float) -> Answer | None:
+        if self._answer is None or self.busy(now):
+            return None
+        answer, self._answer = self._answer, None
+        return answer
+
+    def start(self, now: float) -> None:
+        request = self.controller.request(now)
+        if request is None:
+            return
+        began = time.perf_counter()
+        answer = self.controller.solve(request)
+        took = time.perf_counter() - began
+        extra = self.stall(self.solves) if self.stall is not None else 0.0
+        self.solves += 1
+        self._answer = answer
+        self._ready_at = now + took + max(extra, 0.0)
+
+
+def _record_solution(result: ClosedLoopResult, solution: Solution) -> None:
+    _record(
+        result,
+        solution.solve_time,
+        solution.iterations,
+        solution.status,
+        solution.fallback,
+    )
 
 
 def _record(

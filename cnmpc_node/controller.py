@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node.contingency import FlownPlan, with_stop
 from cnmpc_node.model import NX, FloatArray, hover_input
 from cnmpc_node.plan import Plan, shifted_plan
 from cnmpc_node.predictor import DelayPredictor, SentInput
@@ -32,6 +33,9 @@ from cnmpc_node.validation import (
     reference_state,
 )
 
+ON_TIME = 0.5
+"""Late-safe mode: an answer is sent at the tick whose time is within this fraction of a
+period of the tick it was made for (a tick the machine delayed still takes its answer)."""
 STALE_AFTER = 0.5
 """Odometry older than this [s] at a step is not used (the onboard failsafe holds then)."""
 
@@ -48,6 +52,35 @@ class StepResult:
     shifted previous plan (or hover)."""
     progress: ProgressSnapshot | None = None
     """Whether the agents still get closer to their references (None while holding)."""
+    late: bool = False
+    """Late-safe mode: no answer was ready for this tick; the commands continue the plan
+    the agents fly (:mod:`cnmpc_node.contingency`)."""
+
+
+@dataclass(frozen=True)
+class SolveRequest:
+    """One late-safe solve, prepared on the control thread for the tick after ``now``."""
+
+    tick: float
+    """The tick [s] whose commands the solve computes."""
+    acts_at: float
+    """When the answer's first input acts on the vehicles [s]."""
+    x0: FloatArray
+    refs: FloatArray
+    u_prev: FloatArray
+    warm_start: Plan | None
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A finished late-safe solve: what was asked and what came back."""
+
+    request: SolveRequest
+    solution: Solution
+    flown: Plan
+    """The solution followed by its stopping tail: what the agents fly if it is sent."""
+    stops_safely: bool
+    """Whether the stopping tail keeps every pair at the required clearance too."""
 
 
 class CnmpcController:
@@ -62,7 +95,13 @@ class CnmpcController:
         use_stamps: bool = True,
         cold_start: str = "hover",
         warm_up: bool = True,
+        late_safe: bool = False,
     ) -> None:
+        """``late_safe`` selects the late-safe mode: a solve started at one tick computes
+        the commands of the next tick, and a tick without a ready answer sends the next
+        inputs of the plan the agents fly, whatever the solver does (:meth:`request`,
+        :meth:`solve`, :meth:`publish_tick`). Without it, :meth:`step` solves for now and
+        its answer is sent as soon as it is ready (lockstep benchmarks)."""
         self.spec = spec
         self.agent_ids = tuple(agent_ids)
         self._index = {agent: i for i, agent in enumerate(self.agent_ids)}
@@ -89,11 +128,15 @@ class CnmpcController:
         self.uplink_share = 0.5
         """Share of the round trip spent before the controller (measurement age)."""
         self.use_stamps = use_stamps
-        self.count_solve_time = False
-        """When True, a command acts ``solve_time`` after its planned time (a shell that
-        publishes when the solve ends, on a vehicle that applies what it receives): the
-        solver re-checks its answer from where the agents will be then, and the predictor
-        knows the previous command stayed on that much longer."""
+        self.late_safe = late_safe
+        self._flown: FlownPlan | None = None
+        """Late-safe mode: the checked plan the agents fly, on its own time grid."""
+        self._flown_stops_safely = False
+        self.late_ticks = 0
+        """Late-safe mode: ticks at which no answer was ready (the flown plan continued)."""
+        self.unsafe_stops = 0
+        """Late-safe mode: on-time answers not sent because their stopping tail came closer
+        than the required clearance while the flown plan's did not."""
 
     def update_odometry(self, agent_id: int, state: npt.ArrayLike, stamp: float) -> bool:
         """Store an agent's state (p, v, roll, pitch) measured at ``stamp``; False if rejected."""
@@ -130,30 +173,96 @@ class CnmpcController:
 
     def step(self, now: float) -> StepResult:
         """Solve for the commands to send at ``now`` and record the statistics."""
+        if self.late_safe:
+            raise RuntimeError("a late-safe controller steps with request/solve/publish_tick")
         missing = self._missing(now)
         if missing:
             return self._hold(now, missing)
         act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
         x0 = self._predict(now, act_at)
         refs = self._references()
-        solve_refs = refs
-        if self.unjammer is not None:
-            solve_refs = self.unjammer.references(
-                now, refs, self._states[:, :3], self.progress.snapshot()
-            )
         warm_start = self._take_handover(now, x0)
-        late = None
-        if self.count_solve_time:
-            late = lambda elapsed: self._predict(now, act_at + elapsed)  # noqa: E731
-        solution = self.solver.solve(x0, solve_refs, self._last_command, warm_start, late)
+        solve_refs = self._solve_refs(now, refs)
+        solution = self.solver.solve(x0, solve_refs, self._last_command, warm_start)
         self.stats.record(solution.solve_time, "deadline" in solution.status, solution.fallback)
-        if self.count_solve_time:
-            act_at += solution.solve_time
         self._send(solution.command, act_at, now)
         progress = self.progress.update(now, self._states[:, :3], refs[:, :3])
         return StepResult(
             self._commands(solution.command), solution, self.stats.snapshot(), (), progress
         )
+
+    def request(self, now: float) -> SolveRequest | None:
+        """Prepare the solve for the tick after ``now`` (late-safe mode, control thread).
+
+        Call it after :meth:`publish_tick` of ``now``: the command sent at ``now`` acts
+        until the answer does, and the prediction starts the answer where that command has
+        taken the agents. Returns None while some agent's odometry is stale (no solve: the
+        flown plan continues).
+        """
+        if any(check_stamp(s, now, self.stale_after) is not None for s in self._stamps):
+            return None
+        tick = now + self.spec.sampling_time
+        acts_at = tick + (1.0 - self.uplink_share) * max(self.delay, 0.0)
+        x0 = self._predict(now, acts_at)
+        warm_start = self._take_handover(tick, x0)
+        if warm_start is None and self._flown is not None:
+            warm_start = self._flown.continued(self.solver.model, x0, acts_at, self.spec.horizon)
+        refs = self._solve_refs(now, self._references())
+        return SolveRequest(tick, acts_at, x0, refs, self._last_command.copy(), warm_start)
+
+    def solve(self, request: SolveRequest) -> Answer:
+        """Run a prepared solve (late-safe mode; any thread: it touches only the solver)."""
+        solution = self.solver.solve(request.x0, request.refs, request.u_prev, request.warm_start)
+        tail = self.solver.brake_from(solution.plan[-1])
+        stops_safely = self.solver.worst_margin(tail) >= 0.0
+        return Answer(request, solution, with_stop(solution.as_plan(), tail), stops_safely)
+
+    def publish_tick(self, now: float, answer: Answer | None, solving: bool) -> StepResult:
+        """Return the commands to send at the tick ``now`` (late-safe mode, control thread).
+
+        ``answer`` is the solve that finished since the last tick (None if none did);
+        ``solving`` says whether one is still running. An answer made for this tick becomes
+        the flown plan, unless its stopping tail is unsafe and the flown plan's is not; one
+        made for an earlier tick is late and only counted. The commands
+        are the flown plan's inputs for now: the new answer's first, or the next of the
+        plan the agents already fly. Before the first answer nothing is sent (the agents
+        keep what they had: their previous controller or the ground).
+        """
+        missing = self._missing(now)
+        period = self.spec.sampling_time
+        solution = None
+        if answer is not None:
+            on_time = abs(answer.request.tick - now) < ON_TIME * period
+            found = answer.solution
+            keep_flying = not answer.stops_safely and self._flown_stops_safely
+            self.unsafe_stops += int(on_time and keep_flying)
+            self.stats.record(
+                found.solve_time,
+                not on_time or "deadline" in found.status,
+                found.fallback or keep_flying,
+            )
+            if on_time and not keep_flying:
+                self._flown = FlownPlan(answer.flown, answer.request.acts_at, period)
+                self._flown_stops_safely = answer.stops_safely
+                solution = found
+        late = solution is None and (solving or answer is not None)
+        self.late_ticks += int(late)
+        commands: dict[int, FloatArray] = {}
+        if self._flown is not None:
+            act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
+            command = self._flown.input_at(act_at, self.solver.model)
+            self._send(command, act_at, now)
+            commands = self._commands(command)
+        progress = None
+        if not missing:
+            refs = self._references()
+            progress = self.progress.update(now, self._states[:, :3], refs[:, :3])
+        return StepResult(commands, solution, self.stats.snapshot(), missing, progress, late)
+
+    def _solve_refs(self, now: float, refs: FloatArray) -> FloatArray:
+        if self.unjammer is None:
+            return refs
+        return self.unjammer.references(now, refs, self._states[:, :3], self.progress.snapshot())
 
     def _predict(self, now: float, act_at: float) -> FloatArray:
         """Predict every agent from its measurement to ``act_at`` (paper Eq. 4-5, improved).

@@ -14,6 +14,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +24,7 @@ from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
-from cnmpc_node.controller import CnmpcController, StepResult
+from cnmpc_node.controller import Answer, CnmpcController, StepResult
 from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import (
     command_message,
@@ -89,6 +90,11 @@ class CnmpcNode:
         self._status: Publisher[ControllerStatus] | None = None
         self._stop = threading.Event()
         self._miss_report = MissReport()
+        self._worker: ThreadPoolExecutor | None = None
+        """Late-safe controllers: the solver thread while :meth:`run` runs."""
+        self._solving: Future[Answer] | None = None
+        self._answer: Answer | None = None
+        """A solve made in :meth:`tick` itself (no worker), sent at the next tick."""
 
     def start(self) -> None:
         """Create the publishers and subscriptions of every agent."""
@@ -132,10 +138,42 @@ class CnmpcNode:
                     self.controller.stats.reject(Rejection.OUT_OF_BOUNDS)
 
     def tick(self) -> StepResult:
-        """Run one control step and publish its commands."""
+        """Run one control step and publish its commands.
+
+        A late-safe controller (``fleet cnmpc`` builds one) first sends this tick's commands
+        (the answer made for it, or the flown plan's next inputs), then starts the solve for
+        the next tick: in the worker thread while :meth:`run` runs, else right here (stepped
+        tests), its answer going out at the next call.
+        """
         self.drain()
         now = self.clock()
-        result = self.controller.step(now)
+        if not self.controller.late_safe:
+            result = self.controller.step(now)
+            self._publish(result, now)
+        else:
+            answer, solving = self._collect()
+            result = self.controller.publish_tick(now, answer, solving)
+            self._publish(result, now)
+            if not solving:
+                self._start_solve(now)
+        solution = result.solution
+        valid = solution is not None and solution.success and not result.missing
+        self._invalid_steps = 0 if valid else self._invalid_steps + 1
+        ready = valid or (self.ready and self._invalid_steps < READY_LOST_AFTER)
+        if ready != self.ready:
+            LOG.info(
+                "%s %s",
+                self.identity.controller,
+                "ready: a valid solution"
+                if ready
+                else f"not ready: no valid solution for {self._invalid_steps} steps",
+            )
+        self.ready = ready
+        self.last_tick = time.monotonic()
+        self._report_misses(result)
+        return result
+
+    def _publish(self, result: StepResult, now: float) -> None:
         bounds = self.controller.spec.input_bounds
         for agent, command in result.commands.items():
             self._sequence += 1
@@ -154,22 +192,29 @@ class CnmpcNode:
                 sign(self.command_key, msg)
             self._publishers[agent].publish(msg)
             self.commands_published += 1
-        solution = result.solution
-        valid = solution is not None and solution.success and not result.missing
-        self._invalid_steps = 0 if valid else self._invalid_steps + 1
-        ready = valid or (self.ready and self._invalid_steps < READY_LOST_AFTER)
-        if ready != self.ready:
-            LOG.info(
-                "%s %s",
-                self.identity.controller,
-                "ready: a valid solution"
-                if ready
-                else f"not ready: no valid solution for {self._invalid_steps} steps",
-            )
-        self.ready = ready
-        self.last_tick = time.monotonic()
-        self._report_misses(result)
-        return result
+
+    def _collect(self) -> tuple[Answer | None, bool]:
+        """Return the finished solve's answer (if any) and whether one is still running."""
+        if self._solving is None:
+            answer, self._answer = self._answer, None
+            return answer, False
+        if not self._solving.done():
+            return None, True
+        future, self._solving = self._solving, None
+        try:
+            return future.result(), False
+        except Exception:
+            LOG.exception("%s: solve failed; the flown plan continues", self.identity.controller)
+            return None, False
+
+    def _start_solve(self, now: float) -> None:
+        request = self.controller.request(now)
+        if request is None:
+            return
+        if self._worker is None:
+            self._answer = self.controller.solve(request)
+        else:
+            self._solving = self._worker.submit(self.controller.solve, request)
 
     def _report_misses(self, result: StepResult) -> None:
         """Log deadline misses, at most once per :class:`MissReport` period."""
@@ -179,7 +224,7 @@ class CnmpcNode:
             LOG.warning(
                 "%s missed its %.0f ms solve budget %d time(s) since the last report "
                 "(%d of %d solves since start, window p95 %.1f ms, %d periods overrun); "
-                "each miss sent the shifted previous plan",
+                "each miss sent the safe fallback (late-safe: the flown plan's next inputs)",
                 self.identity.controller,
                 self.controller.spec.time_budget * 1e3,
                 fresh,
@@ -190,25 +235,38 @@ class CnmpcNode:
             )
 
     def run(self, max_steps: int | None = None) -> None:
-        """Step every ``samplingTime`` on the monotonic clock until :meth:`stop`."""
+        """Step every ``samplingTime`` on the monotonic clock until :meth:`stop`.
+
+        A late-safe controller solves in a worker thread, so the ticks (and the flown
+        plan's inputs while a solve is late) go out on time however long a solve takes;
+        what can still delay a tick is the machine itself, or one solver call that holds
+        the interpreter lock (a few milliseconds per CasADi call, measured).
+        """
         period = self.controller.spec.sampling_time
         start = time.monotonic()
         next_status = start
         step = 0
-        while not self._stop.is_set() and (max_steps is None or step < max_steps):
-            self.tick()
-            step += 1
-            if time.monotonic() >= next_status:
-                self.publish_status()
-                next_status += STATUS_PERIOD
-            deadline = start + step * period
-            late = time.monotonic() - deadline
-            if late > 0:
-                skipped = int(late // period) + 1
-                self.overruns += skipped
-                step += skipped
+        if self.controller.late_safe:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="cnmpc-solve")
+        try:
+            while not self._stop.is_set() and (max_steps is None or step < max_steps):
+                self.tick()
+                step += 1
+                if time.monotonic() >= next_status:
+                    self.publish_status()
+                    next_status += STATUS_PERIOD
                 deadline = start + step * period
-            self._stop.wait(max(0.0, deadline - time.monotonic()))
+                late = time.monotonic() - deadline
+                if late > 0:
+                    skipped = int(late // period) + 1
+                    self.overruns += skipped
+                    step += skipped
+                    deadline = start + step * period
+                self._stop.wait(max(0.0, deadline - time.monotonic()))
+        finally:
+            if self._worker is not None:
+                self._worker.shutdown(wait=True, cancel_futures=True)
+                self._worker, self._solving = None, None
 
     def stop(self) -> None:
         """Make :meth:`run` return after the current step."""
@@ -304,6 +362,12 @@ class CnmpcNode:
                 "Control periods skipped",
                 "counter",
                 {label: self.overruns},
+            ),
+            *metric_lines(
+                "cnmpc_late_ticks_total",
+                "Ticks without a ready answer (the flown plan's next inputs were sent)",
+                "counter",
+                {label: self.controller.late_ticks},
             ),
             *metric_lines(
                 "cnmpc_ready", "1 while solutions are valid", "gauge", {label: int(self.ready)}

@@ -21,7 +21,6 @@ Solvers (``NmpcSpec.solver``):
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -37,6 +36,7 @@ from cnmpc_node.plan import (
     brake_plan,
     hover_guess,
     line_guess,
+    rollout_plan,
     shifted_plan,
 )
 from cnmpc_node.separation import (
@@ -169,19 +169,14 @@ class NmpcSolver:
         refs: FloatArray,
         u_prev: FloatArray,
         warm_start: Plan | None = None,
-        state_after: Callable[[float], FloatArray] | None = None,
     ) -> Solution:
         """Solve from the (delay-predicted) state ``x0`` (agents, 8) towards ``refs``.
 
         ``refs`` is (agents, 8) for a set point or (N, agents, 8) for stages 1..N; ``u_prev``
-        (agents, 3) is the input last applied. ``warm_start`` (a plan handed over by another
-        controller, already aligned to now) overrides the shifted previous solution; with
-        neither, the solve starts from the cold-start guess.
-
-        ``state_after(elapsed)``, when given, says where the agents will be when a command
-        sent after ``elapsed`` seconds of solving acts (the previous inputs hold meanwhile):
-        the answer is rolled out again from there and checked, and a fallback starts from
-        there too, so a slow or starved solve is not flown as if it had been on time.
+        (agents, 3) is the input last applied. ``warm_start`` (the plan the agents fly or
+        one handed over by another controller, already aligned to ``x0``) overrides the
+        shifted previous solution and is the fallback's first candidate; with neither, the
+        solve starts from the cold-start guess.
         """
         start = time.perf_counter()
         deadline = start + self.spec.time_budget
@@ -194,41 +189,41 @@ class NmpcSolver:
         in_time = elapsed <= self.spec.time_budget
         plan = result.plan if result.success and in_time else None
         status = result.status if in_time else "deadline"
-        if state_after is not None:
-            x0 = state_after(elapsed)
-            if plan is not None:
-                plan = Plan(self.model.rollout(x0, plan.inputs), plan.inputs)
-                if self._worst_margin(plan) < 0.0:
-                    plan, status = None, "late-unsafe"
         if plan is not None:
             solution = self._accept(plan, result, elapsed)
         else:
             self.backend.forget()
-            solution = self.fallback(x0, status, result.iterations, start)
+            solution = self.fallback(x0, status, result.iterations, start, warm_start)
         self.last = solution
         return solution
 
-    def fallback(self, x0: FloatArray, status: str, iterations: int, start: float) -> Solution:
+    def fallback(
+        self,
+        x0: FloatArray,
+        status: str,
+        iterations: int,
+        start: float,
+        continuation: Plan | None = None,
+    ) -> Solution:
         """Return a stopping plan that keeps every pair apart, flagged as a fallback.
 
-        Candidates, in order: the shifted previous plan (it ends at rest and was checked when
+        Candidates, in order: ``continuation`` (the rest of the plan the agents fly, aligned
+        to ``x0``) or else the shifted previous plan (either ends at rest and was checked when
         it was made), then a braking plan from the current state (:func:`brake_plan`). The
         first whose rollout from ``x0`` keeps every pair's chords at the required 3D
         clearance (``R``, or recovering towards it) is sent; when none does, the one with
         the larger worst margin. Without a previous plan the braking plan is the first.
         """
         candidates: list[tuple[str, Plan]] = []
-        if self.last is not None:
+        if continuation is not None:
+            candidates.append(("shifted", rollout_plan(self.model, x0, continuation.inputs)))
+        elif self.last is not None:
             candidates.append(("shifted", shifted_plan(self.model, self.last.as_plan(), x0)))
-        lower, upper = self.u_lower, self.u_upper
-        m = self.spec.model
-        brake = brake_plan(
-            self.model, x0, self.spec.horizon, lower, upper, m.roll_gain, m.pitch_gain
-        )
-        candidates.append(("brake" if self.last is not None else "hover", brake))
-        reason, plan = max(candidates, key=lambda c: self._worst_margin(c[1]) >= 0.0)
-        if self._worst_margin(plan) < 0.0:
-            reason, plan = max(candidates, key=lambda c: self._worst_margin(c[1]))
+        brake = self.brake_from(x0)
+        candidates.append(("brake" if candidates else "hover", brake))
+        reason, plan = max(candidates, key=lambda c: self.worst_margin(c[1]) >= 0.0)
+        if self.worst_margin(plan) < 0.0:
+            reason, plan = max(candidates, key=lambda c: self.worst_margin(c[1]))
         inputs = self._safe_inputs(plan.inputs)
         states = np.where(np.isfinite(plan.states), plan.states, x0[None])
         return Solution(
@@ -241,7 +236,20 @@ class NmpcSolver:
             fallback=True,
         )
 
-    def _worst_margin(self, plan: Plan) -> float:
+    def brake_from(self, x0: FloatArray) -> Plan:
+        """Return the braking plan (:func:`brake_plan`) of one horizon from ``x0``."""
+        m = self.spec.model
+        return brake_plan(
+            self.model,
+            x0,
+            self.spec.horizon,
+            self.u_lower,
+            self.u_upper,
+            m.roll_gain,
+            m.pitch_gain,
+        )
+
+    def worst_margin(self, plan: Plan) -> float:
         """Return the smallest clearance minus the required one over the plan [m]."""
         if self.pairs[0].size == 0:
             return np.inf

@@ -143,3 +143,58 @@ def test_agents_that_never_get_closer_make_the_controller_report_a_stall() -> No
     assert result.progress is not None and result.progress.stalled
     assert result.progress.no_progress_seconds >= 5.0
     assert controller.progress.snapshot().stalls == 1
+
+
+def _late_safe() -> CnmpcController:
+    controller = CnmpcController(SPEC, IDS, "sqp-corridor", late_safe=True)
+    controller.update_odometry(4, _state(0.0), 0.0)
+    controller.update_odometry(9, _state(3.0), 0.0)
+    controller.update_reference(4, [0.0, 1.0, 1.0])
+    controller.update_reference(9, [3.0, -1.0, 1.0])
+    return controller
+
+
+def test_late_safe_sends_nothing_before_its_first_answer_and_that_answer_at_its_tick() -> None:
+    controller = _late_safe()
+    first = controller.publish_tick(0.0, None, False)
+    assert first.commands == {} and not first.late
+    request = controller.request(0.0)
+    assert request is not None and request.tick == pytest.approx(SPEC.sampling_time)
+    answer = controller.solve(request)
+    assert answer.solution.success and answer.stops_safely
+    assert answer.flown.horizon == 2 * SPEC.horizon, "the answer and its stopping tail"
+    assert np.abs(answer.flown.states[-1, :, 3:6]).max() < 0.05, "the tail ends at rest"
+    sent = controller.publish_tick(request.tick, answer, False)
+    assert sent.solution is answer.solution and not sent.late
+    for i, agent in enumerate(IDS):
+        assert np.array_equal(sent.commands[agent], answer.solution.inputs[0, i])
+    with pytest.raises(RuntimeError):
+        controller.step(0.2)
+
+
+def test_late_safe_continues_the_flown_plan_while_no_answer_is_ready() -> None:
+    """Tick after tick without an answer the flown plan's next inputs go out, then at the
+    end of plan and tail hover; an answer made for an earlier tick is counted, not sent."""
+    controller = _late_safe()
+    controller.publish_tick(0.0, None, False)
+    request = controller.request(0.0)
+    assert request is not None
+    answer = controller.solve(request)
+    dt = SPEC.sampling_time
+    controller.publish_tick(dt, answer, False)
+    stale = controller.request(dt)
+    assert stale is not None
+    stale_answer = controller.solve(stale)
+    for stage in range(1, 2 * SPEC.horizon + 3):
+        result = controller.publish_tick(dt * (1 + stage), None, True)
+        assert result.late and result.solution is None
+        expected = answer.flown.inputs[stage] if stage < answer.flown.horizon else HOVER
+        for i, agent in enumerate(IDS):
+            assert np.allclose(
+                result.commands[agent], expected[i] if expected.ndim == 2 else expected
+            )
+    misses = controller.stats.snapshot().deadline_misses
+    late = controller.publish_tick(dt * 40, stale_answer, False)
+    assert late.late and late.solution is None
+    assert controller.stats.snapshot().deadline_misses == misses + 1
+    assert controller.late_ticks == 2 * SPEC.horizon + 3

@@ -53,7 +53,7 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
 ) -> None:
     node_side, peer = transports
     spec = NmpcSpec(time_budget=60.0)  # behaviour, not speed: no solve becomes a fallback
-    controller = CnmpcController(spec, AGENTS)
+    controller = CnmpcController(spec, AGENTS, late_safe=True)  # as `fleet cnmpc` runs
     node = CnmpcNode(NodeIdentity("cnmpc-7", AGENTS, 3), node_side, controller)
     node.start()
     received: dict[int, list[AttitudeThrustCommand]] = {agent: [] for agent in AGENTS}

@@ -100,3 +100,64 @@ def test_the_node_signs_every_command_with_the_command_key() -> None:
     assert len(commands) == 3 and all(verified(key, c) for c in commands)
     sequences = [c.sequence for c in commands]
     assert sequences == sorted(set(sequences)) and sequences[0] > 10**15, "from the clock"
+
+
+def test_a_late_safe_node_sends_the_flown_plan_at_every_tick_while_a_solve_stalls() -> None:
+    """`fleet cnmpc`'s mode: the solve runs in a worker, so a solve stalled for a second
+    does not stop the commands; they continue the plan the agent flies (generous bounds:
+    this is behaviour, not speed)."""
+    import threading
+    import time
+
+    import numpy as np
+
+    transport = LoopbackTransport()
+    spec = NmpcSpec(horizon=10, time_budget=0.09)
+    controller = CnmpcController(spec, (AGENT,), late_safe=True)
+    node = CnmpcNode(NodeIdentity("cnmpc-1", (AGENT,), 1), transport, controller)
+    node.start()
+    arrivals: list[tuple[float, AttitudeThrustCommand]] = []
+    transport.subscribe(
+        f"/uav{AGENT}/command",
+        AttitudeThrustCommand,
+        lambda msg: arrivals.append((time.monotonic(), msg)),
+    )
+    odometry_topic = transport.publisher(f"/uav{AGENT}/odometry", Odometry)
+    odometry_topic.publish(odometry(time.time()))
+    node.drain()
+    controller.update_reference(AGENT, [2.0, 0.0, 1.0])
+    stalled: list[tuple[float, float]] = []
+    solve = controller.solve
+
+    def slow_solve(request):  # type: ignore[no-untyped-def]
+        if len(stalled) == 0 and controller.stats.snapshot().solves == 3:
+            began = time.monotonic()
+            time.sleep(1.0)
+            stalled.append((began, time.monotonic()))
+        return solve(request)
+
+    controller.solve = slow_solve  # type: ignore[method-assign]
+    stop = threading.Event()
+
+    def feed() -> None:
+        while not stop.wait(0.02):
+            odometry_topic.publish(odometry(time.time()))
+
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    loop = threading.Thread(target=node.run, daemon=True)
+    loop.start()
+    deadline = time.monotonic() + 60
+    while (not stalled or len(arrivals) < 25) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    node.stop()
+    stop.set()
+    loop.join(timeout=30)
+    assert stalled, "the stalled solve ran"
+    began, ended = stalled[0]
+    during = [msg for t, msg in arrivals if began + 0.15 < t < ended]
+    assert len(during) >= 3, f"{len(during)} commands during a 1 s stall"
+    assert controller.late_ticks >= 3
+    pitches = {round(msg.pitch, 9) for msg in during}
+    assert len(pitches) > 1, "the flown plan's successive inputs, not one held command"
+    assert all(np.isfinite(msg.thrust) for _, msg in arrivals)
