@@ -155,6 +155,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds between saves of the state file",
     )
+    add(
+        "--standby",
+        action="store_true",
+        help="if another proxy holds --listen, wait warm (ROS endpoints open and discovered) "
+        "and take the port over the moment that proxy dies",
+    )
     add_spec_arguments(parser, sections=("failsafe",))
     add(
         "--log-level",

@@ -11,6 +11,17 @@ and its threads, and does nothing the core could decide.
 * state thread (with ``--state FILE``): the routing state and replay floors
   (`persisted`) written every ``state_interval`` and on close, read back on start.
 
+Every agent the proxy knows of before hearing it (the assignment's, the state file's) gets
+its ROS endpoints at once, so the controllers discover them while the proxy is still
+starting, not after the agent's first frame (a restart's gap was mostly that discovery).
+
+Standby (``--standby``): while another proxy holds the UDP port, this one runs warm (ROS
+endpoints open and discovered, the assignment taken, nothing published or sent) and tries
+to bind the port every ``TAKEOVER_POLL_S``. The kernel frees the port the moment the active
+process dies, even by SIGKILL; the standby then re-reads the shared state file (replay
+floors, active pairs), starts its threads and hears every agent with its next odometry
+(20 ms), answering with the commands the controllers already send to its subscriptions.
+
 The core is not thread-safe; one lock serialises it, held only for the core's own work
 (microseconds), never while publishing or sending. Nothing a peer sends can raise out of
 the receive loop: the codec never raises, and an error publishing is counted and logged.
@@ -44,6 +55,8 @@ LOG = logging.getLogger(__name__)
 MAX_DATAGRAM = 2048
 POLL_S = 0.2
 """How often the receive loop wakes without traffic, to notice a stop and prove it lives."""
+TAKEOVER_POLL_S = 0.01
+"""How often a standby tries to bind the port the active proxy holds."""
 STALL_S = 5.0
 """/healthz fails once the receive loop has not come round for this long."""
 
@@ -79,7 +92,9 @@ class Proxy:
         self._transport = transport
         self._lock = threading.Lock()
         self._counter_lock = threading.Lock()
+        self._endpoints_lock = threading.Lock()
         self._endpoints: dict[int, _Endpoints] = {}
+        self._last_assignment: Assignment | None = None
         self._counters = {
             "sent": 0,
             "send_errors": 0,
@@ -92,11 +107,14 @@ class Proxy:
         self._stop = threading.Event()
         self._heartbeat = time.monotonic()
         self._started = time.monotonic()
-        if sock is None:
+        self.took_over_at: float | None = None
+        """monotonic time a standby took the port over (None: it never was one, or waits)"""
+        if sock is None and not settings.standby:
             sock = _bind(settings.listen, settings.receive_buffer)
-        sock.settimeout(POLL_S)
-        self._socket = sock
-        self._kernel_stamps = _enable_kernel_stamps(self._socket)
+        elif sock is None:
+            sock = _try_bind(settings.listen, settings.receive_buffer)
+        self._socket: socket.socket | None = sock
+        self._kernel_stamps = False if sock is None else _enable_kernel_stamps(sock)
         self._http: ProbeServer | None = None
         if settings.metrics is not None:
             try:
@@ -105,7 +123,8 @@ class Proxy:
                     host, port, healthy=self.healthy, ready=self.healthy, metrics=self.metrics_text
                 )
             except OSError as error:
-                self._socket.close()
+                if self._socket is not None:
+                    self._socket.close()
                 raise SettingsError(
                     f"--metrics: cannot serve on {format_address(settings.metrics)}: "
                     f"{error.strerror}"
@@ -118,13 +137,23 @@ class Proxy:
             self._threads.append(
                 threading.Thread(target=self._state_loop, name="proxy-state", daemon=True)
             )
+        self._standby_thread = threading.Thread(
+            target=self._standby_loop, name="proxy-standby", daemon=True
+        )
         self._assignments: Subscription | None = None
 
     @property
     def address(self) -> Address:
-        """Return the UDP endpoint agents send to."""
+        """Return the UDP endpoint agents send to (a waiting standby's: the one it waits for)."""
+        if self._socket is None:
+            return self.settings.listen
         host, port = self._socket.getsockname()[:2]
         return str(host), int(port)
+
+    @property
+    def serving(self) -> bool:
+        """Whether this proxy holds the UDP port (False: a standby still waiting)."""
+        return self._socket is not None
 
     @property
     def metrics_address(self) -> Address | None:
@@ -132,20 +161,60 @@ class Proxy:
         return None if self._http is None else self._http.address
 
     def start(self) -> Proxy:
-        """Subscribe to the assignment and start the threads and the HTTP server."""
+        """Subscribe to the assignment, open the known agents' endpoints, start the threads
+        (a standby: its takeover loop) and the HTTP server."""
         self._assignments = self._transport.subscribe(
             ASSIGNMENT_TOPIC, Assignment, self._on_assignment, LATCHED
         )
-        for thread in self._threads:
-            thread.start()
+        with self._lock:
+            known = known_agents(self.core)
+        for agent_id in known:
+            self._endpoints_of(agent_id)
+        if self._socket is None:
+            self._standby_thread.start()
+        else:
+            self._start_serving()
         if self._http is not None:
             self._http.start()
         LOG.info(
-            "proxy on udp://%s, metrics %s",
+            "proxy %s udp://%s, metrics %s",
+            "on" if self._socket is not None else "standing by for",
             format_address(self.address),
             "off" if self._http is None else f"http://{format_address(self._http.address)}",
         )
         return self
+
+    def _start_serving(self) -> None:
+        assert self._socket is not None
+        self._socket.settimeout(POLL_S)
+        self._heartbeat = time.monotonic()
+        for thread in self._threads:
+            thread.start()
+
+    def _standby_loop(self) -> None:
+        """Try to bind the port until the active proxy frees it, then take over."""
+        while not self._stop.wait(TAKEOVER_POLL_S):
+            self._heartbeat = time.monotonic()
+            sock = _try_bind(self.settings.listen, self.settings.receive_buffer)
+            if sock is not None:
+                self._take_over(sock)
+                return
+
+    def _take_over(self, sock: socket.socket) -> None:
+        """Serve on ``sock`` from the state the active proxy left in the state file."""
+        if self.settings.state_file is not None:
+            self._load_state(self.settings.state_file)
+        with self._lock:
+            if self._last_assignment is not None:
+                self.core.on_assignment(self._last_assignment)
+            known = known_agents(self.core)
+        for agent_id in known:
+            self._endpoints_of(agent_id)
+        self._kernel_stamps = _enable_kernel_stamps(sock)
+        self._socket = sock
+        self.took_over_at = time.monotonic()
+        self._start_serving()
+        LOG.info("standby took over udp://%s", format_address(self.address))
 
     def close(self) -> None:
         """Stop the threads, unsubscribe, close the socket and the HTTP server."""
@@ -153,15 +222,19 @@ class Proxy:
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=5.0)
-        subscriptions = [e.command for e in self._endpoints.values()] + [self._assignments]
+        if self._standby_thread.is_alive():
+            self._standby_thread.join(timeout=5.0)
+        with self._endpoints_lock:
+            subscriptions = [e.command for e in self._endpoints.values()] + [self._assignments]
         for subscription in subscriptions:
             if subscription is not None:
                 subscription.close()
-        if self.settings.state_file is not None:
+        if self.settings.state_file is not None and self._socket is not None:
             self.save_state()
         if self._http is not None:
             self._http.close()
-        self._socket.close()
+        if self._socket is not None:
+            self._socket.close()
 
     def __enter__(self) -> Proxy:
         return self.start()
@@ -192,8 +265,10 @@ class Proxy:
         return render(self.snapshot(), self.shell_counters(), time.time_ns())
 
     def healthy(self) -> bool:
-        """Return whether the receive loop is running and came round recently."""
-        alive = self._threads[0].is_alive() and not self._stop.is_set()
+        """Return whether the receive loop (a waiting standby: its takeover loop) is
+        running and came round recently."""
+        loop = self._threads[0] if self._socket is not None else self._standby_thread
+        alive = loop.is_alive() and not self._stop.is_set()
         return alive and time.monotonic() - self._heartbeat < STALL_S
 
     def _receive_loop(self) -> None:
@@ -221,6 +296,7 @@ class Proxy:
         for the delay the controllers compensate (the round trip the agent measures then
         leaves it out too, with the rest of the proxy's time).
         """
+        assert self._socket is not None
         if not self._kernel_stamps:
             data, sender = self._socket.recvfrom(MAX_DATAGRAM)
             return data, sender, time.time_ns()
@@ -236,16 +312,26 @@ class Proxy:
             heard = self.core.on_datagram(data, sender, received_ns)
         if heard is None:
             return
-        endpoints = self._endpoints.get(heard.agent_id)
-        if endpoints is None:
-            endpoints = self._open_agent(heard.agent_id)
+        endpoints = self._endpoints_of(heard.agent_id)
         if heard.odometry is not None:
             endpoints.odometry.publish(heard.odometry)
         if heard.reply is not None:
             self._send_datagram(heard.agent_id, *heard.reply)
 
+    def _endpoints_of(self, agent_id: int) -> _Endpoints:
+        """Return an agent's ROS endpoints, created on first need (heard, or known from the
+        assignment or the state file)."""
+        endpoints = self._endpoints.get(agent_id)
+        if endpoints is not None:
+            return endpoints
+        with self._endpoints_lock:
+            endpoints = self._endpoints.get(agent_id)
+            if endpoints is None:
+                endpoints = self._open_agent(agent_id)
+        return endpoints
+
     def _open_agent(self, agent_id: int) -> _Endpoints:
-        """Create the ROS endpoints of an agent heard from for the first time."""
+        """Create the ROS endpoints of an agent (call under the endpoints lock)."""
         endpoints = _Endpoints(
             self._transport.publisher(
                 agent_topic(agent_id, "odometry"), Odometry, topics.STREAM_PUBLISHER
@@ -261,10 +347,12 @@ class Proxy:
             lambda msg: self._on_command(agent_id, msg),
             topics.STREAM_SUBSCRIBER,
         )
-        LOG.info("agent %d: heard first frame; uav%d/* open", agent_id, agent_id)
+        LOG.info("agent %d: uav%d/* open", agent_id, agent_id)
         return endpoints
 
     def _on_command(self, agent_id: int, msg: AttitudeThrustCommand) -> None:
+        if self._socket is None:
+            return  # a waiting standby sends nothing
         now = time.time_ns()
         with self._lock:
             outgoing = self.core.on_command(agent_id, msg, now)
@@ -275,6 +363,7 @@ class Proxy:
         self._send_datagram(outgoing.agent_id, outgoing.address, outgoing.datagram)
 
     def _send_datagram(self, agent_id: int, address: Address, datagram: bytes) -> None:
+        assert self._socket is not None
         try:
             self._socket.sendto(datagram, address)
         except OSError as error:
@@ -286,6 +375,12 @@ class Proxy:
     def _on_assignment(self, msg: Assignment) -> None:
         with self._lock:
             taken = self.core.on_assignment(msg)
+            if taken:
+                self._last_assignment = msg
+                known = known_agents(self.core)
+        if taken:
+            for agent_id in known:
+                self._endpoints_of(agent_id)
         LOG.info(
             "assignment generation %d of fleet %r: %s",
             msg.generation,
@@ -373,6 +468,24 @@ class Proxy:
             count = self._counters[counter]
         if count % 1000 == 1:
             LOG.warning(message + " (%d so far)", *args, count, exc_info=exc_info)
+
+
+def known_agents(core: ProxyCore) -> list[int]:
+    """Return the agents a proxy should have endpoints for before hearing them: owned in the
+    assignment, active in a migration, or heard before a restart (replay floors)."""
+    router = core.router
+    floors = core.receiver.window.highest()
+    limit = core.config.max_agent_id
+    agents = set(router.owners) | set(router.active) | {agent for agent, _kind in floors}
+    return sorted(agent for agent in agents if 1 <= agent <= limit)
+
+
+def _try_bind(address: Address, receive_buffer: int) -> socket.socket | None:
+    """Bind like `_bind`, or return None while another socket holds the port."""
+    try:
+        return _bind(address, receive_buffer)
+    except SettingsError:
+        return None
 
 
 def _enable_kernel_stamps(sock: socket.socket) -> bool:

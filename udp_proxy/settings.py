@@ -70,6 +70,9 @@ class ProxySettings:
     command_key: bytes | None = field(default=None, repr=False)
     """The fleet's command key (loaded by the shell): only commands it verifies are
     forwarded; None: commands are not authenticated (logged as a warning at start)."""
+    standby: bool = False
+    """Wait warm while another proxy holds ``listen`` and take the port over the moment it
+    is freed (a hot standby: `udp_proxy.proxy`, "Standby")."""
     log_level: str = "INFO"
 
     def validate(self) -> None:
@@ -104,6 +107,18 @@ class ProxySettings:
             0.05 <= self.state_interval <= 60, "--state-interval", "0.05..60 s", self.state_interval
         )
         _check(1 <= self.workers <= MAX_WORKERS, "--workers", f"1..{MAX_WORKERS}", self.workers)
+        _check(
+            not (self.standby and self.workers > 1),
+            "--standby",
+            "used with one worker (a worker group is not taken over)",
+            f"--workers {self.workers}",
+        )
+        _check(
+            not (self.standby and self.listen[1] == 0),
+            "--standby",
+            "given a fixed --listen port (port 0 is never taken)",
+            format_address(self.listen),
+        )
 
     def core(self) -> CoreConfig:
         """Return the part of the settings the pure core uses."""
@@ -160,6 +175,7 @@ class ProxySettings:
             workers=int(workers),
             failsafe=failsafe,
             command_key_file=args.command_key,
+            standby=args.standby,
             log_level=args.log_level,
         )
         settings.validate()

@@ -35,6 +35,11 @@ proxy:
   # Proxy processes sharing the UDP port, each agent steered to one by its id; raise it (and
   # the CPU below) past ~70 agents at 50 Hz.
   workers: 1
+  # A second proxy process in the same pod (`--standby`, one worker only): warm, with every
+  # assigned agent's ROS endpoints open, it takes the UDP port over the moment the active
+  # container dies, and the agents lose commands for ~30 ms instead of a container restart
+  # (which grounds them: they hold after failsafe.holdAfter). Costs a second process.
+  standby: false
   # An existing Secret with the link key under `link.key`; empty: the chart creates
   # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades.
   linkKeySecret: ""

@@ -130,6 +130,11 @@ def values_schema() -> dict[str, Any]:
                         "maximum": 64,
                         "description": "proxy processes on the one UDP port (udp_proxy/README.md)",
                     },
+                    "standby": {
+                        "type": "boolean",
+                        "description": "a warm standby proxy container in the pod that takes "
+                        "the UDP port over when the proxy container dies (workers: 1 only)",
+                    },
                     "linkKeySecret": {
                         "type": "string",
                         "description": "an existing Secret with key link.key; empty: the chart "

@@ -7,6 +7,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -14,7 +15,9 @@ from proxy_helpers import TIMEOUT_S
 
 from udp_proxy.link_state import Address
 
-READY = re.compile(r"proxy on udp://([\d.]+):(\d+), metrics http://([\d.]+):(\d+)")
+READY = re.compile(
+    r"proxy (?:on|standing by for) udp://([\d.]+):(\d+), metrics http://([\d.]+):(\d+)"
+)
 
 
 class ProxyProcess:
@@ -28,6 +31,18 @@ class ProxyProcess:
         )
         self.log: list[str] = []
         self.udp, self.http = self._wait_ready()
+        self._reader = threading.Thread(target=self._read_log, daemon=True)
+        self._reader.start()
+
+    def _read_log(self) -> None:
+        """Keep reading stderr after ready, so a chatty child never blocks on a full pipe."""
+        assert self.process.stderr is not None
+        for line in self.process.stderr:
+            self.log.append(line)
+
+    def read_log(self) -> list[str]:
+        """Return the lines logged so far."""
+        return list(self.log)
 
     def _wait_ready(self) -> tuple[Address, Address]:
         assert self.process.stderr is not None
@@ -46,8 +61,7 @@ class ProxyProcess:
     def stop(self) -> int:
         self.process.send_signal(signal.SIGTERM)
         code = self.process.wait(timeout=TIMEOUT_S)
-        assert self.process.stderr is not None
-        self.log.extend(self.process.stderr.readlines())
+        self._reader.join(timeout=TIMEOUT_S)
         return code
 
     def kill(self) -> None:

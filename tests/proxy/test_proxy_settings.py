@@ -62,6 +62,8 @@ def test_flags_win_over_the_environment() -> None:
         (["--loss-window", "5"], {}, "--loss-window"),
         (["--odometry-window", "0"], {}, "--odometry-window"),
         (["--receive-buffer", "10"], {}, "--receive-buffer"),
+        (["--standby", "--workers", "2"], {}, "--standby"),
+        (["--standby", "--listen", "127.0.0.1:0"], {}, "--standby"),
     ],
 )
 def test_invalid_settings_are_refused_naming_the_setting(

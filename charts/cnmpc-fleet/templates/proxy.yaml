@@ -64,49 +64,60 @@ spec:
         runAsNonRoot: true
         runAsUser: 10001
         fsGroup: 10001  # the emptyDir belongs to this group
+      {{- $standby := and .Values.proxy.standby (eq (int .Values.proxy.workers) 1) }}
       containers:
-        - name: proxy
-          image: {{ include "cnmpc-fleet.image" . }}
-          imagePullPolicy: {{ .Values.image.pullPolicy }}
-          {{- $failsafe := .Values.fleet.spec.failsafe }}
+      {{- range $role := ternary (list "proxy" "standby") (list "proxy") $standby }}
+      {{- $metrics := ternary 9101 9100 (eq $role "standby") }}
+      {{- $port := ternary "standby-metrics" "metrics" (eq $role "standby") }}
+        - name: {{ $role }}
+          image: {{ include "cnmpc-fleet.image" $ }}
+          imagePullPolicy: {{ $.Values.image.pullPolicy }}
+          {{- $failsafe := $.Values.fleet.spec.failsafe }}
           # The Fleet's spec.failsafe: the proxy sends it to every agent (failsafe frames).
           args:
             - proxy
-            - --fleet={{ .Values.fleet.name }}
+            - --fleet={{ $.Values.fleet.name }}
             - --failsafe-hold-after={{ $failsafe.holdAfter }}
             - --failsafe-land-after={{ $failsafe.landAfter }}
             - --failsafe-descent-rate={{ $failsafe.descentRate }}
             - --failsafe-max-command-age={{ $failsafe.maxCommandAge }}
+            {{- if eq $role "standby" }}
+            # waits warm while the proxy container holds the port, takes it when that dies
+            - --standby
+            {{- end }}
           env:
             - {name: FLEET_PROXY_LISTEN, value: "0.0.0.0:9000"}
-            - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:9100"}
+            - {name: FLEET_PROXY_METRICS, value: "0.0.0.0:{{ $metrics }}"}
             # hex in the environment: a Secret volume's files are readable by the fsGroup,
             # which the proxy refuses for a key file
             - name: FLEET_LINK_KEY
               valueFrom:
-                secretKeyRef: {name: {{ include "cnmpc-fleet.linkKeySecret" . }}, key: link.key}
+                secretKeyRef: {name: {{ include "cnmpc-fleet.linkKeySecret" $ }}, key: link.key}
             - name: FLEET_COMMAND_KEY
               valueFrom:
                 secretKeyRef: {name: {{ $commandSecret }}, key: command.key}
             - {name: FLEET_PROXY_STATE, value: /var/lib/cnmpc-fleet/proxy-state.json}
-            - {name: FLEET_PROXY_WORKERS, value: {{ .Values.proxy.workers | quote }}}
-            {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
+            - {name: FLEET_PROXY_WORKERS, value: {{ $.Values.proxy.workers | quote }}}
+            {{- include "cnmpc-fleet.discoveryEnv" $ | nindent 12 }}
           ports:
+            {{- if eq $role "proxy" }}
             - {name: agents, containerPort: 9000, protocol: UDP}
-            - {name: metrics, containerPort: 9100, protocol: TCP}
+            {{- end }}
+            - {name: {{ $port }}, containerPort: {{ $metrics }}, protocol: TCP}
           livenessProbe:
-            httpGet: {path: /healthz, port: metrics}
+            httpGet: {path: /healthz, port: {{ $port }}}
             periodSeconds: 10
           readinessProbe:
-            httpGet: {path: /readyz, port: metrics}
+            httpGet: {path: /readyz, port: {{ $port }}}
             periodSeconds: 5
           resources:
-            {{- toYaml .Values.proxy.resources | nindent 12 }}
+            {{- toYaml $.Values.proxy.resources | nindent 12 }}
           volumeMounts:
             - {name: tmp, mountPath: /tmp}  # HOME, ROS_HOME: the root filesystem is read-only
             - {name: state, mountPath: /var/lib/cnmpc-fleet}
           securityContext:
-            {{- include "cnmpc-fleet.containerSecurity" . | nindent 12 }}
+            {{- include "cnmpc-fleet.containerSecurity" $ | nindent 12 }}
+      {{- end }}
       volumes:
         - name: tmp
           emptyDir: {sizeLimit: 64Mi}
