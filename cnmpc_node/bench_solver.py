@@ -425,6 +425,15 @@ def add_bench(subparsers: Any) -> None:
         "repeatable; or the grid's crossing pattern: circle or lines (default lines)",
     )
     parser.add_argument(
+        "--max-agents",
+        type=_solver_limit,
+        action="append",
+        default=[],
+        metavar="SOLVER=N",
+        help="with --scenario FILE: run SOLVER only on files with at most N agents "
+        "(repeatable; a slow baseline left out of the large crowds is listed in the JSON)",
+    )
+    parser.add_argument(
         "--time-budget",
         type=bounded_float(0.0, 60.0, low_open=True),
         default=MEASURE_BUDGET,
@@ -437,6 +446,17 @@ def add_bench(subparsers: Any) -> None:
         help="output directory for JSON and PNG (default results/bench-solver)",
     )
     parser.set_defaults(func=_main)
+
+
+def _solver_limit(text: str) -> tuple[str, int]:
+    """Parse ``SOLVER=N`` (a benchmark solver and an agent count of at least 1)."""
+    name, sep, count = text.partition("=")
+    if not sep or name not in BENCH_SOLVERS or not count.isdigit() or int(count) < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected SOLVER=N with SOLVER one of {','.join(BENCH_SOLVERS)} and N >= 1, "
+            f"got {text!r}"
+        )
+    return name, int(count)
 
 
 def _scenario_files(values: list[str]) -> list[Any]:
@@ -512,12 +532,23 @@ def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int
         console.print(line)
         notes.append(line)
 
-    ready = {(f.scenario.agents, horizon) for f in files}
+    limits: dict[str, int] = dict(args.max_agents)
+
+    def runs(solver: str, agents: int) -> bool:
+        return agents <= limits.get(solver, agents)
+
+    for solver, most in sorted(limits.items()):
+        if solver in solvers:
+            notes.append(f"{solver} only on files with at most {most} agents (--max-agents)")
+    ready = {(f.scenario.agents, horizon) for f in files if runs("panoc", f.scenario.agents)}
     if "panoc" in solvers:
         ready = prepare_panoc(ready, say)
     solvers_by_file = {
         f.scenario.name: [
-            s for s in solvers if s != "panoc" or (f.scenario.agents, horizon) in ready
+            s
+            for s in solvers
+            if runs(s, f.scenario.agents)
+            and (s != "panoc" or (f.scenario.agents, horizon) in ready)
         ]
         for f in files
     }

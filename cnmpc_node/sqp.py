@@ -83,6 +83,13 @@ TRUST_LIMITS = (1 / 16, 1.0)
 """Smallest and largest trust-region factor."""
 STEP_FRACTIONS = (1.0, 0.5, 0.25)
 """Fractions of the QP step tried, longest first, until the rollout is safe."""
+MIN_ITERATIONS = 2
+"""Iterations every solve makes unless the first already converged (then more only when an
+iterate fails the safety check). Measured on the shipped 7-agent files (lockstep, N = 20):
+with 1 (a real-time iteration) the agents arrived in 2.6-3.7 s, 1.08-1.36x ipopt-warm's
+time; with 2 in 2.5-2.9 s (opposing flows 4.1 s, where ipopt-warm does not arrive), within
+1.25x everywhere; 3-4 or iterating to convergence gained at most 0.2-0.5 s more at several
+times the p95. All 10- and 14-agent files arrived with 2 (1.9-4.7 s), none jammed."""
 STEP_TOLERANCE = 1e-3
 """Largest input change below which the iteration has converged."""
 _MAX_REPAIRS = 4
@@ -91,7 +98,7 @@ _MAX_REPAIRS = 4
 class CorridorSqp:
     """The built SQP solver of one (agents, horizon): rollout function, cost and QP solvers."""
 
-    def __init__(self, spec: NmpcSpec, agents: int, min_iterations: int = 1) -> None:
+    def __init__(self, spec: NmpcSpec, agents: int, min_iterations: int = MIN_ITERATIONS) -> None:
         params = ModelParameters.from_spec(spec)
         self.N = spec.horizon
         self.dt = spec.sampling_time

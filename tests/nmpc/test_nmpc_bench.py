@@ -91,3 +91,30 @@ def test_a_bad_scenario_file_is_one_line_and_exit_2(
     err = capsys.readouterr().err
     assert raised.value.code == 2 and "bad: agents[0].goal" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "bench-scenarios.json").exists()
+
+
+def test_max_agents_leaves_a_baseline_out_of_the_larger_files_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cnmpc_fleet.cli.main import main
+
+    small, large = tmp_path / "two.yaml", tmp_path / "three.yaml"
+    small.write_text(
+        "seconds: 0.3\nagents: [{start: [0, 0, 1], goal: [0, 0.3, 1]},"
+        " {start: [2, 0, 1], goal: [2, 0.3, 1]}]\n"
+    )
+    large.write_text(
+        "seconds: 0.3\nagents: [{start: [0, 0, 1], goal: [0, 0.3, 1]},"
+        " {start: [2, 0, 1], goal: [2, 0.3, 1]}, {start: [4, 0, 1], goal: [4, 0.3, 1]}]\n"
+    )
+    argv = ["bench", "solver", "--scenario", str(small), str(large), "--horizon", "8"]
+    argv += ["--solvers", "sqp-corridor,ipopt-warm", "--max-agents", "ipopt-warm=2"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "bench-scenarios.json").read_text())
+    ran = [(e["scenario"], e["solver"]) for e in report["results"]]
+    assert ran == [("two", "sqp-corridor"), ("two", "ipopt-warm"), ("three", "sqp-corridor")]
+    assert any("ipopt-warm only on files with at most 2 agents" in n for n in report["notes"])
+    with pytest.raises(SystemExit) as raised:
+        main([*argv[:-1], "nothing=2", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert raised.value.code == 2 and "SOLVER=N" in err

@@ -12,6 +12,7 @@ from cnmpc_node.ocp import build_ocp
 from cnmpc_node.plan import hover_guess
 from cnmpc_node.separation import chord_clearance, pair_indices
 from cnmpc_node.solver import NmpcSolver
+from cnmpc_node.sqp import CorridorSqp
 
 SPEC = NmpcSpec(horizon=15, time_budget=60.0)
 """Behaviour, not speed: a budget no machine misses, so every solve here is the solver's."""
@@ -88,14 +89,29 @@ def test_exact_collision_constraint_is_active_when_agents_are_sent_through_each_
     assert np.max(np.abs(np.asarray(result["lam_g"]).ravel()[collision])) > 1e-3
 
 
-def test_corridor_solver_presses_agents_against_the_separation_they_may_not_cross() -> None:
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_corridor_solver_presses_agents_against_the_separation_they_may_not_cross(
+    iterations: int,
+) -> None:
+    """One iteration per solve (a real-time iteration) presses a head-on pair against R.
+    With two (the default, `sqp.MIN_ITERATIONS`) the iterates move towards the tie-break's
+    own fixed point, a wider pass (1.24 m measured for R = 0.83 m; 1.42 m iterated to
+    convergence): still safe, not pressed, and crowds arrive sooner with it."""
     solver = NmpcSolver(SPEC, 2, "sqp-corridor")
-    x, refs = _head_on(offset=0.0)
-    for _ in range(8):
-        solution = solver.solve(x, refs, np.tile(HOVER, (2, 1)))
-        assert solution.success
+    backend = solver.backend
+    assert isinstance(backend, CorridorSqp)
+    kept = backend.min_iterations
+    backend.min_iterations = iterations
+    try:
+        x, refs = _head_on(offset=0.0)
+        for _ in range(8):
+            solution = solver.solve(x, refs, np.tile(HOVER, (2, 1)))
+            assert solution.success
+    finally:
+        backend.min_iterations = kept
     clearance = chord_clearance(solution.plan, pair_indices(2))
-    assert solver.backend.radius <= clearance < solver.backend.radius + 0.05
+    widest = 0.05 if iterations == 1 else 0.6
+    assert backend.radius <= clearance < backend.radius + widest
 
 
 def test_input_bounds_are_the_spec_bounds() -> None:
