@@ -58,6 +58,35 @@ def agent_topic(agent: int, leaf: str) -> str:
     return f"uav{agent}/{leaf}"
 
 
+# --- hot-standby controller instances -----------------------------------------------------
+INSTANCE_SEPARATOR = "#"
+"""``controller_id`` of a command from one instance of a replicated controller:
+``<controller>#<instance>`` (covered by the command tag); the proxy routes by the part before
+it and forwards one instance per agent at a time (docs/architecture.md)."""
+INSTANCE_ENV = "FLEET_INSTANCE"
+"""the CNMPC's instance id; in a pod, the pod's name (its last dash-separated part is used)"""
+MAX_INSTANCE_CHARS = 8
+
+
+def instance_id(name: str) -> str:
+    """Return the instance id of a pod or process ``name``: its last dash-separated part
+    (a Deployment pod's random suffix), at most `MAX_INSTANCE_CHARS` characters."""
+    tail = name.rsplit("-", 1)[-1]
+    return tail[-MAX_INSTANCE_CHARS:]
+
+
+def instance_controller_id(controller: str, instance: str) -> str:
+    """Return the ``controller_id`` one instance puts on its commands (``controller``
+    alone without an instance)."""
+    return f"{controller}{INSTANCE_SEPARATOR}{instance}" if instance else controller
+
+
+def split_instance(controller_id: str) -> tuple[str, str]:
+    """Return (controller, instance) of a command's ``controller_id`` (instance ``""``)."""
+    controller, separator, instance = controller_id.rpartition(INSTANCE_SEPARATOR)
+    return (controller, instance) if separator else (controller_id, "")
+
+
 # --- DDS discovery in a cluster -----------------------------------------------------------
 DISCOVERY_PORT = 11811
 """the UDP port of a Fleet's Fast DDS discovery server (Service ``<fleet>-discovery``)"""

@@ -16,6 +16,7 @@ from cnmpc_fleet.cli.argtypes import int_list
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
+from cnmpc_fleet.contracts import INSTANCE_ENV, instance_controller_id, instance_id
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError
 from udp_proxy.wire.keys import LinkKeyError, load_optional_key
@@ -34,6 +35,8 @@ class CnmpcSettings:
     http_host: str
     http_port: int
     command_key_file: Path | None = None
+    instance: str = ""
+    """This instance of a replicated controller ("" when it runs alone)."""
 
 
 def add_subcommand(subparsers: Any) -> None:
@@ -73,13 +76,30 @@ def add_subcommand(subparsers: Any) -> None:
         help="sign every command with the fleet's command key (default: "
         "$FLEET_COMMAND_KEY_FILE, $FLEET_COMMAND_KEY; none: commands are unsigned)",
     )
+    parser.add_argument(
+        "--instance",
+        metavar="NAME",
+        help=f"this instance of a replicated controller (default ${INSTANCE_ENV}, in a pod its "
+        "name; the last dash-separated part is used): its commands carry "
+        "<controller>#<instance> and the proxy forwards one instance per agent at a time",
+    )
     add_spec_arguments(parser, sections=("nmpc",))
     parser.set_defaults(func=run)
 
 
-def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
+def settings_from_args(
+    args: argparse.Namespace, environ: dict[str, str] | None = None
+) -> CnmpcSettings:
     """Validate the arguments; raise SpecError naming the bad one."""
     agents = tuple(args.agent_ids)
+    named = getattr(args, "instance", None) or (environ or {}).get(INSTANCE_ENV, "")
+    instance = instance_id(named) if named else ""
+    if named and not re.fullmatch(r"[A-Za-z0-9_.]+", instance):
+        raise SpecError("--instance", f"must end in letters, digits, '_' or '.' (got {named!r})")
+    if len(instance_controller_id(args.controller, instance).encode("utf-8")) > 32:
+        raise SpecError(
+            "--instance", f"{args.controller}#{instance} is over the 32 bytes of a controller id"
+        )
     if args.generation < 0:
         raise SpecError("--generation", "must be >= 0")
     host, _, port = args.http.rpartition(":")
@@ -87,7 +107,14 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
         raise SpecError("--http", f"must be HOST:PORT (got {args.http!r})")
     spec = spec_from_args(args, fixed={"agents": len(agents)})
     return CnmpcSettings(
-        args.controller, agents, args.generation, spec, host, int(port), args.command_key
+        args.controller,
+        agents,
+        args.generation,
+        spec,
+        host,
+        int(port),
+        args.command_key,
+        instance,
     )
 
 
@@ -125,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from cnmpc_node.node import CnmpcNode, NodeIdentity
 
     try:
-        settings = settings_from_args(args)
+        settings = settings_from_args(args, dict(os.environ))
         command_key = load_optional_key(
             settings.command_key_file, os.environ, ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
         )
@@ -141,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     LOG.info("settings: %s", settings)
     controller = CnmpcController(settings.spec.nmpc, settings.agents)
     node = CnmpcNode(
-        NodeIdentity(settings.controller, settings.agents, settings.generation),
+        NodeIdentity(settings.controller, settings.agents, settings.generation, settings.instance),
         transport,
         controller,
         command_key=command_key,

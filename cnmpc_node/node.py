@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cnmpc_fleet.command_auth import sign
-from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic, instance_controller_id
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
@@ -53,6 +53,14 @@ class NodeIdentity:
     controller: str
     agents: tuple[int, ...]
     generation: int
+    instance: str = ""
+    """This instance of a replicated controller (``spec.replicas > 1``); its commands carry
+    ``<controller>#<instance>``, so the proxy can forward one instance at a time."""
+
+    @property
+    def command_controller_id(self) -> str:
+        """The ``controller_id`` of this instance's commands."""
+        return instance_controller_id(self.controller, self.instance)
 
 
 class CnmpcNode:
@@ -141,7 +149,7 @@ class CnmpcNode:
             self._sequence += 1
             msg = command_message(
                 agent_id=agent,
-                controller=self.identity.controller,
+                controller=self.identity.command_controller_id,
                 generation=self.identity.generation,
                 sequence=self._sequence,
                 now=now,

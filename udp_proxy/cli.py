@@ -156,6 +156,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="seconds between saves of the state file",
     )
     add(
+        "--instance-failover",
+        type=float,
+        default=default("instance_failover"),
+        metavar="S",
+        help="silence of the controller instance driving an agent after which another "
+        "instance of that controller takes over (spec.replicas > 1; ~1.5 samplingTime)",
+    )
+    add(
         "--standby",
         action="store_true",
         help="if another proxy holds --listen, wait warm (ROS endpoints open and discovered) "

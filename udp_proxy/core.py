@@ -7,6 +7,12 @@ Not thread-safe; the shell serialises calls.
 A command is checked completely (values, agent, return address, the odometry it answers)
 before the router sees it, because routing commits: the first valid command of a new owner
 switches the agent over, and it must be a command that is actually sent.
+
+Hot standby (``spec.replicas > 1``): the instances of one controller sign their commands as
+``<controller>#<instance>`` and are routed as the controller. Of the active pair, one
+instance drives each agent: the one that commanded first, until it has been silent for
+``instance_failover``; then the newest command of another instance (kept while it did not
+drive) is sent at once by `fail_over`, and that instance drives from then on.
 """
 
 from __future__ import annotations
@@ -16,10 +22,19 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from cnmpc_fleet.command_auth import verified
+from cnmpc_fleet.contracts import split_instance
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.spec.model import FailsafeSpec
-from udp_proxy.link_state import Address, AgentLink, LinkEstimate, LinkWindows, OdometryRecord
+from udp_proxy.link_state import (
+    Address,
+    AgentLink,
+    Driver,
+    LinkEstimate,
+    LinkWindows,
+    OdometryRecord,
+    StandbyCommand,
+)
 from udp_proxy.routing import AssignmentStats, CommandDrop, Pair, Router
 from udp_proxy.translate import (
     command_frame,
@@ -80,6 +95,10 @@ class CoreConfig:
     command_key: bytes | None = field(default=None, repr=False)
     """The fleet's command key: a command is forwarded only if its tag verifies under it
     and its sequence is new for its (controller, generation); None: not checked."""
+    instance_failover: float = 0.15
+    """Seconds without a command from the instance driving an agent after which another
+    instance of the same controller takes over (1.5 control periods at the default
+    ``nmpc.samplingTime``)."""
 
 
 @dataclass(frozen=True)
@@ -117,6 +136,8 @@ class CoreStats:
     """commands not sent, by `CommandDrop`"""
     failsafe_sent: int = 0
     """failsafe frames sent to agents"""
+    instance_failovers: int = 0
+    """times a standby instance took an agent over from a silent one"""
 
 
 @dataclass(frozen=True)
@@ -129,6 +150,8 @@ class Snapshot:
     assignments: AssignmentStats
     links: list[LinkEstimate]
     active: dict[int, Pair]
+    drivers: dict[int, str] = field(default_factory=dict)
+    """agent -> instance driving it (hot standby; "" for a controller that runs alone)"""
 
 
 class SourceLimiter:
@@ -179,6 +202,7 @@ class ProxyCore:
         self.stats = CoreStats()
         self._key = key
         self._sources = SourceLimiter(self.config.source_rate, self.config.source_burst)
+        self._failover_ns = int(self.config.instance_failover * 1e9)
 
     def on_datagram(self, data: bytes, address: Address, now_ns: int) -> Heard | None:
         """Handle one datagram received at ``now_ns`` from ``address``; never raises on data.
@@ -243,16 +267,68 @@ class ProxyCore:
             self.stats.dropped[checked] += 1
             return checked
         link, odometry = checked
-        routed = self.router.route(agent_id, msg.controller_id, msg.generation)
+        controller, instance = split_instance(msg.controller_id)
+        routed = self.router.route(agent_id, controller, msg.generation)
         if isinstance(routed, CommandDrop):
             self.stats.dropped[routed] += 1
             return routed
-        assert link.address is not None
         link.command_sequences[(msg.controller_id, msg.generation)] = msg.sequence
-        frame = command_frame(msg, agent_id, link.commands.take(), now_ns, odometry)
+        driver = link.driver
+        other = (
+            driver is not None
+            and Pair(driver.controller, driver.generation) == routed
+            and driver.instance != instance
+        )
+        if other and driver is not None and now_ns - driver.last_ns <= self._failover_ns:
+            link.standby = StandbyCommand(instance, msg, odometry, now_ns)
+            self.stats.dropped[CommandDrop.STANDBY_INSTANCE] += 1
+            return CommandDrop.STANDBY_INSTANCE
+        if other:
+            self.stats.instance_failovers += 1
+        return self._send_command(link, msg, odometry, routed, instance, now_ns)
+
+    def _send_command(
+        self,
+        link: AgentLink,
+        msg: AttitudeThrustCommand,
+        odometry: OdometryRecord,
+        routed: Pair,
+        instance: str,
+        now_ns: int,
+    ) -> Outgoing:
+        assert link.address is not None
+        link.driver = Driver(routed.controller, routed.generation, instance, now_ns)
+        if link.standby is not None and link.standby.instance == instance:
+            link.standby = None
+        frame = command_frame(msg, link.agent_id, link.commands.take(), now_ns, odometry)
         link.packets_down += 1
         self.stats.forwarded[routed.controller] += 1
-        return Outgoing(agent_id, link.address, encode(frame, self._key), routed)
+        return Outgoing(link.agent_id, link.address, encode(frame, self._key), routed)
+
+    def fail_over(self, now_ns: int) -> list[Outgoing]:
+        """Send the standby command of every agent whose driving instance has been silent
+        for ``instance_failover``, if that command is itself that recent; its instance
+        drives the agent from now on. Call every few milliseconds."""
+        sent = []
+        for link in self.links.values():
+            driver, standby = link.driver, link.standby
+            if driver is None or standby is None or link.address is None:
+                continue
+            if now_ns - driver.last_ns <= self._failover_ns:
+                continue
+            link.standby = None
+            if now_ns - standby.received_ns > self._failover_ns:
+                continue
+            if self.router.active.get(link.agent_id) != Pair(driver.controller, driver.generation):
+                continue
+            self.stats.instance_failovers += 1
+            pair = Pair(driver.controller, driver.generation)
+            sent.append(
+                self._send_command(
+                    link, standby.msg, standby.odometry, pair, standby.instance, now_ns
+                )
+            )
+        return sent
 
     def _check(
         self, agent_id: int, msg: AttitudeThrustCommand
@@ -261,7 +337,7 @@ class ProxyCore:
             return CommandDrop.NON_FINITE
         if not command_within(msg):
             return CommandDrop.OUT_OF_BOUNDS
-        if not wire_controller_id(msg.controller_id):
+        if not wire_controller_id(split_instance(msg.controller_id)[0]):
             return CommandDrop.MALFORMED
         if msg.agent_id != agent_id:
             return CommandDrop.WRONG_AGENT
@@ -303,6 +379,7 @@ class ProxyCore:
             Counter(self.stats.forwarded),
             Counter(self.stats.dropped),
             self.stats.failsafe_sent,
+            self.stats.instance_failovers,
         )
         router = self.router
         return Snapshot(
@@ -312,4 +389,9 @@ class ProxyCore:
             assignments=AssignmentStats(**vars(router.stats)),
             links=[link.estimate() for link in self.links.values()],
             active=dict(router.active),
+            drivers={
+                agent: link.driver.instance
+                for agent, link in self.links.items()
+                if link.driver is not None
+            },
         )

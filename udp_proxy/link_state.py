@@ -26,6 +26,7 @@ import statistics
 from collections import deque
 from dataclasses import dataclass, field
 
+from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand
 from udp_proxy.wire import (
     HelloFrame,
     HelloState,
@@ -227,6 +228,27 @@ class LinkEstimate:
     packets_down: int
 
 
+@dataclass
+class Driver:
+    """The instance of the active (controller, generation) that drives one agent."""
+
+    controller: str
+    generation: int
+    instance: str
+    last_ns: int
+    """When its last command was sent (proxy clock)."""
+
+
+@dataclass(frozen=True)
+class StandbyCommand:
+    """A checked command of a standby instance, kept to be sent if the driver falls silent."""
+
+    instance: str
+    msg: AttitudeThrustCommand
+    odometry: OdometryRecord
+    received_ns: int
+
+
 class AgentLink:
     """Everything the proxy tracks about one agent's link."""
 
@@ -251,6 +273,10 @@ class AgentLink:
         self.command_sequences: dict[tuple[str, int], int] = {}
         """Highest command sequence forwarded per (controller, generation): with command
         authentication a captured command cannot be replayed on DDS."""
+        self.driver: Driver | None = None
+        """The controller instance whose commands reach the agent (hot standby)."""
+        self.standby: StandbyCommand | None = None
+        """The newest valid command of another instance of the driving pair, not sent."""
 
     def on_frame(self, frame: UplinkFrame, address: Address, received_ns: int) -> None:
         """Account for one authenticated uplink frame from ``address``."""

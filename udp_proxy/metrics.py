@@ -53,6 +53,11 @@ def _families(snapshot: Snapshot, shell: ShellCounters, now_ns: int) -> Iterable
     yield _counter("receive_errors", "Socket errors while receiving.", shell.receive_errors)
     yield _counter("publish_errors", "ROS messages that failed to publish.", shell.publish_errors)
     yield _counter("state_errors", "State file reads or writes that failed.", shell.state_errors)
+    yield _counter(
+        "instance_failovers",
+        "Times a standby controller instance took an agent over from a silent one.",
+        stats.instance_failovers,
+    )
     yield (
         "frames_accepted_total",
         "counter",
@@ -136,6 +141,16 @@ def _agent_families(snapshot: Snapshot, now_ns: int) -> Iterable[Family]:
         for agent, pair in sorted(snapshot.active.items())
     ]
     yield "agent_active_generation", "gauge", "Generation of the controller commanding it.", active
+    drivers: list[Sample] = [
+        ({"agent": str(agent), "instance": instance}, 1.0)
+        for agent, instance in sorted(snapshot.drivers.items())
+    ]
+    yield (
+        "agent_driver_instance",
+        "gauge",
+        "1 for the controller instance whose commands reach the agent (hot standby).",
+        drivers,
+    )
 
 
 _ESTIMATES = (

@@ -55,6 +55,8 @@ LOG = logging.getLogger(__name__)
 MAX_DATAGRAM = 2048
 POLL_S = 0.2
 """How often the receive loop wakes without traffic, to notice a stop and prove it lives."""
+FAILOVER_POLL_S = 0.01
+"""How often the proxy checks for a silent controller instance (hot standby)."""
 TAKEOVER_POLL_S = 0.01
 """How often a standby tries to bind the port the active proxy holds."""
 STALL_S = 5.0
@@ -132,6 +134,7 @@ class Proxy:
         self._threads = [
             threading.Thread(target=self._receive_loop, name="proxy-receive", daemon=True),
             threading.Thread(target=self._link_loop, name="proxy-link", daemon=True),
+            threading.Thread(target=self._failover_loop, name="proxy-failover", daemon=True),
         ]
         if settings.state_file is not None:
             self._threads.append(
@@ -387,6 +390,19 @@ class Proxy:
             msg.fleet,
             "taken" if taken else "ignored",
         )
+
+    def _failover_loop(self) -> None:
+        """Hand an agent to a standby controller instance once its driver falls silent."""
+        while not self._stop.wait(FAILOVER_POLL_S):
+            with self._lock:
+                outgoing = self.core.fail_over(time.time_ns())
+            for command in outgoing:
+                LOG.info(
+                    "agent %d: controller %s failed over to another instance",
+                    command.agent_id,
+                    command.pair.controller,
+                )
+                self._send(command)
 
     def _link_loop(self) -> None:
         """Publish each agent's LinkState once a period, staggered over the period.

@@ -52,6 +52,9 @@ class CommandDrop(StrEnum):
     """Neither the agent's owner in the latest assignment nor its active controller."""
     STALE_GENERATION = "stale_generation"
     """The owner, but of a generation older than its assignment or the active one."""
+    STANDBY_INSTANCE = "standby_instance"
+    """A valid command of the active pair from an instance that does not drive the agent
+    (hot standby, ``spec.replicas > 1``): kept as the agent's standby command, not sent."""
 
 
 @dataclass(frozen=True, order=True)

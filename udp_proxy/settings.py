@@ -70,6 +70,9 @@ class ProxySettings:
     command_key: bytes | None = field(default=None, repr=False)
     """The fleet's command key (loaded by the shell): only commands it verifies are
     forwarded; None: commands are not authenticated (logged as a warning at start)."""
+    instance_failover: float = 0.15
+    """Seconds of silence from the controller instance driving an agent before another
+    instance of that controller takes over (hot standby, ``spec.replicas > 1``)."""
     standby: bool = False
     """Wait warm while another proxy holds ``listen`` and take the port over the moment it
     is freed (a hot standby: `udp_proxy.proxy`, "Standby")."""
@@ -108,6 +111,12 @@ class ProxySettings:
         )
         _check(1 <= self.workers <= MAX_WORKERS, "--workers", f"1..{MAX_WORKERS}", self.workers)
         _check(
+            0.01 <= self.instance_failover <= 10 and math.isfinite(self.instance_failover),
+            "--instance-failover",
+            "0.01..10 s",
+            self.instance_failover,
+        )
+        _check(
             not (self.standby and self.workers > 1),
             "--standby",
             "used with one worker (a worker group is not taken over)",
@@ -129,6 +138,7 @@ class ProxySettings:
             self.replay_window,
             self.failsafe,
             command_key=self.command_key,
+            instance_failover=self.instance_failover,
         )
 
     def describe(self) -> str:
@@ -175,6 +185,7 @@ class ProxySettings:
             workers=int(workers),
             failsafe=failsafe,
             command_key_file=args.command_key,
+            instance_failover=args.instance_failover,
             standby=args.standby,
             log_level=args.log_level,
         )

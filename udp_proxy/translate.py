@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+from cnmpc_fleet.contracts import split_instance
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import (
     Header,
@@ -97,7 +98,7 @@ def command_frame(
         odometry.sent_ns,
         odometry.received_ns,
         msg.generation,
-        msg.controller_id,
+        split_instance(msg.controller_id)[0],
     )
 
 

@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
@@ -43,16 +43,31 @@ class SchedulerError(RuntimeError):
 
 @dataclass
 class ControllerProcess:
-    """One running `fleet cnmpc`: who it is and its process."""
+    """One running `fleet cnmpc`: who it is and its process; with ``spec.replicas > 1`` the
+    first instance, the others in ``standbys`` (hot standby: same inputs, warm plans; the proxy
+    forwards one instance per agent at a time)."""
 
     name: str
     agents: tuple[int, ...]
     generation: int
     process: subprocess.Popen[bytes]
     log: IO[bytes]
+    instance: str = ""
+    standbys: list[ControllerProcess] = field(default_factory=list)
+
+    def instances(self) -> list[ControllerProcess]:
+        """Return every instance of this controller, this one first."""
+        return [self, *self.standbys]
+
+    def alive(self) -> bool:
+        """Whether at least one instance still runs."""
+        return any(c.process.poll() is None for c in self.instances())
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGTERM, then SIGKILL after ``timeout``; return the exit code (idempotent)."""
+        """Stop every instance: SIGTERM, then SIGKILL after ``timeout``; return the first
+        instance's exit code (idempotent)."""
+        for standby in self.standbys:
+            standby.stop(timeout)
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
             try:
@@ -169,7 +184,7 @@ class LocalScheduler:
         """Raise SchedulerError if a running controller process has exited."""
         for controller in self.running.values():
             code = controller.process.poll()
-            if code is not None:
+            if code is not None and not controller.alive():
                 raise SchedulerError(
                     f"{controller.name} (generation {controller.generation}) exited with code "
                     f"{code}; its log: {controller.log.name}"
@@ -183,20 +198,38 @@ class LocalScheduler:
         self._subscription.close()
 
     def _start(self, name: str, agents: tuple[int, ...], generation: int) -> ControllerProcess:
+        """Start the controller's ``spec.replicas`` instances (instance ids a, b, ... when
+        more than one)."""
+        replicas = self.spec.replicas
+        ids = [chr(ord("a") + k) for k in range(replicas)] if replicas > 1 else [""]
+        instances = [self._start_instance(name, agents, generation, i) for i in ids]
+        first = instances[0]
+        first.standbys = instances[1:]
+        return first
+
+    def _start_instance(
+        self, name: str, agents: tuple[int, ...], generation: int, instance: str
+    ) -> ControllerProcess:
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        log = (self.log_dir / f"{name}-g{generation}.log").open("wb")
+        suffix = f"-{instance}" if instance else ""
+        log = (self.log_dir / f"{name}-g{generation}{suffix}.log").open("wb")
         command = [
             sys.executable,
             "-m",
             "cnmpc_fleet.cli.main",
             *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0"),
         ]
+        if instance:
+            command += ["--instance", instance]
         env = dict(os.environ)
         if self.command_key is not None:
             env[ENV_COMMAND_KEY] = self.command_key.hex()
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
-        self.progress(f"started {name} (generation {generation}) for agents {list(agents)}")
-        controller = ControllerProcess(name, agents, generation, process, log)
+        self.progress(
+            f"started {name}{'#' + instance if instance else ''} (generation {generation}) "
+            f"for agents {list(agents)}"
+        )
+        controller = ControllerProcess(name, agents, generation, process, log, instance)
         self.started.append(controller)
         self.on_start(controller)
         return controller
@@ -205,11 +238,12 @@ class LocalScheduler:
         deadline = time.monotonic() + self.ready_timeout
         key = (controller.name, controller.generation)
         while time.monotonic() < deadline:
-            if controller.process.poll() is not None:
-                raise SchedulerError(
-                    f"{controller.name} exited with code {controller.process.returncode} "
-                    f"before it was ready; its log: {controller.log.name}"
-                )
+            for instance in controller.instances():
+                if instance.process.poll() is not None:
+                    raise SchedulerError(
+                        f"{controller.name} exited with code {instance.process.returncode} "
+                        f"before it was ready; its log: {instance.log.name}"
+                    )
             with self._status_lock:
                 status = self.statuses.get(key)
             if status is not None and status.ready:

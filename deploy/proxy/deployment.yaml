@@ -52,6 +52,7 @@ spec:
         - --failsafe-land-after=3
         - --failsafe-descent-rate=0.5
         - --failsafe-max-command-age=0.3
+        - --instance-failover=0.15
         env:
         - name: FLEET_PROXY_LISTEN
           value: 0.0.0.0:9000

@@ -15,6 +15,7 @@ from cnmpc_fleet.contracts import (
     CONTROLLER_LABEL,
     FLEET_LABEL,
     GENERATION_ANNOTATION,
+    INSTANCE_ENV,
     MANAGED_BY,
     PART_OF,
     cnmpc_argv,
@@ -196,6 +197,9 @@ def container(
             command_key_env(fleet),
             *discovery_env(fleet, spec.pods),
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
+            # the instance id on its commands (the pod name's random suffix): with
+            # spec.replicas > 1 the proxy forwards one instance per agent (hot standby)
+            {"name": INSTANCE_ENV, "valueFrom": {"fieldRef": {"fieldPath": "metadata.name"}}},
         ],
         "ports": [{**container_port, "protocol": "TCP"}],
         "volumeMounts": [{"name": TMP_VOLUME, "mountPath": "/tmp"}],

@@ -192,3 +192,30 @@ def test_a_controller_handing_agents_over_waits_for_their_new_controller() -> No
     assert key_of(rolled) == ("Deployment", "demo-cnmpc-1")
     assert key_of(service) == ("Service", "demo-cnmpc-1")
     assert rolled["metadata"]["annotations"]["cnmpc.io/agents"] == "1,2,3,4,5"
+
+
+def test_each_cnmpc_pod_signs_as_its_own_instance() -> None:
+    """Hot standby: the pod's name reaches the node as $FLEET_INSTANCE, whose commands then
+    carry ``<controller>#<pod suffix>``; an id that cannot fit the wire is refused."""
+    import pytest
+
+    from cnmpc_fleet.cli.main import build_parser
+    from cnmpc_fleet.spec.parse import SpecError
+    from cnmpc_node.cli import settings_from_args
+
+    spec = FleetSpec(agents=4, agent_max=4, replicas=2)
+    deployment = desired_objects(FLEET, spec, make_plan(spec), {"cnmpc-1": 1})[0]
+    assert deployment["spec"]["replicas"] == 2
+    container = deployment["spec"]["template"]["spec"]["containers"][0]
+    env = {e["name"]: e for e in container["env"]}
+    assert env["FLEET_INSTANCE"]["valueFrom"]["fieldRef"]["fieldPath"] == "metadata.name"
+    args = build_parser().parse_args(container["args"])
+    pod = {"FLEET_INSTANCE": "demo-cnmpc-1-6d4cf56db6-x7k2q"}
+    assert settings_from_args(args, pod).instance == "x7k2q"
+    assert settings_from_args(args, {}).instance == ""
+    args.instance = "a/b"
+    with pytest.raises(SpecError, match="--instance"):
+        settings_from_args(args, {})
+    args.instance, args.controller = "abcdefgh", "c" * 30
+    with pytest.raises(SpecError, match="over the 32 bytes"):
+        settings_from_args(args, {})

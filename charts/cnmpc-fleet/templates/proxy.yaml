@@ -81,6 +81,8 @@ spec:
             - --failsafe-land-after={{ $failsafe.landAfter }}
             - --failsafe-descent-rate={{ $failsafe.descentRate }}
             - --failsafe-max-command-age={{ $failsafe.maxCommandAge }}
+            # spec.replicas > 1: a silent controller instance is replaced after 1.5 periods
+            - --instance-failover={{ mulf 1.5 $.Values.fleet.spec.nmpc.samplingTime }}
             {{- if eq $role "standby" }}
             # waits warm while the proxy container holds the port, takes it when that dies
             - --standby
