@@ -60,7 +60,7 @@ def test_a_standby_takes_over_a_killed_proxy_before_any_agent_holds(
     key: bytes,
     cloud: tuple[Transport, Controllers],  # noqa: F811
 ) -> None:
-    transport, _controllers = cloud
+    transport, controllers = cloud
     key_file = tmp_path / "link.key"
     key_file.write_text(key.hex() + "\n")
     key_file.chmod(0o600)
@@ -85,7 +85,13 @@ def test_a_standby_takes_over_a_killed_proxy_before_any_agent_holds(
             "the standby opened agent 5's endpoints from the assignment",
         )
         assert scrape(standby.http)["fleet_proxy_datagrams_received_total"] == 0
-        time.sleep(1.0)  # DDS discovery of the standby's endpoints
+        wait_until(
+            lambda: (
+                controllers._odometry.publisher_count() >= 2
+                and controllers._commands.subscription_count() >= 2
+            ),
+            "DDS discovery of the standby's endpoints by the controller",
+        )
 
         active.kill()
         killed = time.monotonic()
