@@ -35,6 +35,8 @@ RUN /opt/venv/bin/python /src/msgs/build_msgs.py --prefix /opt/venv \
     && /opt/venv/bin/python -c "import rclpy, cnmpc_fleet_msgs.msg"
 COPY README.md ./
 COPY cnmpc_fleet/ cnmpc_fleet/
+COPY local_cluster/ local_cluster/
+COPY fleet_app/ fleet_app/
 COPY operator/ operator/
 COPY cnmpc_node/ cnmpc_node/
 COPY udp_proxy/ udp_proxy/

@@ -10,11 +10,11 @@ export PATH := /usr/local/go/bin:$(PATH)
 export OMP_NUM_THREADS ?= 1
 
 # The pure core, type-checked strictly.
-MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench cnmpc_fleet/demo cnmpc_fleet/experiment cnmpc_node \
+MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo fleet_app/experiment cnmpc_node \
 	udp_proxy sim mission_planner \
 	$(addprefix operator/fleet_operator/,partition.py resources.py plan.py desired.py ports.py adaptive.py adaptive_views.py \
 	  diff.py generations.py capacity.py status.py reconcile.py events.py metrics.py) \
-	cnmpc_fleet/contracts.py cnmpc_fleet/cli/argtypes.py cnmpc_fleet/cli/kubeconfig.py
+	cnmpc_fleet/contracts.py cnmpc_fleet/cli_support/argtypes.py cnmpc_fleet/cli_support/kubeconfig.py
 
 .PHONY: deploy setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup \
 	image demo experiment test lint unit crd clean

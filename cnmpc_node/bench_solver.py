@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cnmpc_fleet.bench.report import BUSY_HINT, machine_load, machine_was_busy
-from cnmpc_fleet.cli.argtypes import bounded_float, bounded_int, choice_list, int_list
+from cnmpc_fleet.cli_support.argtypes import bounded_float, bounded_int, choice_list, int_list
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec
 
@@ -441,7 +441,7 @@ def add_bench(subparsers: Any) -> None:
 
 def _scenario_files(values: list[str]) -> list[Any]:
     """Load every scenario file; a bad one ends the command with its reason."""
-    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_fleet.cli_support.errors import fail
     from cnmpc_node.scenario_file import ScenarioError, load
 
     try:
@@ -454,7 +454,7 @@ def _main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress as RichProgress
 
-    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_fleet.cli_support.errors import fail
 
     values = args.scenario or ["lines"]
     patterns = [v for v in values if v in SCENARIO_NAMES and not Path(v).exists()]

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from cnmpc_fleet.cli.argtypes import bounded_float, bounded_int, int_list
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli_support.argtypes import bounded_float, bounded_int, int_list
+from cnmpc_fleet.cli_support.errors import fail
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec, ResourceModel
 
@@ -286,7 +286,7 @@ def _main_limits(args: argparse.Namespace, counts: list[int]) -> int:
     """Run `calibrate_limits` and print its fragment and notes."""
     import os
 
-    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_fleet.cli_support.errors import fail
     from cnmpc_node.calibrate_limits import calibrate_limits, measure_under_quota
 
     if os.geteuid() != 0:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cli.argtypes import int_list
-from cnmpc_fleet.cli.errors import fail
-from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
+from cnmpc_fleet.cli_support.argtypes import int_list
+from cnmpc_fleet.cli_support.errors import fail
+from cnmpc_fleet.cli_support.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError

@@ -8,9 +8,9 @@ import signal
 import time
 from typing import TYPE_CHECKING, Any
 
-from cnmpc_fleet.cli.argtypes import bounded_float, endpoint
-from cnmpc_fleet.cli.errors import fail
-from cnmpc_fleet.cli.kubeconfig import load_or_fail
+from cnmpc_fleet.cli_support.argtypes import bounded_float, endpoint
+from cnmpc_fleet.cli_support.errors import fail
+from cnmpc_fleet.cli_support.kubeconfig import load_or_fail
 
 if TYPE_CHECKING:
     from cnmpc_fleet.http.probes import ProbeServer

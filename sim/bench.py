@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from cnmpc_fleet.bench.report import print_table, write_json
-from cnmpc_fleet.cli.argtypes import bounded_float, int_list
+from cnmpc_fleet.cli_support.argtypes import bounded_float, int_list
 from sim.attitude import AttitudeController
 from sim.recorder import Recorder
 from sim.runner import SimConfig, SwarmRunner

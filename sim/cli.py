@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli_support.errors import fail
 from cnmpc_fleet.spec.model import NmpcSpec
 from sim.agent import AgentStats
 from sim.control import ControlServer

@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, write_json
-from cnmpc_fleet.cli.argtypes import bounded_float, choice_list, int_list
+from cnmpc_fleet.cli_support.argtypes import bounded_float, choice_list, int_list
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, ControllerAssignment

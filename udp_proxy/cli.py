@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cli.errors import OneLineParser, fail
-from cnmpc_fleet.cli.spec_args import add_spec_arguments
+from cnmpc_fleet.cli_support.errors import OneLineParser, fail
+from cnmpc_fleet.cli_support.spec_args import add_spec_arguments
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
 from cnmpc_fleet.ros.transport import open_transport
 from udp_proxy.link_state import LinkWindows

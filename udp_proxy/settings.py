@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cli.spec_args import spec_from_args
+from cnmpc_fleet.cli_support.spec_args import spec_from_args
 from cnmpc_fleet.spec.model import FailsafeSpec
 from cnmpc_fleet.spec.parse import SpecError
 from udp_proxy.core import CoreConfig

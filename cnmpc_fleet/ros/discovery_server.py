@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cli.errors import fail
+from cnmpc_fleet.cli_support.errors import fail
 
 BINARY = "fast-discovery-server"
 DEFAULT_PORT = 11811

@@ -88,7 +88,7 @@ spec:
     command:
     - python
     - -m
-    - cnmpc_fleet.cluster.helm_check
+    - local_cluster.helm_check
     args:
     - --namespace
     - fleets

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, summary, write_json
-from cnmpc_fleet.cli.argtypes import bounded_int, int_list
+from cnmpc_fleet.cli_support.argtypes import bounded_int, int_list
 from cnmpc_fleet.contracts import API_GROUP, API_VERSION, KIND
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.desired import FLEET_LABEL, FleetRef, desired_objects
@@ -104,7 +104,7 @@ class Bench:
     def __init__(self, progress: Progress) -> None:
         from kubernetes import client, config
 
-        from cnmpc_fleet.cluster import local
+        from local_cluster import local
 
         self.progress = progress
         self.info = local.up(progress=progress)
@@ -133,7 +133,7 @@ class Bench:
                 [
                     sys.executable,
                     "-m",
-                    "cnmpc_fleet.cli.main",
+                    "fleet_app.cli.main",
                     "operator",
                     "--namespace",
                     self.namespace,

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 from operator_support import new_namespace
 
-from cnmpc_fleet.cluster import local
-from cnmpc_fleet.cluster.handle import KubeCluster
+from local_cluster import local
+from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
 

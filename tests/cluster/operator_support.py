@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 
 import yaml
 
-from cnmpc_fleet.cluster.handle import KubeCluster
+from local_cluster.handle import KubeCluster
 
 T = TypeVar("T")
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,7 +38,7 @@ class OperatorProcess:
                 [
                     sys.executable,
                     "-m",
-                    "cnmpc_fleet.cli.main",
+                    "fleet_app.cli.main",
                     "operator",
                     "--namespace",
                     self.namespace,
@@ -127,7 +127,7 @@ def condition(status: dict[str, Any], kind: str) -> dict[str, Any]:
 
 def fleet_plan(*args: str) -> dict[str, Any]:
     result = subprocess.run(
-        [sys.executable, "-m", "cnmpc_fleet.cli.main", "plan", *args],
+        [sys.executable, "-m", "fleet_app.cli.main", "plan", *args],
         capture_output=True,
         text=True,
         check=True,

@@ -10,14 +10,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cluster import image, local
-from cnmpc_fleet.cluster import node as real_node
-from cnmpc_fleet.cluster.bench_pods import POD_DOMAIN
-from cnmpc_fleet.cluster.bench_pods import RESOURCES as SMALL_RESOURCES
-from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros import open_transport
 from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
 from cnmpc_node.ros_messages import time_from_seconds
+from local_cluster import image, local
+from local_cluster import node as real_node
+from local_cluster.bench_pods import POD_DOMAIN
+from local_cluster.bench_pods import RESOURCES as SMALL_RESOURCES
+from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"}

@@ -25,9 +25,9 @@ from operator_support import (
     wait_until,
 )
 
-from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
 from cnmpc_fleet.ros.transport import open_transport
+from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]

@@ -12,8 +12,8 @@ import yaml
 from operator_support import condition, fleet_status, wait_until
 from real_node_support import is_ready, odometry_flowing, put_image_on_node
 
-from cnmpc_fleet.cluster import node as real_node
-from cnmpc_fleet.cluster.handle import KubeCluster
+from local_cluster import node as real_node
+from local_cluster.handle import KubeCluster
 from udp_proxy.wire import check_key
 
 pytestmark = pytest.mark.cluster

@@ -14,9 +14,9 @@ from typing import Any, TypeVar
 
 import pytest
 
-from cnmpc_fleet.cluster import local, netns
-from cnmpc_fleet.cluster import node as real_node
-from cnmpc_fleet.cluster.handle import KubeCluster
+from local_cluster import local, netns
+from local_cluster import node as real_node
+from local_cluster.handle import KubeCluster
 
 pytestmark = pytest.mark.cluster
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from operator_support import wait_until
 
-from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.spec import manifests
+from local_cluster.handle import KubeCluster
 
 pytestmark = pytest.mark.cluster
 ROOT = Path(__file__).resolve().parents[2]

@@ -24,8 +24,8 @@ from operator_support import (
     wait_until,
 )
 
-from cnmpc_fleet.cluster.handle import KubeCluster
 from fleet_operator.capacity import parse_quantity
+from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]

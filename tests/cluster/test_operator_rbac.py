@@ -23,8 +23,8 @@ from operator_support import (
     wait_until,
 )
 
-from cnmpc_fleet.cluster.handle import KubeCluster
-from cnmpc_fleet.cluster.local import AUDIT_LOG
+from local_cluster.handle import KubeCluster
+from local_cluster.local import AUDIT_LOG
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]

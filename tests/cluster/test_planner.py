@@ -16,10 +16,10 @@ import pytest
 from kubernetes import config
 from operator_support import OperatorProcess, apply_fleet, fleet_status, wait_until
 
-from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
+from local_cluster.handle import KubeCluster
 from mission_planner.formation import Crossing
 from mission_planner.kube import FleetClient
 from mission_planner.mission import Mission, Phase

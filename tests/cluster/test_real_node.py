@@ -39,9 +39,9 @@ from real_node_support import (
     real_fleet_spec,
 )
 
-from cnmpc_fleet.cluster import node as real_node
-from cnmpc_fleet.cluster.handle import KubeCluster
 from fleet_operator.capacity import parse_quantity
+from local_cluster import node as real_node
+from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
 START_SECONDS = 180

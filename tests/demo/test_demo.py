@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.demo.run import DemoSettings, run_demo
-from cnmpc_fleet.demo.scenario import Scenario
 from cnmpc_fleet.spec.model import FleetSpec
+from fleet_app.demo.run import DemoSettings, run_demo
+from fleet_app.demo.scenario import Scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
 
@@ -68,7 +68,7 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
 
 def test_a_bad_schedule_exits_with_one_line_naming_the_flag() -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "cnmpc_fleet.cli.main", "demo", "--schedule", "4,x"],
+        [sys.executable, "-m", "fleet_app.cli.main", "demo", "--schedule", "4,x"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.demo.scheduler import LocalScheduler, SchedulerError
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import Header, Odometry, Time
 from cnmpc_fleet.ros.transport import LATCHED, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
+from fleet_app.demo.scheduler import LocalScheduler, SchedulerError
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
 

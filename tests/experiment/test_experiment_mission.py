@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from cnmpc_fleet.experiment.mission import ExperimentMission, MissionError
+from fleet_app.experiment.mission import ExperimentMission, MissionError
 
 
 def test_each_phase_starts_and_ends_at_home_and_crosses_in_between() -> None:
@@ -48,8 +48,8 @@ def test_bad_settings_are_refused_by_flag(mission: ExperimentMission, word: str)
 
 
 def test_a_phase_whose_controllers_came_too_late_or_never_was_not_flown() -> None:
-    from cnmpc_fleet.experiment.checks import checks
-    from cnmpc_fleet.experiment.record import ExperimentRecord, Phase
+    from fleet_app.experiment.checks import checks
+    from fleet_app.experiment.record import ExperimentRecord, Phase
 
     record = ExperimentRecord(phases=[Phase(0, 10, 2), Phase(10, 20, 4), Phase(20, 30, 6)])
 

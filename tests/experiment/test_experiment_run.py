@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.experiment.run import handed_over
+from fleet_app.experiment.run import handed_over
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,7 +43,7 @@ def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: P
         [
             sys.executable,
             "-m",
-            "cnmpc_fleet.cli.main",
+            "fleet_app.cli.main",
             "experiment",
             "--schedule",
             "2,4",

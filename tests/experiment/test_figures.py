@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.experiment.figures import summary, write_figures
-from cnmpc_fleet.experiment.record import (
+from fleet_app.experiment.figures import summary, write_figures
+from fleet_app.experiment.record import (
     AgentDelays,
     BenchConfiguration,
     ControllerTrace,

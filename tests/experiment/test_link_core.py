@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cnmpc_fleet.experiment import nfqueue
-from cnmpc_fleet.experiment.link import DROP, DelayLine, Direction, LinkProfile, LinkProfileError
+from fleet_app.experiment import nfqueue
+from fleet_app.experiment.link import DROP, DelayLine, Direction, LinkProfile, LinkProfileError
 
 
 def test_delays_stay_in_the_configured_band_around_the_mean() -> None:

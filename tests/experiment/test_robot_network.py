@@ -18,8 +18,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from cnmpc_fleet.experiment.link import Direction, LinkProfile
-from cnmpc_fleet.experiment.robotnet import (
+from fleet_app.experiment.link import Direction, LinkProfile
+from fleet_app.experiment.robotnet import (
     NETNS_DIR,
     RobotNetConfig,
     RobotNetwork,
@@ -36,7 +36,7 @@ pytestmark = [
         reason="needs root, ip, nsenter and iptables",
     ),
 ]
-PROBE = [sys.executable, "-m", "cnmpc_fleet.experiment.probe"]
+PROBE = [sys.executable, "-m", "fleet_app.experiment.probe"]
 PORT = "9999"
 
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.experiment.scheduling_bench import Layout, run_bench
 from cnmpc_fleet.spec.model import ResourceModel
 from cnmpc_node.calibrate_limits import CGROUP_V1_CPU, CGROUP_V2
+from fleet_app.experiment.scheduling_bench import Layout, run_bench
 
 pytestmark = [
     pytest.mark.slow,

@@ -82,7 +82,7 @@ def test_an_unreachable_arrival_is_null(tmp_path: Path) -> None:
 def test_a_bad_scenario_file_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from cnmpc_fleet.cli.main import main
+    from fleet_app.cli.main import main
 
     path = tmp_path / "bad.yaml"
     path.write_text("agents: [{start: [0, 0, 1], goal: [0, 0]}]\n")

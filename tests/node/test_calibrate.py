@@ -63,7 +63,7 @@ def test_calibrate_exits_1_when_no_count_fits(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A budget of a millionth of the period: no machine fits one agent in it."""
-    from cnmpc_fleet.cli.main import main
+    from fleet_app.cli.main import main
 
     code = main(
         [
@@ -89,7 +89,7 @@ def test_a_scale_run_of_the_solver_benchmark_feeds_calibrate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """agentMax from a bench report's rows of one solver and horizon, no solving."""
-    from cnmpc_fleet.cli.main import main
+    from fleet_app.cli.main import main
 
     rows = [
         {"solver": "sqp-corridor", "horizon": 20, "agents": a, "median_ms": m, "p95_ms": p}
@@ -113,7 +113,7 @@ def test_a_scale_run_of_the_solver_benchmark_feeds_calibrate(
 def test_calibrate_from_a_missing_bench_report_is_one_clear_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from cnmpc_fleet.cli.main import main
+    from fleet_app.cli.main import main
 
     with pytest.raises(SystemExit) as raised:
         main(["calibrate", "--from-bench", str(tmp_path / "absent.json")])

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.cli.main import build_parser, main
+from fleet_app.cli.main import build_parser, main
 
 
 def subparsers_of(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
@@ -70,7 +70,7 @@ def test_no_command_takes_a_spec_flag_it_ignores(command: str, absent: tuple[str
 
 
 def test_the_demo_takes_the_failsafe_it_flies_with() -> None:
-    from cnmpc_fleet.cli.spec_args import spec_from_args
+    from cnmpc_fleet.cli_support.spec_args import spec_from_args
 
     args = build_parser().parse_args(["demo", "--failsafe-hold-after", "0.7"])
     assert spec_from_args(args, fixed={"agents": 4}).failsafe.hold_after == 0.7

@@ -9,7 +9,7 @@ WITHOUT_EXTRAS = """
 import sys
 sys.modules["mujoco"] = None  # what the image lacks: the [sim] and [plots] extras
 sys.modules["matplotlib"] = None
-from cnmpc_fleet.cli.main import main
+from fleet_app.cli.main import main
 sys.exit(main(sys.argv[1:]))
 """
 

@@ -65,7 +65,7 @@ PLAN_SCHEMA: dict[str, Any] = {
 
 def fleet(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "cnmpc_fleet.cli.main", *args],
+        [sys.executable, "-m", "fleet_app.cli.main", *args],
         capture_output=True,
         text=True,
         timeout=60,

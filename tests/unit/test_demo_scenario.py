@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cnmpc_fleet.demo.scenario import Scenario, ScenarioError
-from cnmpc_fleet.demo.summary import checks
 from cnmpc_node.ros_messages import reference_from_trajectory
+from fleet_app.demo.scenario import Scenario, ScenarioError
+from fleet_app.demo.summary import checks
 from mission_planner.formation import Formation, swapped
 from mission_planner.references import reference_message
 from sim.swarm import Grid

@@ -20,36 +20,28 @@ PACKAGE_DIRS = {
     "udp_proxy": ROOT / "udp_proxy",
     "sim": ROOT / "sim",
     "mission_planner": ROOT / "mission_planner",
+    "local_cluster": ROOT / "local_cluster",
+    "fleet_app": ROOT / "fleet_app",
 }
 BASE, COMPONENT, APP = 0, 1, 2
 LAYER_NAMES = {BASE: "base", COMPONENT: "component", APP: "app"}
 LAYERS: dict[str, int] = {
     # base: the spec, the ROS transport, the contracts and what every command line shares
     "cnmpc_fleet": BASE,
-    "cnmpc_fleet.spec": BASE,
-    "cnmpc_fleet.ros": BASE,
-    "cnmpc_fleet.http": BASE,
-    "cnmpc_fleet.contracts": BASE,
-    "cnmpc_fleet.bench": BASE,
-    "cnmpc_fleet.cli.errors": BASE,
-    "cnmpc_fleet.cli.argtypes": BASE,
-    "cnmpc_fleet.cli.kubeconfig": BASE,
-    "cnmpc_fleet.cli.spec_args": BASE,
     # components: each one part of the system, on the base only
     "fleet_operator": COMPONENT,
     "cnmpc_node": COMPONENT,
     "udp_proxy": COMPONENT,
     "sim": COMPONENT,
     "mission_planner": COMPONENT,
-    "cnmpc_fleet.cluster": COMPONENT,
+    "local_cluster": COMPONENT,
     # the app: the `fleet` command and what wires components together
-    "cnmpc_fleet.cli": APP,
-    "cnmpc_fleet.demo": APP,
-    "cnmpc_fleet.experiment": APP,
+    "fleet_app": APP,
 }
+"""One layer per top-level folder: the folder a module sits in says its layer."""
 COMPONENT_USES = {
     ("sim", "udp_proxy"),  # the agent end of the tunnel speaks the proxy's wire codec
-    ("fleet_operator", "cnmpc_fleet.cluster"),  # `fleet bench reconcile` runs on it
+    ("fleet_operator", "local_cluster"),  # `fleet bench reconcile` runs on it
     ("cnmpc_node", "fleet_operator"),  # `fleet calibrate --limits` checks Eq. 1-2's limits
     ("cnmpc_node", "udp_proxy"),  # the command key loads with the link key's checks (wire.keys)
 }
@@ -128,8 +120,8 @@ def test_no_layer_imports_a_higher_one() -> None:
 @pytest.mark.parametrize(
     ("module", "source", "complaint"),
     [
-        ("cnmpc_fleet.spec.bad", "from cnmpc_fleet.cli.main import main", "base layer"),
-        ("fleet_operator.bad", "def f():\n    import cnmpc_fleet.demo.run\n", "component layer"),
+        ("cnmpc_fleet.spec.bad", "from fleet_app.cli.main import main", "base layer"),
+        ("fleet_operator.bad", "def f():\n    import fleet_app.demo.run\n", "component layer"),
         ("cnmpc_node.bad", "from mission_planner.node import PlannerNode", "COMPONENT_USES"),
     ],
 )
@@ -140,3 +132,13 @@ def test_the_check_catches_an_upward_or_sideways_import(
     path.write_text(source)
     (problem,) = violations([(module, path)])
     assert complaint in problem
+
+
+def test_every_top_level_package_has_its_layer() -> None:
+    """A new top-level package must say which layer it is, so the folders keep showing them."""
+    packages = {
+        init.parent
+        for init in [*ROOT.glob("*/__init__.py"), *ROOT.glob("operator/*/__init__.py")]
+        if init.parent.name != "tests"
+    }
+    assert packages == set(PACKAGE_DIRS.values())

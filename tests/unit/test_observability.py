@@ -96,7 +96,7 @@ def test_the_crd_scale_subresource_maps_replicas_to_spec_agents() -> None:
 
 
 def test_the_demo_says_when_the_machine_is_busy() -> None:
-    from cnmpc_fleet.demo.cli import busy_hint
+    from fleet_app.demo.cli import busy_hint
 
     assert busy_hint({"load_1min": 0.4, "cores": 2.0}) is None
     hint = busy_hint({"load_1min": 3.0, "cores": 2.0})

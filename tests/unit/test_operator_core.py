@@ -145,8 +145,8 @@ def test_unsatisfiable_or_invalid_spec_changes_nothing_and_degrades() -> None:
 
 def test_deployment_args_are_what_fleet_cnmpc_accepts() -> None:
     """The operator-to-controller contract: the container args parse into the same spec."""
-    from cnmpc_fleet.cli.main import build_parser
     from cnmpc_node.cli import settings_from_args
+    from fleet_app.cli.main import build_parser
 
     spec = FleetSpec(agents=10, agent_max=7)
     spec = parse_spec_with(spec, {"nmpc": {"horizon": 30, "rSafe": 0.6}})

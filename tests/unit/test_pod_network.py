@@ -36,8 +36,8 @@ def pod_spec(objects: dict[Any, Any], name: str) -> dict[str, Any]:
 
 def test_probes_bind_the_pod_ip_the_kubelet_probes() -> None:
     """Regression: without --http the CNMPC bound 127.0.0.1:8080 and never became Ready."""
-    from cnmpc_fleet.cli.main import build_parser
     from cnmpc_node.cli import settings_from_args
+    from fleet_app.cli.main import build_parser
 
     for network in ("host", "pod"):
         pod = pod_spec(objects_of(spec_with(network=network)), "demo-cnmpc-1")

@@ -1,5 +1,5 @@
 # `helm test <release>`: a pod that checks that the operator and the proxy answer /healthz
-# (cnmpc_fleet/cluster/helm_check.py). Its ServiceAccount may list pods in the namespace only;
+# (local_cluster/helm_check.py). Its ServiceAccount may list pods in the namespace only;
 # everything here is a test hook, deleted once it passed (nothing outlives `helm uninstall`).
 {{- $name := printf "%s-test" .Release.Name }}
 {{- $hook := dict "helm.sh/hook" "test" "helm.sh/hook-delete-policy" "before-hook-creation,hook-succeeded" }}
@@ -66,7 +66,7 @@ spec:
     - name: health
       image: {{ include "cnmpc-fleet.image" . }}
       imagePullPolicy: {{ .Values.image.pullPolicy }}
-      command: ["python", "-m", "cnmpc_fleet.cluster.helm_check"]
+      command: ["python", "-m", "local_cluster.helm_check"]
       args: ["--namespace", {{ .Release.Namespace | quote }}, "--release", {{ .Release.Name | quote }}]
       resources:
         requests: {cpu: 50m, memory: 64Mi}

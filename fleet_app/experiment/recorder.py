@@ -1,0 +1,209 @@
+"""The experiment's recorder: what ROS 2 and the controllers' cgroups show, into one record.
+
+A thin shell: it subscribes to every agent's odometry (its position, stamped by the agent's
+clock, against the mission's target at that instant: the tracking error) and link state
+(the proxy's measured delays), and to ``/fleet/controller_status``; once a second it reads
+each running controller's cgroup CPU counter. `record` returns the `ExperimentRecord`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
+from cnmpc_fleet.ros.fleet_msgs import ControllerStatus, LinkState
+from cnmpc_fleet.ros.msgs import Odometry
+from cnmpc_fleet.ros.transport import Subscription, Transport
+from fleet_app.experiment.mission import ExperimentMission
+from fleet_app.experiment.record import (
+    AgentDelays,
+    ControllerTrace,
+    ExperimentRecord,
+    Tracking,
+)
+
+TRACKING_STEP = 0.1
+"""s: the tracking error is kept on a 10 Hz grid (the last sample in each step)."""
+CPU_PERIOD = 1.0
+
+
+@dataclass
+class Watched:
+    """A running controller whose cgroup is read."""
+
+    name: str
+    generation: int
+    agents: tuple[int, ...]
+    usage: Callable[[], float]
+    """its cgroup's CPU seconds so far"""
+    limit_cores: float
+    last: tuple[float, float] | None = None
+    """(wall time, usage) of the previous reading"""
+
+
+@dataclass
+class _Errors:
+    bins: dict[int, dict[int, float]] = field(default_factory=dict)
+    """agent -> step index -> error"""
+
+
+class ExperimentRecorder:
+    """Subscribes for one mission; call `start` at mission time 0 and `record` at the end."""
+
+    def __init__(self, transport: Transport, mission: ExperimentMission) -> None:
+        self.transport, self.mission = transport, mission
+        self.mission_start: float | None = None
+        """wall-clock (epoch) seconds of mission time 0"""
+        self.together: Callable[[int, int], bool] = lambda a, b: True
+        self.first_odometry_stamp: float | None = None
+        """the earliest agent send time seen [epoch s]: the simulator's clock origin"""
+        self._lock = threading.Lock()
+        self._errors = _Errors()
+        self._delays: dict[int, AgentDelays] = {}
+        self._statuses: dict[tuple[str, int], ControllerStatus] = {}
+        self._traces: dict[str, ControllerTrace] = {}
+        self._watched: dict[tuple[str, int], Watched] = {}
+        self._stop = threading.Event()
+        self._subscriptions: list[Subscription] = []
+        for agent in range(1, max(mission.schedule) + 1):
+            self._subscriptions.append(
+                transport.subscribe(
+                    agent_topic(agent, "odometry"), Odometry, self._odometry_of(agent)
+                )
+            )
+            self._subscriptions.append(
+                transport.subscribe(agent_topic(agent, "link"), LinkState, self._link_of(agent))
+            )
+        self._subscriptions.append(
+            transport.subscribe(CONTROLLER_STATUS_TOPIC, ControllerStatus, self._status)
+        )
+        self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
+
+    def start(self, mission_start: float) -> None:
+        """Begin mission time at wall-clock ``mission_start`` [s since the epoch]."""
+        self.mission_start = mission_start
+        self._sampler.start()
+
+    def mission_time(self, wall: float | None = None) -> float:
+        """Return mission time [s] of a wall-clock instant (now by default)."""
+        assert self.mission_start is not None
+        return (time.time() if wall is None else wall) - self.mission_start
+
+    def watch(self, controller: Watched) -> None:
+        """Read this controller's cgroup from now on."""
+        with self._lock:
+            self._watched[(controller.name, controller.generation)] = controller
+
+    def unwatch(self, name: str, generation: int) -> None:
+        """Stop reading a controller that was replaced."""
+        with self._lock:
+            self._watched.pop((name, generation), None)
+
+    def close(self) -> None:
+        """Stop sampling and listening."""
+        self._stop.set()
+        if self._sampler.is_alive():
+            self._sampler.join(timeout=5)
+        for subscription in self._subscriptions:
+            subscription.close()
+
+    def record(self) -> ExperimentRecord:
+        """Return what was recorded (tracking on the 10 Hz grid)."""
+        with self._lock:
+            steps = sorted({k for bins in self._errors.bins.values() for k in bins})
+            grid = list(range(steps[0], steps[-1] + 1)) if steps else []
+            tracking = Tracking(
+                [round(k * TRACKING_STEP, 3) for k in grid],
+                {
+                    agent: [bins.get(k, math.nan) for k in grid]
+                    for agent, bins in sorted(self._errors.bins.items())
+                },
+            )
+            return ExperimentRecord(
+                tracking=tracking,
+                delays=dict(self._delays),
+                controllers=dict(self._traces),
+            )
+
+    def _odometry_of(self, agent: int) -> Callable[[Odometry], None]:
+        def take(msg: Odometry) -> None:
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
+            if self.first_odometry_stamp is None or stamp < self.first_odometry_stamp:
+                self.first_odometry_stamp = stamp
+            if self.mission_start is None:
+                return
+            now = self.mission_time(stamp)
+            if now < 0 or now > self.mission.duration:
+                return
+            target = self.mission.targets(now, self.together).get(agent)
+            if target is None:
+                return
+            p = msg.pose.pose.position
+            error = math.dist((p.x, p.y, p.z), target)
+            with self._lock:
+                self._errors.bins.setdefault(agent, {})[int(now // TRACKING_STEP)] = error
+
+        return take
+
+    def _link_of(self, agent: int) -> Callable[[LinkState], None]:
+        def take(msg: LinkState) -> None:
+            if self.mission_start is None:
+                return
+            now = self.mission_time()
+            with self._lock:
+                delays = self._delays.setdefault(agent, AgentDelays())
+                delays.uplink.add(now, float(msg.uplink_delay))
+                delays.downlink.add(now, float(msg.downlink_delay))
+                delays.round_trip.add(now, float(msg.round_trip))
+
+        return take
+
+    def _status(self, msg: ControllerStatus) -> None:
+        with self._lock:
+            self._statuses[(msg.controller_id, int(msg.generation))] = msg
+
+    def _sample_loop(self) -> None:
+        while not self._stop.wait(CPU_PERIOD):
+            self._sample(time.time())
+
+    def _sample(self, wall: float) -> None:
+        with self._lock:
+            watched = list(self._watched.values())
+        for controller in watched:
+            try:
+                usage = controller.usage()
+            except OSError:
+                continue
+            previous, controller.last = controller.last, (wall, usage)
+            if previous is None or wall <= previous[0]:
+                continue
+            cores = (usage - previous[1]) / (wall - previous[0])
+            key = f"{controller.name}@g{controller.generation}"
+            now = self.mission_time(wall)
+            with self._lock:
+                status = self._statuses.get((controller.name, controller.generation))
+                trace = self._traces.setdefault(
+                    key,
+                    ControllerTrace(
+                        agents=list(controller.agents), cpu_limit_cores=controller.limit_cores
+                    ),
+                )
+                trace.cpu_cores.add(now, cores)
+                if status is not None:
+                    trace.solve_median.add(now, float(status.solve_time_median))
+                    trace.solve_p95.add(now, float(status.solve_time_p95))
+                    trace.deadline_misses.add(now, float(status.deadline_misses))
+
+
+def summary_of(record: ExperimentRecord) -> dict[str, Any]:
+    """Return how much the record holds (for the progress line)."""
+    return {
+        "tracking_samples": len(record.tracking.time),
+        "agents_with_delays": len(record.delays),
+        "controllers": len(record.controllers),
+    }
