@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from cnmpc_fleet.demo.scheduler import LocalScheduler
 from cnmpc_fleet.ros.transport import Transport, open_transport
 from cnmpc_fleet.spec.model import FailsafeSpec, FleetSpec
+from fleet_app.demo.scheduler import LocalScheduler
 from udp_proxy.proxy import Proxy
 from udp_proxy.settings import ProxySettings
 from udp_proxy.wire import (

@@ -199,9 +199,9 @@ def test_each_cnmpc_pod_signs_as_its_own_instance() -> None:
     carry ``<controller>#<pod suffix>``; an id that cannot fit the wire is refused."""
     import pytest
 
-    from cnmpc_fleet.cli.main import build_parser
     from cnmpc_fleet.spec.parse import SpecError
     from cnmpc_node.cli import settings_from_args
+    from fleet_app.cli.main import build_parser
 
     spec = FleetSpec(agents=4, agent_max=4, replicas=2)
     deployment = desired_objects(FLEET, spec, make_plan(spec), {"cnmpc-1": 1})[0]
