@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.cli.errors import OneLineParser, fail
-from cnmpc_fleet.cli.spec_args import add_spec_arguments
+from cnmpc_fleet.cli_support.errors import OneLineParser, fail
+from cnmpc_fleet.cli_support.spec_args import add_spec_arguments
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
 from cnmpc_fleet.ros.transport import open_transport
 from udp_proxy.link_state import LinkWindows
@@ -154,6 +154,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=default("state_interval"),
         metavar="S",
         help="seconds between saves of the state file",
+    )
+    add(
+        "--instance-failover",
+        type=float,
+        default=default("instance_failover"),
+        metavar="S",
+        help="silence of the controller instance driving an agent after which another "
+        "instance of that controller takes over (spec.replicas > 1; ~1.5 samplingTime)",
+    )
+    add(
+        "--standby",
+        action="store_true",
+        help="if another proxy holds --listen, wait warm (ROS endpoints open and discovered) "
+        "and take the port over the moment that proxy dies",
     )
     add_spec_arguments(parser, sections=("failsafe",))
     add(

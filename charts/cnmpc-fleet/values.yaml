@@ -35,6 +35,11 @@ proxy:
   # Proxy processes sharing the UDP port, each agent steered to one by its id; raise it (and
   # the CPU below) past ~70 agents at 50 Hz.
   workers: 1
+  # A second proxy process in the same pod (`--standby`, one worker only): warm, with every
+  # assigned agent's ROS endpoints open, it takes the UDP port over the moment the active
+  # container dies, and the agents lose commands for ~30 ms instead of a container restart
+  # (which grounds them: they hold after failsafe.holdAfter). Costs a second process.
+  standby: false
   # An existing Secret with the link key under `link.key`; empty: the chart creates
   # <release>-link-key with 32 random bytes as 64 hex digits and keeps it across upgrades.
   linkKeySecret: ""
@@ -45,6 +50,17 @@ proxy:
   resources:
     requests: {cpu: 500m, memory: 128Mi}
     limits: {cpu: "1", memory: 256Mi}
+  nodeSelector: {}
+  tolerations: []
+
+discovery:
+  # The Fast DDS discovery server <fleet.name>-discovery; every ROS pod of the Fleet (CNMPCs,
+  # proxy, planner) gets ROS_DISCOVERY_SERVER=<fleet.name>-discovery.<namespace>.svc:<port>.
+  enabled: true
+  port: 11811
+  resources:
+    requests: {cpu: 50m, memory: 64Mi}
+    limits: {cpu: 500m, memory: 256Mi}
   nodeSelector: {}
   tolerations: []
 
@@ -180,3 +196,5 @@ fleet:
       httpPort: 18000
       # Nodes for the pods, label=value[,...], also tolerated as NoSchedule taints; empty: any
       nodeSelector: ''
+      # DDS discovery: service (the Fleet's discovery server) or loopback (one node, no DNS)
+      discovery: service

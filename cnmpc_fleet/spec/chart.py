@@ -130,6 +130,11 @@ def values_schema() -> dict[str, Any]:
                         "maximum": 64,
                         "description": "proxy processes on the one UDP port (udp_proxy/README.md)",
                     },
+                    "standby": {
+                        "type": "boolean",
+                        "description": "a warm standby proxy container in the pod that takes "
+                        "the UDP port over when the proxy container dies (workers: 1 only)",
+                    },
                     "linkKeySecret": {
                         "type": "string",
                         "description": "an existing Secret with key link.key; empty: the chart "
@@ -141,6 +146,16 @@ def values_schema() -> dict[str, Any]:
                         "across upgrades); false: you create that Secret (stable helm template "
                         "output for GitOps)",
                     },
+                    "resources": _RESOURCES,
+                    **_PLACEMENT,
+                },
+            },
+            "discovery": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "enabled": {"type": "boolean"},
+                    "port": {"type": "integer", "minimum": 1, "maximum": 65535},
                     "resources": _RESOURCES,
                     **_PLACEMENT,
                 },

@@ -65,6 +65,9 @@ NOTES = {
     "the same socket (udp_proxy/README.md).",
     "planner/planner.yaml": "The mission planner of the example Fleet: get and patch on that "
     "Fleet only.",
+    "discovery/discovery.yaml": "The Fast DDS discovery server of the example Fleet "
+    "(`fleet discovery-server`); every ROS pod of the Fleet sets ROS_DISCOVERY_SERVER to this "
+    "Service (docs/architecture.md, DDS discovery in a cluster).",
     "examples/fleet.yaml": "An example Fleet with the model's defaults (`kubectl explain "
     "fleet.spec` describes every field).",
 }

@@ -17,6 +17,9 @@ proxy:
   tolerations: *tolerate
   resources:
     requests: {cpu: 100m, memory: 128Mi}
+discovery:
+  # One node and no cluster DNS here: DDS stays on the node's loopback (fleet.spec.pods.discovery).
+  enabled: false
 planner:
   nodeSelector: *real
   tolerations: *tolerate
@@ -30,6 +33,7 @@ fleet:
     agents: 4
     pods:
       nodeSelector: cnmpc-fleet.io/node=real
+      discovery: loopback  # one node and no cluster DNS: DDS stays on the node's loopback
     # Eq. 1-2 sized for the 2-core node: four agents on one CNMPC.
     resources:
       cpuMin: 0.1

@@ -15,9 +15,11 @@ from cnmpc_fleet.contracts import (
     CONTROLLER_LABEL,
     FLEET_LABEL,
     GENERATION_ANNOTATION,
+    INSTANCE_ENV,
     MANAGED_BY,
     PART_OF,
     cnmpc_argv,
+    discovery_server,
 )
 from cnmpc_fleet.spec.model import FleetSpec, PodSpec
 from fleet_operator.plan import ControllerPlan, FleetPlan
@@ -134,6 +136,17 @@ def placement(pods: PodSpec) -> dict[str, Any]:
     return fields
 
 
+def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
+    """ROS_DISCOVERY_SERVER: the Fleet's discovery server (deploy/discovery/, the chart's
+    `discovery`), unless ``pods.discovery`` is ``loopback``: then none, and the CLI's loopback
+    profile keeps DDS on the node (the local cluster: one node, no cluster DNS)."""
+    if pods.discovery == "loopback":
+        return []
+    return [
+        {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
+    ]
+
+
 def kube_quantities(quantities: Quantities) -> dict[str, str]:
     """Render CPU/memory the way the apiserver canonicalises them (``1000m`` is ``1``)."""
     cores, rest = divmod(quantities.millicores, 1000)
@@ -182,7 +195,11 @@ def container(
         ),
         "env": [
             command_key_env(fleet),
+            *discovery_env(fleet, spec.pods),
             {"name": POD_IP_ENV, "valueFrom": {"fieldRef": {"fieldPath": "status.podIP"}}},
+            # the instance id on its commands (the pod name's random suffix): with
+            # spec.replicas > 1 the proxy forwards one instance per agent (hot standby)
+            {"name": INSTANCE_ENV, "valueFrom": {"fieldRef": {"fieldPath": "metadata.name"}}},
         ],
         "ports": [{**container_port, "protocol": "TCP"}],
         "volumeMounts": [{"name": TMP_VOLUME, "mountPath": "/tmp"}],

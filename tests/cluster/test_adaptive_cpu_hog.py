@@ -44,13 +44,13 @@ from real_node_support import (
     put_image_on_node,
 )
 
-from cnmpc_fleet.cluster import node as real_node
-from cnmpc_fleet.cluster.handle import KubeCluster
 from cnmpc_fleet.ros import open_transport
 from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.adaptive_views import millicores
 from fleet_operator.resources import controller_resources
+from local_cluster import node as real_node
+from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]

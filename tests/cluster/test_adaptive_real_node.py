@@ -28,7 +28,7 @@ from real_node_support import (
     real_fleet_spec,
 )
 
-from cnmpc_fleet.cluster.handle import KubeCluster
+from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]

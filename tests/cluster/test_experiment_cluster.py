@@ -20,8 +20,7 @@ from pathlib import Path
 import pytest
 from real_node_support import put_image_on_node
 
-from cnmpc_fleet.cluster.handle import KubeCluster
-from cnmpc_fleet.experiment.cluster_run import (
+from fleet_app.experiment.cluster_run import (
     NAMESPACE,
     RELEASE,
     cpu_cores,
@@ -29,6 +28,7 @@ from cnmpc_fleet.experiment.cluster_run import (
     parse_controller_args,
     settled,
 )
+from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,7 +73,7 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     out = tmp_path / "experiment"
     done = subprocess.run(
         [
-            sys.executable, "-m", "cnmpc_fleet.cli.main", "experiment", "--cluster",
+            sys.executable, "-m", "fleet_app.cli.main", "experiment", "--cluster",
             "--schedule", "2,4", "--phase-seconds", "25", "--land-seconds", "5",
             "--bench-steps", "0", "--ready-timeout", "400",
             "--uplink-delay", "15", "--uplink-jitter", "5", "--out", str(out),

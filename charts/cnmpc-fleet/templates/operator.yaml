@@ -98,6 +98,8 @@ spec:
             - operator
             - --health
             - 0.0.0.0:{{ .Values.operator.healthPort }}
+            - --metrics
+            - 0.0.0.0:9090
             {{- if .Values.operator.adaptive }}
             - --adaptive
             {{- end }}
@@ -108,6 +110,8 @@ spec:
           ports:
             - name: health
               containerPort: {{ .Values.operator.healthPort }}
+            - name: http-metrics
+              containerPort: 9090
           # kopf serves /healthz once it has started (tens of seconds on a busy node): ready
           # then, and restarted only when it stops answering for a minute.
           readinessProbe:
