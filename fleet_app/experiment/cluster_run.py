@@ -77,18 +77,24 @@ LOOP_PERIOD = 0.1
 INSTALL_TIMEOUT = 600.0
 
 
-def local_resources() -> dict[str, Any]:
-    """Eq. 1-2 constants of values-local.yaml: sized for the real node's 2 cores."""
+def local_fleet_spec() -> dict[str, Any]:
+    """The Fleet spec of values-local.yaml: what the one-node local cluster needs."""
     values = yaml.safe_load(LOCAL_VALUES.read_text())
-    return dict(values["fleet"]["spec"]["resources"])
+    return dict(values["fleet"]["spec"])
 
 
 def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None) -> dict[str, Any]:
-    """The helm values beside values-local.yaml: the Fleet's spec, the planner's crossing."""
+    """The helm values beside values-local.yaml: the Fleet's spec, the planner's crossing.
+
+    The pods' placement and DDS discovery are values-local.yaml's (the real node, and DDS on
+    its loopback: no cluster DNS resolves a discovery Service there); the Eq. 1-2 constants
+    too unless ``resources`` gives them.
+    """
+    local = local_fleet_spec()
     spec = spec_to_dict(settings.spec)
     spec["agents"] = settings.mission.schedule[0]
-    spec["pods"] = {**spec.get("pods", {}), "nodeSelector": real_node.NODE_SELECTOR}
-    spec["resources"] = resources if resources is not None else local_resources()
+    spec["pods"] = {**spec.get("pods", {}), **local["pods"]}
+    spec["resources"] = resources if resources is not None else dict(local["resources"])
     cross_every = settings.mission.phase_seconds / 5
     return {
         "fleet": {"create": True, "name": FLEET, "spec": spec},

@@ -71,9 +71,12 @@ class StatusSample:
 
 
 @contextmanager
-def controller_statuses() -> Iterator[dict[str, list[StatusSample]]]:
-    """Collect every ``/fleet/controller_status`` of the pods' ROS domain, per controller."""
-    samples: dict[str, list[StatusSample]] = defaultdict(list)
+def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]:
+    """Collect every ``/fleet/controller_status`` of the pods' ROS domain.
+
+    Keyed by (controller, generation): a re-partition may keep a controller's name.
+    """
+    samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
     lock = threading.Lock()
 
     def on_status(msg: Any) -> None:
@@ -85,7 +88,7 @@ def controller_statuses() -> Iterator[dict[str, list[StatusSample]]]:
             int(msg.solves),
         )
         with lock:
-            samples[str(msg.controller_id)].append(sample)
+            samples[(str(msg.controller_id), sample.generation)].append(sample)
 
     session_domain = os.environ.get("ROS_DOMAIN_ID")
     os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
@@ -238,7 +241,9 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             )
             baseline_from = time.monotonic()
             time.sleep(BASELINE_SECONDS)
-            baseline = _p95s(statuses["cnmpc-1"], baseline_from)
+            (serving,) = [key for key in list(statuses) if key[0] == "cnmpc-1"] or [None]
+            assert serving, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"
+            baseline = _p95s(statuses[serving], baseline_from)
             assert baseline, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"
 
             # The hog leaves room for the two re-partitioned controllers (make-before-break:
@@ -276,7 +281,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             )
             reaction = time.monotonic() - hog_from
             first = status["decisions"][0]
-            under_hog = _p95s(statuses["cnmpc-1"], hog_from)
+            under_hog = _p95s(statuses[serving], hog_from)
             cluster.kubectl(
                 "-n", namespace, "delete", "pod", HOG, "--grace-period=0", "--wait=false"
             )
@@ -308,14 +313,14 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
 
             time.sleep(10.0)
             after = {
-                name: _misses_between(samples, done_at, time.monotonic())
-                for name, samples in statuses.items()
-                if name != "cnmpc-1"
+                f"{name}@g{generation}": _misses_between(samples, done_at, time.monotonic())
+                for (name, generation), samples in list(statuses.items())
+                if (name, generation) != serving
             }
             p95_after = {
-                name: max(_p95s(samples, done_at), default=math.nan) * 1e3
-                for name, samples in statuses.items()
-                if name != "cnmpc-1"
+                f"{name}@g{generation}": max(_p95s(samples, done_at), default=math.nan) * 1e3
+                for (name, generation), samples in list(statuses.items())
+                if (name, generation) != serving
             }
             print(
                 f"\nCPU hog on the real node: baseline p95 max {worst_baseline * 1e3:.1f} ms, "

@@ -20,14 +20,20 @@ from pathlib import Path
 import pytest
 from real_node_support import put_image_on_node
 
+from cnmpc_fleet.spec.model import FleetSpec
 from fleet_app.experiment.cluster_run import (
     NAMESPACE,
     RELEASE,
     cpu_cores,
+    fleet_values,
     handover_from_status,
     parse_controller_args,
     settled,
 )
+from fleet_app.experiment.link import LinkProfile
+from fleet_app.experiment.mission import ExperimentMission
+from fleet_app.experiment.run import ExperimentSettings
+from local_cluster import node as real_node
 from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -38,6 +44,22 @@ def test_controller_args_and_cpu_quantities_parse() -> None:
     assert parse_controller_args(args) == ("cnmpc-2", (5, 6), 3)
     assert parse_controller_args(["proxy", "--fleet", "x"]) is None
     assert cpu_cores("500m") == 0.5 and cpu_cores("1.5") == 1.5 and cpu_cores(None) == 0.0
+
+
+def test_the_release_values_put_the_fleet_on_the_real_node_with_loopback_dds(
+    tmp_path: Path,
+) -> None:
+    settings = ExperimentSettings(
+        FleetSpec(), ExperimentMission(schedule=(2, 4), phase_seconds=25.0), LinkProfile(), tmp_path
+    )
+    values = fleet_values(settings, None)
+    spec = values["fleet"]["spec"]
+    assert spec["agents"] == 2
+    assert spec["pods"]["discovery"] == "loopback", "no cluster DNS on the one-node cluster"
+    assert spec["pods"]["nodeSelector"] == real_node.NODE_SELECTOR
+    assert spec["resources"]["cpuMax"] == 0.5, "values-local.yaml's Eq. 1-2 constants"
+    assert values["planner"]["crossEvery"] == 5.0
+    assert fleet_values(settings, {"cpuMin": 0.2})["fleet"]["spec"]["resources"] == {"cpuMin": 0.2}
 
 
 def test_a_change_is_settled_only_with_every_controller_ready_for_the_count() -> None:
@@ -83,7 +105,9 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     )  # fmt: skip
     tail = done.stdout[-3000:] + done.stderr[-3000:]
     assert done.returncode in (0, 1), tail
-    summary = json.loads((out / "experiment-summary.json").read_text())
+    summary_file = out / "experiment-summary.json"
+    assert summary_file.exists(), f"no summary written\n{tail}"
+    summary = json.loads(summary_file.read_text())
     flown = summary["settings"]["changes_completed_at"]
     assert [agents for agents, _ in flown] == [2, 4], tail
     numbers = summary["numbers"]
