@@ -49,10 +49,15 @@ proxy:
   tolerations: []
 
 discovery:
-  # The Fast DDS discovery server <fleet.name>-discovery; every ROS pod of the Fleet (CNMPCs,
-  # proxy, planner) gets ROS_DISCOVERY_SERVER=<fleet.name>-discovery.<namespace>.svc:<port>.
+  # The Fast DDS discovery server <fleet.name>-discovery (Deployment and UDP Service); every
+  # ROS pod of the release (proxy, planner, operator) gets ROS_DISCOVERY_SERVER=<host>:<port>,
+  # and so do the CNMPC pods of the Fleet the chart creates (its spec.pods.discovery).
   enabled: true
   port: 11811
+  # Where the pods reach the server; empty: its Service, <fleet.name>-discovery.<namespace>.svc.
+  # Set a node's IP where no Service name resolves and the server runs on that node's host
+  # network (the local cluster: deploy/local-cluster/values-local.yaml).
+  host: ""
   resources:
     requests: {cpu: 50m, memory: 64Mi}
     limits: {cpu: 500m, memory: 256Mi}

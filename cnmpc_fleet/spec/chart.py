@@ -151,6 +151,12 @@ def values_schema() -> dict[str, Any]:
                 "properties": {
                     "enabled": {"type": "boolean"},
                     "port": {"type": "integer", "minimum": 1, "maximum": 65535},
+                    "host": {
+                        "type": "string",
+                        "pattern": r"^([A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)?$",
+                        "description": "where the ROS pods reach the discovery server (a node "
+                        "IP on the host network); empty: its Service name",
+                    },
                     "resources": _RESOURCES,
                     **_PLACEMENT,
                 },

@@ -321,6 +321,8 @@ class AdaptiveSpec:
 
 _LABEL_PAIR = r"[^=,\s]+=[^=,\s]*"
 NODE_SELECTOR_PATTERN = rf"^$|^{_LABEL_PAIR}(,{_LABEL_PAIR})*$"
+DISCOVERY_PATTERN = r"^(service|loopback|[A-Za-z0-9][A-Za-z0-9.-]*:[1-9][0-9]{0,4})$"
+"""``service``, ``loopback`` or a discovery server's HOST:PORT (an IPv4 address or DNS name)."""
 
 
 @dataclass(frozen=True)
@@ -346,8 +348,9 @@ class PodSpec:
     )
     discovery: str = spec_field(
         "service",
-        "DDS discovery: service (the Fleet's discovery server) or loopback (one node, no DNS)",
-        enum=("service", "loopback"),
+        "DDS discovery: service (the Fleet's discovery Service), HOST:PORT (a discovery server "
+        "there, e.g. on a node's host network) or loopback (none: DDS on the node's loopback)",
+        pattern=DISCOVERY_PATTERN,
     )
 
 

@@ -521,12 +521,11 @@ spec:
                       taints; empty: any'
                   discovery:
                     type: string
-                    enum:
-                    - service
-                    - loopback
+                    pattern: ^(service|loopback|[A-Za-z0-9][A-Za-z0-9.-]*:[1-9][0-9]{0,4})$
                     default: service
-                    description: 'DDS discovery: service (the Fleet''s discovery server) or loopback (one
-                      node, no DNS)'
+                    description: 'DDS discovery: service (the Fleet''s discovery Service), HOST:PORT (a
+                      discovery server there, e.g. on a node''s host network) or loopback (none: DDS on
+                      the node''s loopback)'
                 default:
                   network: host
                   httpPort: 18000

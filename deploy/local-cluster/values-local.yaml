@@ -18,8 +18,11 @@ proxy:
   resources:
     requests: {cpu: 100m, memory: 128Mi}
 discovery:
-  # One node and no cluster DNS here: DDS stays on the node's loopback (fleet.spec.pods.discovery).
-  enabled: false
+  # No cluster DNS or kube-proxy here: every ROS pod (and the CNMPC pods of the chart's Fleet)
+  # reaches the discovery server on the real node's host network at its IP (local_cluster.node).
+  host: 10.200.0.10
+  nodeSelector: *real
+  tolerations: *tolerate
 planner:
   nodeSelector: *real
   tolerations: *tolerate
@@ -33,7 +36,6 @@ fleet:
     agents: 4
     pods:
       nodeSelector: cnmpc-fleet.io/node=real
-      discovery: loopback  # one node and no cluster DNS: DDS stays on the node's loopback
     # Eq. 1-2 sized for the 2-core node: four agents on one CNMPC.
     resources:
       cpuMin: 0.1

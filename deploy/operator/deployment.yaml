@@ -64,6 +64,9 @@ spec:
           initialDelaySeconds: 30
           periodSeconds: 10
           failureThreshold: 6
+        env:
+        - name: ROS_DISCOVERY_SERVER
+          value: demo-discovery.fleets.svc:11811
         resources:
           limits:
             cpu: 500m

@@ -136,14 +136,18 @@ def placement(pods: PodSpec) -> dict[str, Any]:
 
 
 def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
-    """ROS_DISCOVERY_SERVER: the Fleet's discovery server (deploy/discovery/, the chart's
-    `discovery`), unless ``pods.discovery`` is ``loopback``: then none, and the CLI's loopback
-    profile keeps DDS on the node (the local cluster: one node, no cluster DNS)."""
+    """ROS_DISCOVERY_SERVER from ``pods.discovery``: ``service``, the Fleet's discovery Service
+    (deploy/discovery/, the chart's `discovery`); HOST:PORT, that server (the local cluster's:
+    on the real node's host network, where no Service name resolves); ``loopback``, none, and
+    the CLI's loopback profile keeps DDS on the node."""
     if pods.discovery == "loopback":
         return []
-    return [
-        {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
-    ]
+    server = (
+        discovery_server(fleet.name, fleet.namespace)
+        if pods.discovery == "service"
+        else pods.discovery
+    )
+    return [{"name": "ROS_DISCOVERY_SERVER", "value": server}]
 
 
 def kube_quantities(quantities: Quantities) -> dict[str, str]:

@@ -160,10 +160,21 @@ def test_reconcile_holds_back_a_change_until_the_rollout_settled() -> None:
     assert ("Deployment", "demo-cnmpc-1") in [key_of(o) for o in grown.changes.apply]
 
 
-def test_discovery_server_unless_the_pods_keep_dds_on_the_node() -> None:
-    def env_names(spec: FleetSpec) -> set[str]:
+def test_discovery_is_the_service_an_address_or_none() -> None:
+    def discovery_env(spec: FleetSpec) -> list[dict[str, Any]]:
         container = pod_spec(objects_of(spec), "demo-cnmpc-1")["containers"][0]
-        return {e["name"] for e in container["env"]}
+        return [e for e in container["env"] if e["name"] == "ROS_DISCOVERY_SERVER"]
 
-    assert "ROS_DISCOVERY_SERVER" in env_names(spec_with())
-    assert "ROS_DISCOVERY_SERVER" not in env_names(spec_with(discovery="loopback"))
+    assert discovery_env(spec_with()) == [
+        {"name": "ROS_DISCOVERY_SERVER", "value": "demo-discovery.default.svc:11811"}
+    ]
+    assert discovery_env(spec_with(discovery="10.200.0.10:11811")) == [
+        {"name": "ROS_DISCOVERY_SERVER", "value": "10.200.0.10:11811"}
+    ]
+    assert discovery_env(spec_with(discovery="loopback")) == []
+
+
+@pytest.mark.parametrize("bad", ["", "10.0.0.1", "10.0.0.1:0", "host:123456", "-a:1", "a b:1"])
+def test_a_bad_discovery_address_is_refused_naming_the_field(bad: str) -> None:
+    with pytest.raises(SpecError, match=r"pods\.discovery"):
+        spec_with(discovery=bad)

@@ -80,11 +80,18 @@ dnsPolicy: ClusterFirstWithHostNet
 {{- end }}
 {{- end }}
 
-{{/* ROS_DISCOVERY_SERVER of every ROS pod of the Fleet (an env list item), when the chart
-runs the Fleet's discovery server. */}}
+{{/* The address of the Fleet's discovery server, HOST:PORT: discovery.host, or the discovery
+Service's name when that is empty. The one place every ROS pod's discovery comes from. */}}
+{{- define "cnmpc-fleet.discoveryServer" -}}
+{{- $service := printf "%s-discovery.%s.svc" .Values.fleet.name .Release.Namespace -}}
+{{- printf "%s:%d" (.Values.discovery.host | default $service) (int .Values.discovery.port) -}}
+{{- end -}}
+
+{{/* ROS_DISCOVERY_SERVER of every ROS pod of the release (an env list item: the proxy, the
+planner, the operator's adaptive loop), when the chart runs the Fleet's discovery server. */}}
 {{- define "cnmpc-fleet.discoveryEnv" -}}
 {{- if .Values.discovery.enabled }}
 - name: ROS_DISCOVERY_SERVER
-  value: {{ printf "%s-discovery.%s.svc:%d" .Values.fleet.name .Release.Namespace (int .Values.discovery.port) | quote }}
+  value: {{ include "cnmpc-fleet.discoveryServer" . | quote }}
 {{- end }}
 {{- end }}

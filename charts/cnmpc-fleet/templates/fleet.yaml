@@ -15,6 +15,13 @@ server-side apply never conflicts with their field manager. */}}
 {{- if and $live $live.spec }}
 {{- $_ := set $spec "agents" $live.spec.agents }}
 {{- end }}
+{{- /* The CNMPC pods meet the chart's discovery server at the address the other pods use,
+when that is not what `service` names (<fleet>-discovery.<namespace>.svc:11811). */}}
+{{- $server := include "cnmpc-fleet.discoveryServer" . }}
+{{- $byService := printf "%s-discovery.%s.svc:11811" .Values.fleet.name .Release.Namespace }}
+{{- if and .Values.discovery.enabled (eq $spec.pods.discovery "service") (ne $server $byService) }}
+{{- $_ := set $spec.pods "discovery" $server }}
+{{- end }}
 spec:
   {{- toYaml $spec | nindent 2 }}
 {{- end }}

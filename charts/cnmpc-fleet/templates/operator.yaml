@@ -122,6 +122,10 @@ spec:
             initialDelaySeconds: 30
             periodSeconds: 10
             failureThreshold: 6
+          {{- if .Values.discovery.enabled }}
+          env:  # the adaptive loop's ROS participant
+            {{- include "cnmpc-fleet.discoveryEnv" . | nindent 12 }}
+          {{- end }}
           resources:
             {{- toYaml .Values.operator.resources | nindent 12 }}
           volumeMounts:
