@@ -17,13 +17,14 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli_support/argtypes.py cnmpc_fleet/cli_support/kubeconfig.py
 
 .PHONY: deploy setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup \
+	build-quickstart-check \
 	image demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
 # inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
 # (flock), so two runs at once wait for each other instead of building twice. `make build`
 # runs them all; `make test` runs `make build` first.
-SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image
+SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image build-quickstart-check
 
 # The venv with the ROS 2 interface package: enough for `make demo` and most tests.
 setup: venv build-ros-msgs
@@ -56,6 +57,10 @@ build-host:
 build-image: venv build-host
 	@echo "[build] container image (fleet image build)"
 	$(BIN)/fleet image build --no-import >/dev/null
+
+# The checker of deploy/quickstart/kind.yaml against kind's Go types (seconds; a test runs it).
+build-quickstart-check:
+	bash deploy/quickstart/build-check.sh >/dev/null
 
 # The local cluster's real node needs both (and `make image` is the image alone).
 cluster-setup: build-host build-control-plane

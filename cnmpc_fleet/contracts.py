@@ -97,6 +97,13 @@ def discovery_server(fleet: str, namespace: str, port: int = DISCOVERY_PORT) -> 
     return f"{fleet}-discovery.{namespace}.svc:{port}"
 
 
+POD_TRANSPORTS_ENV = "FASTDDS_BUILTIN_TRANSPORTS"
+POD_TRANSPORTS = "UDPv4"
+"""Fast DDS's transports in every ROS pod given a discovery server: UDP only. Every pod has a
+/dev/shm of its own, but pods on one node's host network look like one host to Fast DDS,
+which then sends their samples through shared memory the other pod cannot see."""
+
+
 # --- the CNMPC command line ---------------------------------------------------------------
 def spec_flag(path: tuple[str, ...]) -> str:
     """Return the flag of a spec path: ``("nmpc", "samplingTime")`` -> ``--nmpc-sampling-time``."""

@@ -5,7 +5,9 @@ times two moments from the apply: every CNMPC pod Running (the kubelet started t
 `fleet cnmpc`), and every pod Ready through its real readiness probe once odometry flows
 (this process publishes every agent's odometry on DDS from the moment the pods run, as
 the proxy would; `/readyz` answers 200 after the first valid solution). Then it deletes
-the Fleet and waits until its pods are gone. The operator runs as a local process.
+the Fleet and waits until its pods are gone. The operator runs as a local process; the
+node's discovery server as a pod (`node_discovery`), through which the pods and this process
+find each other.
 
 Needs `fleet cluster up` and `fleet image build` (the image on the node).
 """
@@ -27,7 +29,7 @@ from typing import Any
 
 from cnmpc_fleet.bench.report import print_table, summary, write_json
 from cnmpc_fleet.cli_support.argtypes import bounded_int
-from local_cluster import image, local
+from local_cluster import image, local, node_discovery
 from local_cluster import node as real_node
 
 Progress = Callable[[str], None]
@@ -41,8 +43,6 @@ RESOURCES = {
     "memMax": 512.0,
 }
 """Eq. 1-2 constants that fit the Fleet's controllers on the 2-core node."""
-POD_DOMAIN = "0"
-"""The pods' ROS domain (they set no ROS_DOMAIN_ID)."""
 
 
 def add_bench(subparsers: Any) -> None:
@@ -115,7 +115,10 @@ def fleet_manifest(namespace: str, agents: int) -> str:
             "spec": {
                 "agents": agents,
                 "agentMax": 7,
-                "pods": {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"},
+                "pods": {
+                    "nodeSelector": real_node.NODE_SELECTOR,
+                    "discovery": node_discovery.DISCOVERY_SERVER,
+                },
                 "resources": RESOURCES,
             },
         }
@@ -143,19 +146,13 @@ def _wait(probe: Callable[[], bool], timeout: float, what: str) -> None:
 
 @contextmanager
 def _odometry(agents: int) -> Iterator[None]:
-    """Every agent's odometry at 20 Hz on DDS, in the pods' domain, until the block ends."""
+    """Every agent's odometry at 20 Hz on DDS until the block ends: a client of the node's
+    discovery server, in the pods' domain, as the proxy would be."""
     from cnmpc_fleet.ros import open_transport
     from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance, Time
 
-    previous = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
-    try:
+    with node_discovery.client_environment():
         transport = open_transport("bench_pods_odometry")
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = previous
     publishers = {
         a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in range(1, agents + 1)
     }
@@ -231,6 +228,8 @@ def run(agents: int, repeats: int, progress: Progress) -> dict[str, Any]:
     kubectl("apply", "-f", str(repo / "deploy/crds"))
     namespace = f"bench-pods-{uuid.uuid4().hex[:6]}"
     kubectl("create", "namespace", namespace)
+    node_discovery.start(info, namespace)
+    progress(f"[bench pods] the discovery server runs on {node_discovery.DISCOVERY_SERVER}")
     env = {**os.environ, "KUBECONFIG": str(info.kubeconfig)}
     operator = subprocess.Popen(
         [sys.executable, "-m", "fleet_app.cli.main", "operator", "--namespace", namespace],

@@ -2,7 +2,7 @@
 
 Configuration only (pure functions of the state dir), plus the host checks and cgroup
 housekeeping the node needs; ``local.py`` starts and stops the processes. The facts behind
-each setting (why ``failCgroupV1: false``, ``restrict_oom_score_adj``, the loopback CNI,
+each setting (why ``failCgroupV1: false``, ``restrict_oom_score_adj``, the bridge CNI,
 the extra node address) are in docs/architecture.md, "The local cluster's real node".
 """
 
@@ -38,7 +38,8 @@ PACKAGES = {
     "containerd": Path("/usr/bin/containerd"),
     "containerd (shim)": Path("/usr/bin/containerd-shim-runc-v2"),
     "runc": Path("/usr/sbin/runc"),
-    "containernetworking-plugins": CNI_BIN_DIR / "loopback",
+    "containernetworking-plugins": CNI_BIN_DIR / "bridge",
+    "containernetworking-plugins (IPAM)": CNI_BIN_DIR / "host-local",
 }
 """Debian package -> a file it installs that the node needs."""
 APT_LINE = "apt-get install -y containerd runc containernetworking-plugins"
@@ -113,6 +114,8 @@ def containerd_config(paths: NodePaths) -> str:
 
     ``restrict_oom_score_adj``: root here lacks CAP_SYS_RESOURCE, so the sandbox's negative
     oom_score_adj would fail every container start (``can't get final child's PID``).
+    ``netns_mounts_under_state_dir``: a pod's network namespace is bind-mounted under the
+    node's state, not in the host's /run/netns.
     """
     q = json.dumps
     return f"""version = 2
@@ -131,6 +134,7 @@ disabled_plugins = ["io.containerd.snapshotter.v1.btrfs", "io.containerd.snapsho
 [plugins."io.containerd.grpc.v1.cri"]
   sandbox_image = {q(SANDBOX_IMAGE)}
   restrict_oom_score_adj = true
+  netns_mounts_under_state_dir = true
   stream_server_address = "127.0.0.1"
   stream_server_port = "0"
   [plugins."io.containerd.grpc.v1.cri".cni]
@@ -148,12 +152,38 @@ disabled_plugins = ["io.containerd.snapshotter.v1.btrfs", "io.containerd.snapsho
 """
 
 
-LOOPBACK_CNI = {
-    "cniVersion": "1.0.0",
-    "name": "cnmpc-fleet-loopback",
-    "plugins": [{"type": "loopback"}],
-}
-"""Host-network pods need no pod network; without any CNI config the node stays NotReady."""
+POD_SUBNET = "10.244.0.0/24"
+"""The bridge network's addresses (``pods.network: pod``), inside the cluster namespace only."""
+BRIDGE = "cni0"
+
+
+def pod_network(paths: NodePaths) -> dict[str, object]:
+    """The CNI network of pods that do not share the node's: a bridge with host-local IPAM.
+
+    Each such pod gets its own network namespace and an address from :data:`POD_SUBNET` on
+    the bridge ``cni0`` in the cluster's namespace, whose ``10.244.0.1`` is its gateway: the
+    node's addresses (the apiserver, the discovery server on the host network) are local
+    there, so no forwarding, NAT or iptables is needed. Host-network pods never touch it, but
+    without a CNI config the node stays NotReady.
+    """
+    return {
+        "cniVersion": "1.0.0",
+        "name": "cnmpc-fleet-pods",
+        "plugins": [
+            {
+                "type": "bridge",
+                "bridge": BRIDGE,
+                "isGateway": True,
+                "ipMasq": False,
+                "ipam": {
+                    "type": "host-local",
+                    "dataDir": str(paths.root / "cni-ipam"),
+                    "ranges": [[{"subnet": POD_SUBNET}]],
+                    "routes": [{"dst": "0.0.0.0/0"}],
+                },
+            }
+        ],
+    }
 
 
 def kubelet_config(paths: NodePaths, state_dir: Path, ca_file: Path) -> dict[str, object]:
@@ -221,7 +251,7 @@ def write_configs(paths: NodePaths, state_dir: Path, ca_file: Path) -> None:
     paths.root.mkdir(parents=True, exist_ok=True)
     paths.cni_conf_dir.mkdir(exist_ok=True)
     paths.containerd_config.write_text(containerd_config(paths))
-    (paths.cni_conf_dir / "10-loopback.conflist").write_text(json.dumps(LOOPBACK_CNI))
+    (paths.cni_conf_dir / "10-pods.conflist").write_text(json.dumps(pod_network(paths)))
     # JSON is YAML: no YAML writer needed.
     paths.kubelet_config.write_text(json.dumps(kubelet_config(paths, state_dir, ca_file)))
 

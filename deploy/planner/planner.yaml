@@ -120,6 +120,8 @@ spec:
         env:
         - name: ROS_DISCOVERY_SERVER
           value: demo-discovery.fleets.svc:11811
+        - name: FASTDDS_BUILTIN_TRANSPORTS
+          value: UDPv4
         resources:
           limits:
             cpu: 500m

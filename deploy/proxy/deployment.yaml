@@ -74,6 +74,8 @@ spec:
           value: '1'
         - name: ROS_DISCOVERY_SERVER
           value: demo-discovery.fleets.svc:11811
+        - name: FASTDDS_BUILTIN_TRANSPORTS
+          value: UDPv4
         ports:
         - name: agents
           containerPort: 9000

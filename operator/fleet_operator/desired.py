@@ -18,6 +18,8 @@ from cnmpc_fleet.contracts import (
     INSTANCE_ENV,
     MANAGED_BY,
     PART_OF,
+    POD_TRANSPORTS,
+    POD_TRANSPORTS_ENV,
     cnmpc_argv,
     discovery_server,
 )
@@ -140,7 +142,8 @@ def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
     """ROS_DISCOVERY_SERVER from ``pods.discovery``: ``service``, the Fleet's discovery Service
     (deploy/discovery/, the chart's `discovery`); HOST:PORT, that server (the local cluster's:
     on the real node's host network, where no Service name resolves); ``loopback``, none, and
-    the CLI's loopback profile keeps DDS on the node."""
+    the CLI's loopback profile keeps DDS on the node. With a server, Fast DDS uses UDP only
+    (``contracts.POD_TRANSPORTS``)."""
     if pods.discovery == "loopback":
         return []
     server = (
@@ -148,7 +151,10 @@ def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
         if pods.discovery == "service"
         else pods.discovery
     )
-    return [{"name": "ROS_DISCOVERY_SERVER", "value": server}]
+    return [
+        {"name": "ROS_DISCOVERY_SERVER", "value": server},
+        {"name": POD_TRANSPORTS_ENV, "value": POD_TRANSPORTS},
+    ]
 
 
 def kube_quantities(quantities: Quantities) -> dict[str, str]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Iterator
@@ -13,22 +12,21 @@ from typing import Any
 from cnmpc_fleet.ros import open_transport
 from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
 from cnmpc_node.ros_messages import time_from_seconds
-from local_cluster import image, local
+from local_cluster import image, local, node_discovery
 from local_cluster import node as real_node
-from local_cluster.bench_pods import POD_DOMAIN
 from local_cluster.bench_pods import RESOURCES as SMALL_RESOURCES
 from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR, "discovery": "loopback"}
+REAL_PODS = {"nodeSelector": real_node.NODE_SELECTOR, "discovery": node_discovery.DISCOVERY_SERVER}
 
 
-def real_fleet_spec(agents: int, http_port: int = 18000) -> dict[str, Any]:
-    """A Fleet spec whose CNMPC pods run on the real node.
+def real_fleet_spec(agents: int, http_port: int = 18000, network: str = "host") -> dict[str, Any]:
+    """A Fleet spec whose CNMPC pods run on the real node and meet through its discovery server.
 
     Two Fleets on one node's host network need different ``pods.httpPort`` ranges.
     """
-    pods = {**REAL_PODS, "httpPort": http_port}
+    pods = {**REAL_PODS, "httpPort": http_port, "network": network}
     return {"agents": agents, "agentMax": 7, "pods": pods, "resources": SMALL_RESOURCES}
 
 
@@ -59,19 +57,12 @@ def odometry(agent: int) -> Odometry:
 
 @contextmanager
 def odometry_flowing(agents: range, rate: float = 20.0) -> Iterator[None]:
-    """Publish every agent's odometry on DDS (loopback, shared with the host-network pods).
-
-    In the pods' ROS domain (0: they set none), not the test session's own domain.
+    """Publish every agent's odometry on DDS, as the proxy would: a client of the node's
+    discovery server (the pods' only way to find it: they are its clients too), in the
+    pods' ROS domain (0: they set none), not the test session's own domain.
     """
-    session_domain = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
-    try:
+    with node_discovery.client_environment():
         transport = open_transport("real_node_test_odometry")
-    finally:
-        if session_domain is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = session_domain
     publishers = {a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in agents}
     stop = threading.Event()
 

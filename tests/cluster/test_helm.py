@@ -4,6 +4,7 @@ nodes with the default values, and for real on the real node with its values fil
 from __future__ import annotations
 
 import base64
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +14,7 @@ from operator_support import condition, fleet_status, wait_until
 from real_node_support import is_ready, odometry_flowing, put_image_on_node
 
 from local_cluster import node as real_node
+from local_cluster import node_discovery
 from local_cluster.handle import KubeCluster
 from udp_proxy.wire import check_key
 
@@ -105,7 +107,12 @@ def test_install_upgrade_uninstall_on_the_control_plane(kube_cluster: KubeCluste
 
 REAL_NAMESPACE = "helm-real"
 REAL_VALUES = str(ROOT / "deploy/local-cluster/values-local.yaml")
-SYSTEM_PODS = ("cnmpc-fleet-operator", "cnmpc-fleet-proxy", "cnmpc-fleet-planner")
+SYSTEM_PODS = (
+    "cnmpc-fleet-operator",
+    "cnmpc-fleet-proxy",
+    "cnmpc-fleet-planner",
+    "cnmpc-fleet-discovery",
+)
 
 
 def _running_on_the_real_node(cluster: KubeCluster) -> dict[str, dict[str, Any]] | None:
@@ -136,6 +143,11 @@ def test_helm_on_the_real_node_runs_every_pod_and_its_test_passes(
             pod = pods[name]
             assert pod["spec"]["hostNetwork"] is True
             assert pod["status"]["podIP"] == real_node.NODE_IP
+            if name != "cnmpc-fleet-discovery":  # every ROS pod, the operator's loop too
+                env = {e["name"]: e.get("value") for e in pod["spec"]["containers"][0]["env"]}
+                assert env["ROS_DISCOVERY_SERVER"] == node_discovery.DISCOVERY_SERVER, name
+        fleet = cluster.kubectl_json("-n", REAL_NAMESPACE, "get", "fleet", "demo")
+        assert fleet["spec"]["pods"]["discovery"] == node_discovery.DISCOVERY_SERVER
         with odometry_flowing(range(1, 5)):
             status = wait_until(
                 lambda: (
@@ -215,11 +227,39 @@ def test_the_kind_and_k3d_quickstarts_render_and_map_the_proxy_port(
         assert pod["hostNetwork"] is True and "nodeSelector" not in pod
         assert pod["containers"][0]["imagePullPolicy"] == "Never"
     kind = yaml.safe_load((quickstart / "kind.yaml").read_text())
+    checked = _kind_check(quickstart / "kind.yaml")
+    assert checked.returncode == 0, checked.stderr
+    assert "valid kind kind.x-k8s.io/v1alpha4 Cluster" in checked.stdout
     mapping = kind["nodes"][0]["extraPortMappings"][0]
     assert (mapping["containerPort"], mapping["protocol"]) == (node_port, "UDP")
     k3d = yaml.safe_load((quickstart / "k3d.yaml").read_text())
     assert k3d["ports"][0]["port"].endswith(f":{node_port}:{node_port}/udp")
     assert k3d["ports"][0]["nodeFilters"] == ["server:0"]
+
+
+def _kind_check(config: Path) -> subprocess.CompletedProcess[str]:
+    """Decode a kind config strictly into kind's Go types (deploy/quickstart/check, built by
+    `make build-quickstart-check`)."""
+    found = subprocess.run(
+        ["bash", str(ROOT / "deploy/quickstart/build-check.sh"), "--check"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert found.returncode == 0, found.stderr
+    return subprocess.run(
+        [found.stdout.strip(), str(config)], capture_output=True, text=True, check=False
+    )
+
+
+def test_the_kind_checker_refuses_a_misspelt_field(tmp_path: Path) -> None:
+    config = (ROOT / "deploy/quickstart/kind.yaml").read_text()
+    assert "extraPortMappings" in config
+    misspelt = tmp_path / "kind.yaml"
+    misspelt.write_text(config.replace("extraPortMappings", "extraPortMapping"))
+    checked = _kind_check(misspelt)
+    assert checked.returncode == 1
+    assert "extraPortMapping" in checked.stderr
 
 
 def _fleet_doc(rendered: str) -> dict[str, Any]:

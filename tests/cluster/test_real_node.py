@@ -1,12 +1,15 @@
 """The operator's CNMPC pods on the real node: Ready through their real probes.
 
 The kubelet runs the project's image (built by `make image`, imported at the module start)
-in containerd; the pods share the cluster namespace's network with this test, which plays
-the proxy: it publishes the agents' odometry on DDS.
+in containerd, the node's DDS discovery server among the pods (on the host network at the
+node's IP). This test plays the proxy: it publishes the agents' odometry on DDS, a client of
+that server like the pods, so every sample crosses from one participant to another only
+because the discovery server introduced them.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import signal
 import threading
@@ -41,6 +44,7 @@ from real_node_support import (
 
 from fleet_operator.capacity import parse_quantity
 from local_cluster import node as real_node
+from local_cluster import node_discovery
 from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
@@ -48,14 +52,21 @@ START_SECONDS = 180
 """A pod's container starts the Python CNMPC under a CPU limit of a fraction of a core."""
 GROW_PORTS = 18200
 """The scaling Fleet's pods.httpPort: the module's two-agent Fleet holds 18002/18003."""
+BRIDGED_PORT = 18400
+"""The bridge-network Fleet's pods.httpPort (its pods have their own IPs; unique anyway)."""
 
 
 @pytest.fixture(scope="module")
-def cluster(kube_cluster: KubeCluster) -> KubeCluster:
+def cluster(kube_cluster: KubeCluster) -> Iterator[KubeCluster]:
+    """The cluster with the image on the node and the node's discovery server running."""
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
     kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
     put_image_on_node(kube_cluster)
-    return kube_cluster
+    namespace = new_namespace(kube_cluster)
+    node_discovery.start(kube_cluster.info, namespace, timeout=START_SECONDS)
+    yield kube_cluster
+    node_discovery.stop(kube_cluster.info, namespace)
+    kube_cluster.kubectl("delete", "namespace", namespace, "--wait=false", check=False)
 
 
 def running_operator(cluster: KubeCluster, namespace: str, log: Path) -> Iterator[OperatorProcess]:
@@ -115,6 +126,8 @@ def test_probes_bind_the_pod_ip_and_ready_waits_for_odometry(
     """Regression: the CNMPC bound 127.0.0.1:8080, so no kubelet probe could ever reach it."""
     namespace, pod = two_agents
     assert pod["spec"]["nodeName"] == real_node.NODE_NAME
+    env = {e["name"]: e.get("value") for e in pod["spec"]["containers"][0]["env"]}
+    assert env["ROS_DISCOVERY_SERVER"] == node_discovery.DISCOVERY_SERVER
     ip, port = pod["status"]["podIP"], pod_port(pod)
     assert ip == real_node.NODE_IP  # host network: the pod's IP is the node's
     wait_until(lambda: get(f"http://{ip}:{port}/healthz") == 200, START_SECONDS, "/healthz")
@@ -140,6 +153,62 @@ def test_probes_bind_the_pod_ip_and_ready_waits_for_odometry(
             "the Fleet to count its controller ready",
         )
         assert condition(status, "Ready")["status"] == "True"
+
+
+def test_the_discovery_server_is_a_pod_on_the_nodes_host_network(cluster: KubeCluster) -> None:
+    listed = cluster.kubectl_json(
+        "get", "pods", "-A", "-l", "app.kubernetes.io/name=cnmpc-fleet-discovery"
+    )["items"]
+    (server,) = [p for p in listed if p["status"].get("phase") == "Running"]
+    assert server["spec"]["nodeName"] == real_node.NODE_NAME
+    assert server["spec"]["hostNetwork"] is True
+    assert f"{server['status']['podIP']}:11811" == node_discovery.DISCOVERY_SERVER
+
+
+def test_a_bridge_network_controller_is_ready_through_the_discovery_server(
+    cluster: KubeCluster, tmp_path: Path
+) -> None:
+    """``pods.network: pod``: the CNMPC pod has its own network namespace on the node's bridge
+    (CNI bridge + host-local IPAM), reaches the discovery server at the node's IP through its
+    gateway, gets this test's odometry across the bridge and is Ready through its probe."""
+    namespace = new_namespace(cluster)
+    operator = running_operator(cluster, namespace, tmp_path / "operator.log")
+    next(operator)
+    try:
+        apply_fleet(cluster, namespace, "bridged", real_fleet_spec(2, BRIDGED_PORT, "pod"))
+
+        def running() -> dict[str, Any] | None:
+            found = [p for p in pods(cluster, namespace) if p["status"].get("phase") == "Running"]
+            return found[0] if found else None
+
+        pod = wait_until(running, START_SECONDS, "the bridge-network CNMPC pod Running")
+        assert not pod["spec"].get("hostNetwork")
+        ip, port = pod["status"]["podIP"], pod_port(pod)
+        assert ipaddress.ip_address(ip) in ipaddress.ip_network(real_node.POD_SUBNET)
+        assert port == BRIDGED_PORT and "hostPort" not in pod["spec"]["containers"][0]["ports"][0]
+        wait_until(lambda: get(f"http://{ip}:{port}/healthz") == 200, START_SECONDS, "/healthz")
+        assert get(f"http://{real_node.NODE_IP}:{port}/healthz") == 0, "its own network"
+        assert get(f"http://{ip}:{port}/readyz") == 503, "ready before any odometry"
+        name = pod["metadata"]["name"]
+        with odometry_flowing(range(1, 3)):
+            wait_until(
+                lambda: is_ready(cluster.kubectl_json("-n", namespace, "get", "pod", name)),
+                120,
+                "the kubelet's readiness probe to pass once odometry crosses the bridge",
+            )
+            status = wait_until(
+                lambda: (
+                    (s := fleet_status(cluster, namespace, "bridged")).get("readyControllers") == 1
+                    and s
+                ),
+                60,
+                "the Fleet to count its controller ready",
+            )
+        assert condition(status, "Ready")["status"] == "True"
+    finally:
+        with pytest.raises(StopIteration):
+            next(operator)
+        cluster.kubectl("delete", "namespace", namespace, "--wait=false", check=False)
 
 
 def test_eq_1_2_requests_and_limits_are_the_containers_cgroup(
@@ -254,6 +323,10 @@ def test_scale_4_7_10_removes_old_pods_only_after_the_new_ones_are_ready(
                 apply_fleet(cluster, namespace, "grow", real_fleet_spec(agents, GROW_PORTS))
                 wait_until(lambda a=agents: converged(a), 2 * START_SECONDS, f"{agents} ready")
             time.sleep(3)  # let the replaced pods finish terminating
+            # The last look is taken while odometry still flows: without it a pod turns
+            # unready within READY_LOST_AFTER steps (and closing the publisher takes longer).
+            stop.set()
+            recorder.join(timeout=10)
     finally:
         stop.set()
         if recorder.is_alive():

@@ -163,13 +163,17 @@ def test_reconcile_holds_back_a_change_until_the_rollout_settled() -> None:
 def test_discovery_is_the_service_an_address_or_none() -> None:
     def discovery_env(spec: FleetSpec) -> list[dict[str, Any]]:
         container = pod_spec(objects_of(spec), "demo-cnmpc-1")["containers"][0]
-        return [e for e in container["env"] if e["name"] == "ROS_DISCOVERY_SERVER"]
+        dds = ("ROS_DISCOVERY_SERVER", "FASTDDS_BUILTIN_TRANSPORTS")
+        return [e for e in container["env"] if e["name"] in dds]
 
+    udp_only = {"name": "FASTDDS_BUILTIN_TRANSPORTS", "value": "UDPv4"}
     assert discovery_env(spec_with()) == [
-        {"name": "ROS_DISCOVERY_SERVER", "value": "demo-discovery.default.svc:11811"}
+        {"name": "ROS_DISCOVERY_SERVER", "value": "demo-discovery.default.svc:11811"},
+        udp_only,
     ]
     assert discovery_env(spec_with(discovery="10.200.0.10:11811")) == [
-        {"name": "ROS_DISCOVERY_SERVER", "value": "10.200.0.10:11811"}
+        {"name": "ROS_DISCOVERY_SERVER", "value": "10.200.0.10:11811"},
+        udp_only,
     ]
     assert discovery_env(spec_with(discovery="loopback")) == []
 

@@ -93,5 +93,7 @@ planner, the operator's adaptive loop), when the chart runs the Fleet's discover
 {{- if .Values.discovery.enabled }}
 - name: ROS_DISCOVERY_SERVER
   value: {{ include "cnmpc-fleet.discoveryServer" . | quote }}
+- name: FASTDDS_BUILTIN_TRANSPORTS  # UDP only: each pod has its own /dev/shm (contracts.py)
+  value: UDPv4
 {{- end }}
 {{- end }}

@@ -1,0 +1,150 @@
+"""The real node's Fast DDS discovery server: where the local cluster's ROS pods meet.
+
+The cluster's network namespace has no cluster DNS and no kube-proxy, so the discovery
+Service's name (``<fleet>-discovery.<namespace>.svc``) resolves nowhere. The server runs
+instead as the chart's discovery Deployment on the real node's host network, and every ROS
+participant is given the node's IP and the server's port, :data:`DISCOVERY_SERVER`: the
+chart's pods through ``discovery.host`` (deploy/local-cluster/values-local.yaml), a Fleet's
+CNMPC pods through ``spec.pods.discovery``, and a client in the namespace (the tests,
+`fleet bench pods`) through :func:`client_environment`. Pods on the bridge network
+(``pods.network: pod``) reach the same address through their gateway. The server holds its
+UDP port on the node, so one runs per node (a second one stays Pending on the host port).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from cnmpc_fleet.contracts import DISCOVERY_PORT, POD_TRANSPORTS, POD_TRANSPORTS_ENV
+from cnmpc_fleet.ros.dds_env import DISCOVERY_SERVER_ENV, USER_CHOICES
+from local_cluster import node
+from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo
+
+DISCOVERY_SERVER = f"{node.NODE_IP}:{DISCOVERY_PORT}"
+"""``ROS_DISCOVERY_SERVER`` of every ROS participant of the local cluster."""
+VALUES = LOCAL_CLUSTER_DIR / "values-local.yaml"
+CHART = REPO_ROOT / "charts" / "cnmpc-fleet"
+NAME = "node"
+"""The release name the server is rendered for: the Deployment ``node-discovery``."""
+SELECTOR = "app.kubernetes.io/name=cnmpc-fleet-discovery"
+POD_DOMAIN = "0"
+"""The pods' ROS domain: they set no ROS_DOMAIN_ID."""
+
+
+class DiscoveryError(RuntimeError):
+    """The node's discovery server could not be rendered or did not start."""
+
+
+def manifests(helm: Path) -> str:
+    """The chart's discovery Deployment and Service, rendered with the local cluster's values."""
+    result = subprocess.run(
+        [
+            str(helm),
+            "template",
+            NAME,
+            str(CHART),
+            "-f",
+            str(VALUES),
+            "--show-only",
+            "templates/discovery.yaml",
+            "--set",
+            f"fleet.name={NAME}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    if result.returncode != 0:
+        raise DiscoveryError(f"helm template of the discovery server: {result.stderr.strip()}")
+    return result.stdout
+
+
+def _kubectl(info: ClusterInfo, *args: str, input: str | None = None) -> str:
+    result = subprocess.run(
+        [str(info.kubectl), f"--kubeconfig={info.kubeconfig}", *args],
+        input=input,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    if result.returncode != 0:
+        raise DiscoveryError(f"kubectl {' '.join(args)}: {result.stderr.strip()}")
+    return result.stdout
+
+
+def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
+    """Run the server in ``namespace`` on the real node; return its pod's name once Running."""
+    _kubectl(info, "-n", namespace, "apply", "-f", "-", input=manifests(info.bin_dir / "helm"))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        running = [
+            p for p in _pods(info, namespace) if p.get("status", {}).get("phase") == "Running"
+        ]
+        if running:
+            return str(running[0]["metadata"]["name"])
+        time.sleep(0.5)
+    raise DiscoveryError(
+        f"the discovery server in {namespace} was not Running after {timeout:.0f}s"
+    )
+
+
+def stop(info: ClusterInfo, namespace: str, timeout: float = 120.0) -> None:
+    """Delete the server and wait until its pod is gone (it frees the node's port)."""
+    name = f"{NAME}-discovery"
+    _kubectl(info, "-n", namespace, "delete", "deployment,service", name, "--ignore-not-found")
+    deadline = time.monotonic() + timeout
+    while _pods(info, namespace):
+        if time.monotonic() > deadline:
+            raise DiscoveryError(
+                f"the discovery server in {namespace} still runs after {timeout:.0f}s"
+            )
+        time.sleep(0.5)
+
+
+def _pods(info: ClusterInfo, namespace: str) -> list[dict[str, Any]]:
+    listed = json.loads(
+        _kubectl(info, "-n", namespace, "get", "pods", "-l", SELECTOR, "-o", "json")
+    )
+    items: list[dict[str, Any]] = listed["items"]
+    return items
+
+
+@contextmanager
+def client_environment() -> Iterator[None]:
+    """This process's environment for a DDS participant created inside the block: a client of
+    the node's discovery server in the pods' domain, on UDP like the pods (no loopback
+    profile), restored after.
+
+    Only participants created in the block take it: Fast DDS reads it when one is created.
+    """
+    chosen: dict[str, str | None] = dict.fromkeys(USER_CHOICES)
+    chosen.update(
+        {
+            DISCOVERY_SERVER_ENV: DISCOVERY_SERVER,
+            POD_TRANSPORTS_ENV: POD_TRANSPORTS,
+            "ROS_DOMAIN_ID": POD_DOMAIN,
+        }
+    )
+    saved = {name: os.environ.get(name) for name in chosen}
+    try:
+        for name, value in chosen.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
