@@ -60,6 +60,19 @@ def missed_cycles(
     return missed
 
 
+def largest_gap(commands: NDArray[Any], agents: Sequence[int], around: float) -> float:
+    """Return the longest time [s] between two applied commands of one of ``agents`` near
+    sim time ``around`` (the window of `missed_cycles`)."""
+    before, after = MIGRATION_WINDOW_S
+    largest = 0.0
+    for agent in agents:
+        times = np.sort(commands[commands[:, 1] == agent, 0])
+        times = times[(times >= around - before) & (times <= around + after)]
+        if len(times) > 1:
+            largest = max(largest, float(np.max(np.diff(times))))
+    return largest
+
+
 def failsafe_events(arrays: dict[str, NDArray[Any]]) -> list[dict[str, Any]]:
     """Return every change into a failsafe mode in the flight record."""
     events = zip(

@@ -101,7 +101,14 @@ def add_subcommand(subparsers: Any) -> None:
         metavar="DIR",
         help="output folder (default results/experiment)",
     )
-    add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources"))
+    parser.add_argument(
+        "--kill-driver-at",
+        type=float,
+        metavar="S",
+        help="at this mission time SIGKILL the controller instance driving agent 1 "
+        "(needs --replicas 2: the warm instance takes over)",
+    )
+    add_spec_arguments(parser, sections=("agentMax", "replicas", "nmpc", "failsafe", "resources"))
     parser.set_defaults(func=run)
 
 
@@ -150,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = ExperimentSettings(
-        spec, mission, link, args.out, args.bench_steps, args.ready_timeout
+        spec, mission, link, args.out, args.bench_steps, args.ready_timeout, args.kill_driver_at
     )
     from cnmpc_fleet.demo.scheduler import SchedulerError
     from cnmpc_fleet.experiment.run import ExperimentError
@@ -173,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
         f"failsafe events {len(summary['failsafe_events'])}, "
         f"missed cycles at migrations {summary['missed_cycles_at_migrations']}"
     )
+    if summary["killed_driver"] is not None:
+        print(f"killed driver: {summary['killed_driver']}")
     if summary.get("failure"):
         print(f"mission stopped early: {summary['failure']}")
     failed = [name for name, passed in summary["checks"].items() if not passed]

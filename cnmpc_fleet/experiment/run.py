@@ -27,12 +27,15 @@ import itertools
 import json
 import logging
 import os
+import re
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+import urllib.request
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,7 +47,7 @@ import numpy as np
 from cnmpc_fleet.bench.report import environment
 from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.demo.scheduler import ControllerProcess, Handover, LocalScheduler, SchedulerError
-from cnmpc_fleet.experiment.checks import checks, failsafe_events, missed_cycles
+from cnmpc_fleet.experiment.checks import checks, failsafe_events, largest_gap, missed_cycles
 from cnmpc_fleet.experiment.figures import write_figures
 from cnmpc_fleet.experiment.link import LinkProfile
 from cnmpc_fleet.experiment.mission import ExperimentMission
@@ -78,6 +81,9 @@ class ExperimentSettings:
     bench_steps: int = 200
     """paced steps per controller in the Fig. 5 bench; 0 skips it"""
     ready_timeout: float = 180.0
+    kill_driver_at: float | None = None
+    """mission time [s] at which the controller instance driving agent 1 is SIGKILLed
+    (hot standby with ``spec.replicas > 1``); None: no fault"""
 
 
 class _Cloud:
@@ -89,6 +95,9 @@ class _Cloud:
         self.scheduler: LocalScheduler | None = None
         self.recorder: ExperimentRecorder | None = None
         self.groups: dict[tuple[str, int], QuotaGroup] = {}
+        self.proxy_metrics: tuple[str, int] | None = None
+        self.killed: dict[str, Any] | None = None
+        """the instance `kill_driver_at` SIGKILLed: mission time, controller, instance, agents"""
         self.node = NodeGroup(float(os.cpu_count() or 1))
         """the node's pods' parent cgroup, weighted by all of this machine's cores"""
 
@@ -143,7 +152,10 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         )
         try:
             listen = (net_config.cluster_address, PROXY_PORT)
-            cloud.proxy = _start_proxy(settings, listen, key_file, command_key_file)
+            cloud.proxy_metrics = ("127.0.0.1", _free_tcp_port())
+            cloud.proxy = _start_proxy(
+                settings, listen, key_file, command_key_file, cloud.proxy_metrics
+            )
             planner = open_transport("experiment_planner")
             cloud.transports.append(planner)
             cloud.recorder = ExperimentRecorder(planner, mission)
@@ -184,7 +196,15 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         progress("Fig. 5 bench: 3 x 7 against 1 x 21, each controller in its cgroup")
         bench = run_bench(spec.resources, settings.bench_steps, spec.nmpc.horizon, progress)
     assert cloud.recorder is not None
-    return _finish(settings, cloud.recorder, handovers, bench, link_stats, progress, failure)
+    return _finish(
+        settings, cloud.recorder, handovers, bench, link_stats, progress, failure, cloud.killed
+    )
+
+
+def _free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
 
 
 def _secret_file(path: Path, key: bytes | None = None) -> Path:
@@ -200,13 +220,16 @@ def _start_proxy(
     listen: tuple[str, int],
     key_file: Path,
     command_key_file: Path,
+    metrics: tuple[str, int],
 ) -> subprocess.Popen[bytes]:
     """Run `fleet proxy` as its own process (as its pod would), two workers past 10 agents."""
     failsafe = settings.spec.failsafe
     workers = 2 if max(settings.mission.schedule) > 10 else 1
     argv = [sys.executable, "-m", "cnmpc_fleet.cli.main", "proxy"]
     argv += ["--listen", f"{listen[0]}:{listen[1]}", "--key", str(key_file), "--fleet", FLEET]
-    argv += ["--metrics", "off", "--workers", str(workers), "--command-key", str(command_key_file)]
+    argv += ["--metrics", f"{metrics[0]}:{metrics[1]}", "--workers", str(workers)]
+    argv += ["--command-key", str(command_key_file)]
+    argv += ["--instance-failover", str(1.5 * settings.spec.nmpc.sampling_time)]
     argv += ["--failsafe-hold-after", str(failsafe.hold_after)]
     argv += ["--failsafe-land-after", str(failsafe.land_after)]
     argv += ["--failsafe-descent-rate", str(failsafe.descent_rate)]
@@ -249,7 +272,12 @@ def _cgroup(controller: ControllerProcess, spec: FleetSpec, cloud: _Cloud) -> No
         prefix="fleet-pod-",
     )
     group.add(controller.process.pid)
-    cloud.groups[(controller.name, controller.generation)] = group
+    if controller.instance:  # a second instance (hot standby): its own pod, not watched
+        cloud.groups[(f"{controller.name}#{controller.instance}", controller.generation)] = group
+        if controller.instance != "a":
+            return
+    else:
+        cloud.groups[(controller.name, controller.generation)] = group
     if cloud.recorder is not None:
         cloud.recorder.watch(
             Watched(
@@ -331,6 +359,9 @@ def _fly(
         if now >= next_progress:
             progress(f"mission t={now:5.1f} s: {len(scheduler.running)} controllers")
             next_progress = now + 5.0
+        kill_at = settings.kill_driver_at
+        if kill_at is not None and cloud.killed is None and now >= kill_at:
+            cloud.killed = _kill_driver(scheduler, cloud, now, progress)
         scheduler.check_alive()
         _check_sim(sim, settings.out_dir / "sim.log")
         time.sleep(LOOP_PERIOD)
@@ -338,6 +369,38 @@ def _fly(
         worker.join(timeout=settings.ready_timeout)
     if errors:
         raise errors[0]
+
+
+DRIVER_METRIC = re.compile(
+    r'^fleet_proxy_agent_driver_instance\{agent="(\d+)",instance="([^"]*)"\} 1', re.MULTILINE
+)
+
+
+def _kill_driver(
+    scheduler: LocalScheduler, cloud: _Cloud, now: float, progress: Callable[[str], None]
+) -> dict[str, Any]:
+    """SIGKILL the instance the proxy forwards for agent 1 (from its /metrics)."""
+    assert cloud.proxy_metrics is not None
+    host, port = cloud.proxy_metrics
+    with urllib.request.urlopen(f"http://{host}:{port}/metrics", timeout=5) as response:
+        text = response.read().decode()
+    drivers = {int(agent): instance for agent, instance in DRIVER_METRIC.findall(text)}
+    (controller,) = [c for c in scheduler.running.values() if 1 in c.agents]
+    driving = drivers.get(1, "")
+    victims = [c for c in controller.instances() if c.instance == driving]
+    if not victims or not controller.standbys:
+        raise ExperimentError(
+            f"--kill-driver-at: no standby instance to fail over to (driver {driving!r}, "
+            f"{len(controller.instances())} instance(s)); run with --replicas 2"
+        )
+    victims[0].process.send_signal(signal.SIGKILL)
+    progress(f"t={now:.1f} s: SIGKILLed {controller.name}#{driving}, driving {controller.agents}")
+    return {
+        "mission_time": round(now, 3),
+        "controller": controller.name,
+        "instance": driving,
+        "agents": list(controller.agents),
+    }
 
 
 def handed_over(
@@ -390,6 +453,7 @@ def _finish(
     link_stats: dict[str, Any],
     progress: Callable[[str], None],
     failure: str | None = None,
+    killed: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Assemble the record, draw the figures, run the checks, write the summary."""
     mission, spec, out = settings.mission, settings.spec, settings.out_dir
@@ -431,6 +495,21 @@ def _finish(
         "failsafe_events": failsafe,
         "missed_cycles_at_migrations": misses,
         "failure": failure,
+        "killed_driver": None
+        if killed is None
+        else {
+            **killed,
+            "missed_cycles": missed_cycles(
+                arrays["commands"],
+                killed["agents"],
+                killed["mission_time"] - origin,
+                spec.nmpc.sampling_time,
+            ),
+            "largest_command_gap_s": round(
+                largest_gap(arrays["commands"], killed["agents"], killed["mission_time"] - origin),
+                3,
+            ),
+        },
         "settings": record.settings,
         "environment": environment(),
     }

@@ -59,3 +59,16 @@ def test_a_phase_whose_controllers_came_too_late_or_never_was_not_flown() -> Non
     assert flown([(2, 0.0), (4, 12.0), (6, 25.0)])
     assert not flown([(2, 0.0), (4, 21.0), (6, 25.0)]), "4 agents only after their phase"
     assert not flown([(2, 0.0), (6, 25.0)]), "the 4-agent phase skipped"
+
+
+def test_the_gaps_around_a_fault_are_measured_from_the_applied_commands() -> None:
+    """A killed controller instance: the longest silence and the missed periods near it."""
+    import numpy as np
+
+    from cnmpc_fleet.experiment.checks import largest_gap, missed_cycles
+
+    times = [0.0, 0.1, 0.2, 0.3, 0.47, 0.57, 0.67]  # the driver dies after 0.3 s
+    commands = np.array([[t, agent] for t in times for agent in (1, 2)] + [[0.4, 3.0]])
+    assert largest_gap(commands, [1, 2], 0.35) == pytest.approx(0.17)
+    assert missed_cycles(commands, [1, 2], 0.35, 0.1) == 2
+    assert largest_gap(commands, [3], 0.35) == 0.0
