@@ -20,8 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from cnmpc_fleet.bench.report import summary
+from udp_proxy.intake import SO_TIMESTAMPNS
 from udp_proxy.link_state import Address
-from udp_proxy.proxy import SO_TIMESTAMPNS
 from udp_proxy.wire import (
     CommandFrame,
     FrameType,

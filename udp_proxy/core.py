@@ -154,6 +154,28 @@ class Snapshot:
     """agent -> instance driving it (hot standby; "" for a controller that runs alone)"""
 
 
+class TokenBucket:
+    """One token bucket: ``rate`` per second, up to ``burst`` at once."""
+
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst = rate, burst
+        self._tokens, self._last = burst, 0
+
+    def available(self, now_ns: int) -> bool:
+        """Refill to ``now_ns``; return whether a token is there (none is spent)."""
+        elapsed = max(0, now_ns - self._last) if self._last else 0
+        self._tokens = min(self.burst, self._tokens + elapsed * 1e-9 * self.rate)
+        self._last = now_ns
+        return self._tokens >= 1.0
+
+    def take(self, now_ns: int) -> bool:
+        """Spend one token; False when there is none."""
+        if not self.available(now_ns):
+            return False
+        self._tokens -= 1.0
+        return True
+
+
 class SourceLimiter:
     """A token bucket per source address, so one flooding source cannot starve the rest.
 

@@ -28,6 +28,7 @@ class ShellCounters:
     publish_errors: int = 0
     receive_errors: int = 0
     state_errors: int = 0
+    unknown_budget_exhausted: int = 0
     uptime_s: float = 0.0
 
 
@@ -53,6 +54,12 @@ def _families(snapshot: Snapshot, shell: ShellCounters, now_ns: int) -> Iterable
     yield _counter("receive_errors", "Socket errors while receiving.", shell.receive_errors)
     yield _counter("publish_errors", "ROS messages that failed to publish.", shell.publish_errors)
     yield _counter("state_errors", "State file reads or writes that failed.", shell.state_errors)
+    yield _counter(
+        "unknown_budget_exhausted",
+        "Times the socket of not yet authenticated sources was left unread, its budget spent "
+        "(the kernel drops what overflows it).",
+        shell.unknown_budget_exhausted,
+    )
     yield _counter(
         "instance_failovers",
         "Times a standby controller instance took an agent over from a silent one.",

@@ -4,7 +4,10 @@ The shell around `ProxyCore`: it owns the socket, the ROS endpoints, the clock, 
 and its threads, and does nothing the core could decide.
 
 * receive thread: datagram -> core -> publish ``/uav<i>/odometry``; the first authenticated
-  frame of an agent creates its publishers and its ``/uav<i>/command`` subscription;
+  frame of an agent creates its publishers and its ``/uav<i>/command`` subscription.
+  each authenticated agent address gets a connected socket of its own, read before the main
+  socket, which is read within a budget (`intake`: a storm neither queues ahead of the
+  agents nor, beyond that budget, costs the proxy CPU);
 * the transport's callback thread: ``/uav<i>/command`` -> core -> ``sendto`` the agent's
   learned address; ``/fleet/assignment`` (latched) -> core;
 * link thread: every agent's ``/uav<i>/link`` at ``link_rate``, staggered;
@@ -32,12 +35,10 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import struct
-import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
-from typing import Any
 
 from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, agent_topic
 from cnmpc_fleet.http.probes import ProbeServer
@@ -46,13 +47,13 @@ from cnmpc_fleet.ros.fleet_msgs import Assignment, AttitudeThrustCommand, LinkSt
 from cnmpc_fleet.ros.msgs import Odometry
 from cnmpc_fleet.ros.transport import LATCHED, Publisher, Subscription, Transport
 from udp_proxy.core import Outgoing, ProxyCore, Snapshot
+from udp_proxy.intake import Intake
 from udp_proxy.link_state import Address
 from udp_proxy.metrics import ShellCounters, render
 from udp_proxy.persisted import StateError, capture, from_json, restore, to_json
 from udp_proxy.settings import ProxySettings, SettingsError, format_address
 
 LOG = logging.getLogger(__name__)
-MAX_DATAGRAM = 2048
 POLL_S = 0.2
 """How often the receive loop wakes without traffic, to notice a stop and prove it lives."""
 FAILOVER_POLL_S = 0.01
@@ -61,12 +62,6 @@ TAKEOVER_POLL_S = 0.01
 """How often a standby tries to bind the port the active proxy holds."""
 STALL_S = 5.0
 """/healthz fails once the receive loop has not come round for this long."""
-
-SO_TIMESTAMPNS = 35
-"""Linux's socket option for nanosecond arrival stamps (asm-generic/socket.h); Python's
-socket module does not export it."""
-_TIMESPEC = struct.Struct("@ll")
-_ANCILLARY_SPACE = socket.CMSG_SPACE(_TIMESPEC.size)
 
 
 class _Endpoints:
@@ -104,6 +99,8 @@ class Proxy:
             "receive_errors": 0,
             "state_errors": 0,
         }
+        self._address_of: dict[int, Address] = {}
+        self._agents_at: Counter[Address] = Counter()
         if settings.state_file is not None:
             self._load_state(settings.state_file)
         self._stop = threading.Event()
@@ -111,12 +108,15 @@ class Proxy:
         self._started = time.monotonic()
         self.took_over_at: float | None = None
         """monotonic time a standby took the port over (None: it never was one, or waits)"""
+        own_socket = sock is None
         if sock is None and not settings.standby:
             sock = _bind(settings.listen, settings.receive_buffer)
         elif sock is None:
             sock = _try_bind(settings.listen, settings.receive_buffer)
         self._socket: socket.socket | None = sock
-        self._kernel_stamps = False if sock is None else _enable_kernel_stamps(sock)
+        self._isolate = own_socket
+        """agents get connected sockets of their own (`intake`); not for a worker's socket"""
+        self._intake: Intake | None = None
         self._http: ProbeServer | None = None
         if settings.metrics is not None:
             try:
@@ -189,7 +189,7 @@ class Proxy:
 
     def _start_serving(self) -> None:
         assert self._socket is not None
-        self._socket.settimeout(POLL_S)
+        self._intake = Intake(self._socket, self._isolate)
         self._heartbeat = time.monotonic()
         for thread in self._threads:
             thread.start()
@@ -213,7 +213,6 @@ class Proxy:
             known = known_agents(self.core)
         for agent_id in known:
             self._endpoints_of(agent_id)
-        self._kernel_stamps = _enable_kernel_stamps(sock)
         self._socket = sock
         self.took_over_at = time.monotonic()
         self._start_serving()
@@ -236,6 +235,8 @@ class Proxy:
             self.save_state()
         if self._http is not None:
             self._http.close()
+        if self._intake is not None:
+            self._intake.close()
         if self._socket is not None:
             self._socket.close()
 
@@ -260,6 +261,7 @@ class Proxy:
             publish_errors=counts["publish_errors"],
             receive_errors=counts["receive_errors"],
             state_errors=counts["state_errors"],
+            unknown_budget_exhausted=0 if self._intake is None else self._intake.unknown_unread,
             uptime_s=time.monotonic() - self._started,
         )
 
@@ -275,51 +277,53 @@ class Proxy:
         return alive and time.monotonic() - self._heartbeat < STALL_S
 
     def _receive_loop(self) -> None:
+        intake = self._intake
+        assert intake is not None
         while not self._stop.is_set():
             self._heartbeat = time.monotonic()
             try:
-                data, sender, received_ns = self._receive()
-            except TimeoutError:
-                continue
+                batch = intake.read(POLL_S)
             except OSError as error:
                 if self._stop.is_set():
                     return
                 self._count("receive_errors", "receive failed: %s", error)
                 continue
-            try:
-                self._on_datagram(data, (str(sender[0]), int(sender[1])), received_ns)
-            except Exception:
-                self._count("publish_errors", "handling a datagram failed", exc_info=True)
+            for data, sender, received_ns in batch:
+                self._handle(data, sender, received_ns)
 
-    def _receive(self) -> tuple[bytes, Any, int]:
-        """Return one datagram, its sender and when it arrived [ns, Unix epoch].
-
-        The arrival is the kernel's timestamp where available: the time a datagram waited
-        in the socket behind others is then the cloud's, not the uplink's, as it should be
-        for the delay the controllers compensate (the round trip the agent measures then
-        leaves it out too, with the rest of the proxy's time).
-        """
-        assert self._socket is not None
-        if not self._kernel_stamps:
-            data, sender = self._socket.recvfrom(MAX_DATAGRAM)
-            return data, sender, time.time_ns()
-        data, ancillary, _flags, sender = self._socket.recvmsg(MAX_DATAGRAM, _ANCILLARY_SPACE)
-        for level, kind, payload in ancillary:
-            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
-                seconds, nanoseconds = _TIMESPEC.unpack_from(payload)
-                return data, sender, seconds * 1_000_000_000 + nanoseconds
-        return data, sender, time.time_ns()
+    def _handle(self, data: bytes, sender: Address, received_ns: int) -> None:
+        try:
+            self._on_datagram(data, sender, received_ns)
+        except Exception:
+            self._count("publish_errors", "handling a datagram failed", exc_info=True)
 
     def _on_datagram(self, data: bytes, sender: Address, received_ns: int) -> None:
         with self._lock:
             heard = self.core.on_datagram(data, sender, received_ns)
         if heard is None:
             return
+        self._learn(heard.agent_id, sender)
         endpoints = self._endpoints_of(heard.agent_id)
         if heard.odometry is not None:
             endpoints.odometry.publish(heard.odometry)
         if heard.reply is not None:
             self._send_datagram(heard.agent_id, *heard.reply)
+
+    def _learn(self, agent_id: int, sender: Address) -> None:
+        """Remember the address an agent authenticated from (one per agent: bounded)."""
+        previous = self._address_of.get(agent_id)
+        if previous == sender:
+            return
+        if previous is not None:
+            self._agents_at[previous] -= 1
+            if self._agents_at[previous] <= 0:
+                del self._agents_at[previous]
+                if self._intake is not None:
+                    self._intake.forget(previous)
+        self._address_of[agent_id] = sender
+        self._agents_at[sender] += 1
+        if self._intake is not None:
+            self._intake.learn(sender)
 
     def _endpoints_of(self, agent_id: int) -> _Endpoints:
         """Return an agent's ROS endpoints, created on first need (heard, or known from the
@@ -368,7 +372,7 @@ class Proxy:
     def _send_datagram(self, agent_id: int, address: Address, datagram: bytes) -> None:
         assert self._socket is not None
         try:
-            self._socket.sendto(datagram, address)
+            self._socket.sendto(datagram, address)  # blocking or not: UDP never waits long
         except OSError as error:
             self._count("send_errors", "agent %d: send failed: %s", agent_id, error)
             return
@@ -502,17 +506,6 @@ def _try_bind(address: Address, receive_buffer: int) -> socket.socket | None:
         return _bind(address, receive_buffer)
     except SettingsError:
         return None
-
-
-def _enable_kernel_stamps(sock: socket.socket) -> bool:
-    """Ask Linux to stamp each datagram on arrival (CLOCK_REALTIME); return whether it will."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
-    except OSError:
-        return False
-    return True
 
 
 def _bind(address: Address, receive_buffer: int) -> socket.socket:
