@@ -101,11 +101,14 @@ def cnmpc_argv(
     generation: int,
     nmpc: NmpcSpec,
     http: str,
+    use_sim_time: bool = False,
 ) -> list[str]:
     """The arguments of one CNMPC after the ``fleet`` executable, for a pod and the demo alike.
 
     ``http`` is where it serves its probes: ``$(POD_IP):<port>`` in a pod (the address the
     kubelet probes; the port from ``spec.pods``), ``127.0.0.1:0`` (a free port) on one machine.
+    ``use_sim_time``: the controller steps on a stepped simulation's clock (`fleet demo
+    --sim-time`); never in a pod.
     """
     return [
         "cnmpc",
@@ -117,5 +120,6 @@ def cnmpc_argv(
         str(generation),
         "--http",
         http,
+        *(["--use-sim-time"] if use_sim_time else []),
         *nmpc_arguments(nmpc),
     ]

@@ -34,6 +34,7 @@ class CnmpcSettings:
     http_host: str
     http_port: int
     command_key_file: Path | None = None
+    use_sim_time: bool = False
 
 
 def add_subcommand(subparsers: Any) -> None:
@@ -73,6 +74,15 @@ def add_subcommand(subparsers: Any) -> None:
         help="sign every command with the fleet's command key (default: "
         "$FLEET_COMMAND_KEY_FILE, $FLEET_COMMAND_KEY; none: commands are unsigned)",
     )
+    parser.add_argument(
+        "--use-sim-time",
+        action="store_true",
+        help="take the time from the odometry stamps (a stepped simulation's clock, as ROS's "
+        "use_sim_time): step once per control tick when every agent's odometry of that tick "
+        "has arrived, with no wall-clock solve budget (each solve runs to convergence) and no "
+        "delay compensation; for a simulation that waits for the commands (`fleet demo "
+        "--sim-time`), never for real vehicles",
+    )
     add_spec_arguments(parser, sections=("nmpc",))
     parser.set_defaults(func=run)
 
@@ -87,7 +97,14 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
         raise SpecError("--http", f"must be HOST:PORT (got {args.http!r})")
     spec = spec_from_args(args, fixed={"agents": len(agents)})
     return CnmpcSettings(
-        args.controller, agents, args.generation, spec, host, int(port), args.command_key
+        args.controller,
+        agents,
+        args.generation,
+        spec,
+        host,
+        int(port),
+        args.command_key,
+        args.use_sim_time,
     )
 
 
@@ -139,12 +156,15 @@ def run(args: argparse.Namespace) -> int:
         transport.close()
         fail("fleet cnmpc", str(error))
     LOG.info("settings: %s", settings)
-    controller = CnmpcController(settings.spec.nmpc, settings.agents)
+    controller = CnmpcController(
+        settings.spec.nmpc, settings.agents, wall_budget=not settings.use_sim_time
+    )
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation),
         transport,
         controller,
         command_key=command_key,
+        use_sim_time=settings.use_sim_time,
     )
     probes = ProbeServer(
         settings.http_host,

@@ -62,11 +62,16 @@ class CnmpcController:
         use_stamps: bool = True,
         cold_start: str = "hover",
         warm_up: bool = True,
+        wall_budget: bool = True,
     ) -> None:
+        """``wall_budget`` False: no solve is cut by wall time (a stepped clock, see
+        `cnmpc_node.sim_clock`); each runs to convergence or the iteration cap."""
         self.spec = spec
         self.agent_ids = tuple(agent_ids)
         self._index = {agent: i for i, agent in enumerate(self.agent_ids)}
         self.solver = NmpcSolver(spec, len(self.agent_ids), solver, cold_start)
+        if not wall_budget:
+            self.solver.time_budget = None
         if warm_up:
             self.solver.warm_up()
         self.predictor = DelayPredictor(self.solver.model)
@@ -108,6 +113,10 @@ class CnmpcController:
             self._states[i] = np.asarray(state, dtype=float)
             self._stamps[i] = stamp
         return True
+
+    def odometry_stamps(self) -> list[float]:
+        """Return the stamp of every agent's latest odometry (-inf for an agent without)."""
+        return [float(stamp) for stamp in self._stamps]
 
     def update_reference(self, agent_id: int, reference: npt.ArrayLike) -> bool:
         """Set an agent's reference, a position (3) or a state (8); False if rejected."""

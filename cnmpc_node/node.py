@@ -2,8 +2,10 @@
 
 Callbacks only queue messages; the control loop drains the queue, steps the core once per
 ``samplingTime`` on a steady clock, publishes one command per agent, and publishes the
-solve statistics on ``/fleet/controller_status`` once a second. It works on either transport
-backend (``cnmpc_fleet.ros``).
+solve statistics on ``/fleet/controller_status`` once a second. With ``use_sim_time`` the
+loop steps on the odometry instead (`cnmpc_node.sim_clock`): once per control tick of the
+simulation's clock, at the odometry's stamp, with no wall-clock solve budget and no delay
+compensation (a stepped simulation flies each command from the tick it answers).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from cnmpc_node.ros_messages import (
     state_from_odometry,
     time_from_seconds,
 )
+from cnmpc_node.sim_clock import due_tick
 from cnmpc_node.stats import BUCKETS, WINDOW, MissReport
 from cnmpc_node.validation import Rejection
 
@@ -65,11 +68,20 @@ class CnmpcNode:
         controller: CnmpcController,
         clock: Callable[[], float] = time.time,
         command_key: bytes | None = None,
+        use_sim_time: bool = False,
     ) -> None:
         """``command_key``: sign every command with the fleet's command key (the proxy
-        forwards only verified commands when it has the key, `cnmpc_fleet.command_auth`)."""
+        forwards only verified commands when it has the key, `cnmpc_fleet.command_auth`).
+
+        ``use_sim_time``: :meth:`run` steps on the odometry stamps (see the module doc); the
+        controller should then have been built with ``wall_budget=False``."""
         self.identity, self.transport, self.controller = identity, transport, controller
         self.clock = clock
+        self.use_sim_time = use_sim_time
+        self._arrived = threading.Event()
+        """set by every callback, so that the stepped loop wakes when odometry arrives"""
+        self._last_tick: int | None = None
+        """the control tick of the simulation's clock stepped last (``use_sim_time``)"""
         self.command_key = command_key
         self.inbox: deque[tuple[str, int, Any]] = deque()
         self.ready = False
@@ -109,7 +121,11 @@ class CnmpcNode:
         )
 
     def _queue(self, leaf: str, agent: int) -> Callable[[Any], None]:
-        return lambda msg: self.inbox.append((leaf, agent, msg))
+        def queue(msg: Any) -> None:
+            self.inbox.append((leaf, agent, msg))
+            self._arrived.set()
+
+        return queue
 
     def drain(self) -> None:
         """Hand every queued message to the core (on the control thread)."""
@@ -124,17 +140,19 @@ class CnmpcNode:
                 reference = reference_from_trajectory(msg)
                 if reference is not None:
                     self.controller.update_reference(agent, reference)
-            elif leaf == "link" and not math.isnan(msg.round_trip):
+            elif leaf == "link" and not self.use_sim_time and not math.isnan(msg.round_trip):
                 if 0.0 <= msg.round_trip <= MAX_DELAY:
                     self._round_trips[agent] = msg.round_trip
                     self.controller.delay = max(self._round_trips.values())
                 else:
                     self.controller.stats.reject(Rejection.OUT_OF_BOUNDS)
 
-    def tick(self) -> StepResult:
-        """Run one control step and publish its commands."""
+    def tick(self, now: float | None = None) -> StepResult:
+        """Run one control step at ``now`` (default: the node's clock) and publish its
+        commands."""
         self.drain()
-        now = self.clock()
+        if now is None:
+            now = self.clock()
         result = self.controller.step(now)
         bounds = self.controller.spec.input_bounds
         for agent, command in result.commands.items():
@@ -190,7 +208,11 @@ class CnmpcNode:
             )
 
     def run(self, max_steps: int | None = None) -> None:
-        """Step every ``samplingTime`` on the monotonic clock until :meth:`stop`."""
+        """Step every ``samplingTime`` on the monotonic clock (with ``use_sim_time``: every
+        control tick of the odometry, :meth:`run_on_odometry`) until :meth:`stop`."""
+        if self.use_sim_time:
+            self.run_on_odometry(max_steps)
+            return
         period = self.controller.spec.sampling_time
         start = time.monotonic()
         next_status = start
@@ -210,12 +232,38 @@ class CnmpcNode:
                 deadline = start + step * period
             self._stop.wait(max(0.0, deadline - time.monotonic()))
 
+    def run_on_odometry(self, max_steps: int | None = None) -> None:
+        """Step once per control tick of the odometry's clock until :meth:`stop`.
+
+        Wakes on every message; steps when every agent's newest odometry has reached a tick
+        (``k * samplingTime``) newer than the last one stepped, at the newest stamp. Wall time
+        only paces the status messages (once a second) and the health probe."""
+        period = self.controller.spec.sampling_time
+        next_status = time.monotonic()
+        steps = 0
+        while not self._stop.is_set() and (max_steps is None or steps < max_steps):
+            self._arrived.wait(0.05)
+            self._arrived.clear()
+            self.drain()
+            stamps = self.controller.odometry_stamps()
+            tick = due_tick(stamps, period, self._last_tick)
+            if tick is not None:
+                self._last_tick = tick
+                self.tick(max(stamps))
+                steps += 1
+            self.last_tick = time.monotonic()
+            if time.monotonic() >= next_status:
+                self.publish_status()
+                next_status = time.monotonic() + STATUS_PERIOD
+
     def stop(self) -> None:
         """Make :meth:`run` return after the current step."""
         self._stop.set()
+        self._arrived.set()
 
     def healthy(self) -> bool:
-        """True while the loop has stepped within the last five periods."""
+        """True while the loop has stepped (with ``use_sim_time``: woken) within the last five
+        periods."""
         period = self.controller.spec.sampling_time
         return self.last_tick > 0 and time.monotonic() - self.last_tick < 5 * period + 1.0
 

@@ -20,6 +20,7 @@ Solvers (``NmpcSpec.solver``):
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -141,6 +142,10 @@ class NmpcSolver:
         self.last: Solution | None = None
         self.pairs = pair_indices(agents)
         self.radius = spec.r_safe + between_sample_margin(spec)
+        self.time_budget: float | None = spec.time_budget
+        """Wall seconds a solve may take before its answer is replaced by the fallback; None
+        for no wall-clock budget (a stepped clock: every solve runs to convergence or the
+        backend's iteration cap, so the answer does not depend on the machine's speed)."""
 
     def warm_up(self) -> None:
         """Run one throw-away solve so that the first real one pays no first-call costs.
@@ -184,14 +189,15 @@ class NmpcSolver:
         there too, so a slow or starved solve is not flown as if it had been on time.
         """
         start = time.perf_counter()
-        deadline = start + self.spec.time_budget
+        budget = self.time_budget
+        deadline = math.inf if budget is None else start + budget
         refs = self._stage_refs(refs)
         guess = warm_start if warm_start is not None else self._guess(x0, refs)
         if not (np.all(np.isfinite(guess.states)) and np.all(np.isfinite(guess.inputs))):
             guess = self._cold_guess(x0, refs)
         result = self.backend.solve(x0, refs, u_prev, guess, deadline)
         elapsed = time.perf_counter() - start
-        in_time = elapsed <= self.spec.time_budget
+        in_time = budget is None or elapsed <= budget
         plan = result.plan if result.success and in_time else None
         status = result.status if in_time else "deadline"
         if state_after is not None:

@@ -153,6 +153,8 @@ class Agent:
         self._session_start = self._sequence.next_value
         self._sent_at: dict[int, float] = {}
         """failsafe-clock time each recent odometry sequence was sent at"""
+        self.last_odometry_sequence: int | None = None
+        """sequence of the odometry frame sent last (None before the first)"""
 
     def odometry(self, state: AgentState, now: float | None = None) -> bytes:
         """Return the authenticated odometry frame reporting ``state`` now.
@@ -164,6 +166,7 @@ class Agent:
             self._sent_at[self._sequence.next_value] = now
             while len(self._sent_at) > SENT_TIMES_KEPT:
                 del self._sent_at[next(iter(self._sent_at))]
+        self.last_odometry_sequence = self._sequence.next_value
         frame = OdometryFrame(
             self.agent_id,
             self._sequence.take(),
@@ -174,6 +177,11 @@ class Agent:
             state.angular_velocity,
         )
         return encode(frame, self._key)
+
+    def answered_latest_odometry(self) -> bool:
+        """Say whether the command being flown answers the odometry sent last."""
+        latest = self.last_odometry_sequence
+        return self.command is not None and (latest is None or self.command.odom_sequence >= latest)
 
     def hello(self, state: HelloState) -> bytes:
         """Return the authenticated hello frame announcing a join or a leave."""

@@ -8,6 +8,14 @@ command is flown from the step after it arrives.
 `SwarmRunner.step` advances one physics step as fast as it can; `run_paced` paces it to
 the wall clock. All timing decisions use the simulation clock; the wall clock only stamps
 frames (for the delay measurements) and paces the loop.
+
+The stepped clock (``SimConfig.cloud_period`` > 0): every frame is stamped with the
+simulation's time instead of the wall clock, and at every control tick of the cloud
+(``k * cloud_period``) the physics stop right after that tick's odometry went out, until
+every agent the cloud flies (NOMINAL) has taken a command answering it, or ``cloud_timeout``
+wall seconds passed (then the failsafe acts on the simulation's clock, as on a robot whose
+cloud died). With controllers that step on the odometry (`fleet cnmpc --use-sim-time`) the
+closed loop is then the same on any machine: a slow one flies it slower, not worse.
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ from sim.swarm import Grid, Swarm, SwarmState
 from udp_proxy.wire import DropCounters, HelloState
 
 LOG = logging.getLogger(__name__)
+CATCH_UP_SLACK = 0.05
+"""Wall seconds behind which `run_paced` without ``catch_up`` stops trying to make up."""
 
 
 class SimConfigError(ValueError):
@@ -60,6 +70,11 @@ class SimConfig:
     """Agent slots compiled up front (0: as many as initial agents); more recompile."""
     record_rate: float = 0.0
     """Hz of the recorded trajectories (0: physics rate); separation is always at physics rate."""
+    cloud_period: float = 0.0
+    """s, the cloud's control period for the stepped clock (module doc); a multiple of the
+    odometry period; 0: real time, the physics never wait."""
+    cloud_timeout: float = 60.0
+    """wall s the stepped clock waits at most for one tick's commands."""
     agent: AgentConfig = field(default_factory=AgentConfig)
 
     def validate(self) -> None:
@@ -81,6 +96,14 @@ class SimConfig:
         _require(1 <= self.columns <= 10_000, "columns", "1..10000")
         _require(0 <= self.capacity <= 10_000, "capacity", "0..10000")
         _require(0.0 <= self.record_rate <= self.physics_rate, "record_rate", "0..physics_rate Hz")
+        period = self.cloud_period
+        ticks = period * self.odometry_rate
+        _require(
+            period == 0.0 or (0.0 < period <= 10.0 and abs(ticks - round(ticks)) < 1e-9),
+            "cloud_period",
+            f"0 or a multiple of the odometry period ({1.0 / self.odometry_rate} s) up to 10 s",
+        )
+        _require(0.0 < self.cloud_timeout <= 3600.0, "cloud_timeout", "0..3600 s")
 
     def _divides(self, rate: float) -> bool:
         ratio = self.physics_rate / rate if rate > 0 else math.nan
@@ -89,6 +112,19 @@ class SimConfig:
     def steps_per(self, rate: float) -> int:
         """Return how many physics steps one period at ``rate`` lasts."""
         return round(self.physics_rate / rate)
+
+
+@dataclass
+class LockstepStats:
+    """How the stepped clock waited for the cloud."""
+
+    ticks: int = 0
+    """control ticks at which some agent was flown by the cloud"""
+    waits: int = 0
+    """ticks at which a command had not arrived yet when the odometry went out"""
+    wall_seconds: float = 0.0
+    timeouts: int = 0
+    """ticks given up after ``cloud_timeout`` (a controller that stopped answering)"""
 
 
 def _require(condition: bool, name: str, allowed: str) -> None:
@@ -114,7 +150,8 @@ class SwarmRunner:
         self.links = links
         self.recorder = recorder
         self._key = key
-        self._clock_ns = clock_ns
+        self._clock_ns = self._sim_clock_ns if config.cloud_period > 0 else clock_ns
+        self.lockstep = LockstepStats()
         capacity = max(config.capacity, ids[-1] if ids else 1)
         self.swarm = Swarm(
             capacity,
@@ -133,6 +170,8 @@ class SwarmRunner:
         self._report_every = (
             config.steps_per(config.link_report_rate) if config.link_report_rate else 0
         )
+        period = config.cloud_period
+        self._cloud_every = round(period * config.physics_rate) if period else 0
         self._steps = 0
         if recorder is not None:
             recorder.resize(capacity)
@@ -189,6 +228,8 @@ class SwarmRunner:
             self._control_tick(state)
         if self._steps % self._odometry_every == 0:
             self._send_odometry(state)
+        if self._cloud_every and self._steps % self._cloud_every == 0:
+            self._await_cloud(state)
         if self._report_every and self._steps % self._report_every == 0:
             for agent_id, agent in self.agents.items():
                 self.links.send(agent_id, agent.link_report())
@@ -207,6 +248,47 @@ class SwarmRunner:
             )
         )
         self._steps += 1
+
+    def _sim_clock_ns(self) -> int:
+        """The stepped clock's stamps: the physics steps taken, in nanoseconds."""
+        return round(self._steps * 1e9 / self.config.physics_rate)
+
+    def _await_cloud(self, state: SwarmState) -> None:
+        """Hold the physics until every NOMINAL agent took a command answering the odometry
+        it just sent (see the module doc)."""
+        waiting = self._unanswered()
+        if not waiting and not self._cloud_flown():
+            return
+        self.lockstep.ticks += 1
+        if not waiting:
+            return
+        self.lockstep.waits += 1
+        began = time.monotonic()
+        while waiting:
+            if time.monotonic() - began > self.config.cloud_timeout:
+                self.lockstep.timeouts += 1
+                LOG.warning(
+                    "t=%.3f no command for agents %s after %.0f s of wall time",
+                    self.time,
+                    waiting,
+                    self.config.cloud_timeout,
+                )
+                break
+            time.sleep(0.0005)
+            self._handle_datagrams(state)
+            waiting = self._unanswered()
+        self.lockstep.wall_seconds += time.monotonic() - began
+
+    def _cloud_flown(self) -> list[int]:
+        return [i for i, agent in self.agents.items() if agent.mode is Mode.NOMINAL]
+
+    def _unanswered(self) -> list[int]:
+        """NOMINAL agents whose command answers no odometry as new as the last one sent."""
+        return [
+            agent_id
+            for agent_id in self._cloud_flown()
+            if not self.agents[agent_id].answered_latest_odometry()
+        ]
 
     def receive_commands(self) -> None:
         """Take in the commands that arrived, without advancing the simulation clock."""
@@ -340,11 +422,14 @@ def run_paced(
     speed: float,
     between_ticks: Callable[[], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    catch_up: bool = True,
 ) -> None:
     """Run ``duration`` sim seconds (None: until stopped), ``speed`` times the wall clock.
 
     ``speed`` 0 runs as fast as possible. ``between_ticks`` runs once per control tick (the
     control socket's poll); ``should_stop`` is asked as often and ends the run early.
+    ``catch_up`` False: time the simulation lost (waiting for the cloud on the stepped
+    clock) is not made up by running faster afterwards.
     """
     steps = None if duration is None else round(duration * runner.config.physics_rate)
     start_sim, start_wall = runner.time, time.monotonic()
@@ -362,3 +447,5 @@ def run_paced(
             ahead = (runner.time - start_sim) / speed - (time.monotonic() - start_wall)
             if ahead > 0:
                 time.sleep(ahead)
+            elif not catch_up and ahead < -CATCH_UP_SLACK:
+                start_sim, start_wall = runner.time, time.monotonic()
