@@ -100,17 +100,28 @@ class Unjammer:
     Measured: planar crowds (a 14-agent dense grid) sometimes stop with every solve
     'converged' (a stationary point of the corridor problem, the notes' jam); the layers
     change the problem so that the agents pass over and under each other.
+
+    Once every agent still away sits on its layer, the layers are what holds it away: they
+    are given back at once, and the remedy acts again only after progress resumed. Without
+    that an agent that made no progress for a reason no layer cures (it waited on the
+    ground, not yet flown by this controller) was held on its layer for good: no progress
+    there re-armed the layers at every step.
     """
 
     def __init__(self) -> None:
         self._until = -float("inf")
+        self._spent = False
+        """the layers were given back without progress since: wait for progress first"""
         self.active = False
 
     def references(
         self, now: float, refs: FloatArray, positions: FloatArray, progress: ProgressSnapshot
     ) -> FloatArray:
         """Return the references (agents, 8) to solve for at ``now``."""
-        if progress.no_progress_seconds >= UNJAM_AFTER and progress.remaining_m > 0.0:
+        stuck = progress.no_progress_seconds >= UNJAM_AFTER and progress.remaining_m > 0.0
+        if not stuck:
+            self._spent = False
+        elif not self._spent:
             self._until = now + UNJAM_HOLD
         self.active = now <= self._until
         if not self.active:
@@ -121,4 +132,8 @@ class Unjammer:
         out[:, 2] = np.where(
             away, np.maximum(refs[:, 2] + sign * UNJAM_HEIGHT, UNJAM_FLOOR), refs[:, 2]
         )
+        on_layer = np.linalg.norm(positions - out[:, :3], axis=1) <= ARRIVED
+        if stuck and np.all(on_layer[away]):
+            self._until, self._spent, self.active = -float("inf"), True, False
+            return refs
         return out

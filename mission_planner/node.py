@@ -34,6 +34,7 @@ from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import Publisher, Subscription, Transport
 from mission_planner.assignment import assignment_from_status, owners
+from mission_planner.formation import Point
 from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
 from mission_planner.references import reference_message
@@ -68,9 +69,19 @@ class PlannerNode:
     """One mission planner for one Fleet."""
 
     def __init__(
-        self, transport: Transport, fleets: Fleets, mission: Mission, rate: float = 2.0
+        self,
+        transport: Transport,
+        fleets: Fleets,
+        mission: Mission,
+        rate: float = 2.0,
+        clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
+        """``clock_ns``: the mission's clock (it times the crossing and stamps the
+        references); the wall clock in a cluster, the simulation's in `fleet demo`."""
         self.transport, self.fleets, self.mission, self.rate = transport, fleets, mission, rate
+        self.clock_ns = clock_ns
+        self.targets: dict[int, Point] = {}
+        """the targets published last, by agent id"""
         self.counters = PlannerCounters()
         self.agents = 0
         self.last_step = 0.0
@@ -125,8 +136,9 @@ class PlannerNode:
             if self._saved_mission is None:
                 self._restore(fleet)
             self._reconcile(fleet)
-        now = time.time_ns()
+        now = self.clock_ns()
         targets = self.mission.targets(range(1, self.agents + 1), now / 1e9, self._together)
+        self.targets = targets
         for agent_id, target in targets.items():
             self._references[agent_id].publish(reference_message(agent_id, target, now))
         if self.mission.phase.value != self._published_phase:

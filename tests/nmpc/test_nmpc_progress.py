@@ -70,3 +70,26 @@ def test_a_stalled_crowd_is_sent_to_alternating_heights_and_given_back_its_goals
         unjammer.references(1.0 + UNJAM_HOLD + 0.1, refs, positions, moving), refs
     )
     assert not unjammer.active
+
+
+def test_an_agent_its_layer_holds_away_gets_its_goal_back_and_the_layers_wait_for_progress() -> (
+    None
+):
+    """Agent 1 waited on the ground (not flown yet), so the controller saw no progress and
+    layered it at 1 m - UNJAM_HEIGHT; once it sits there, the layers give its goal back and
+    do not come back until progress resumed (they held it below its goal for good)."""
+    from cnmpc_node.progress import UNJAM_HEIGHT, ProgressSnapshot, Unjammer
+
+    refs = np.zeros((2, 8))
+    refs[:, :3] = [[3.0, 0.0, 1.0], [4.5, 0.0, 1.0]]
+    stuck = ProgressSnapshot(False, 3.0, 0, 0.25)
+    unjammer = Unjammer()
+    on_ground = np.array([[3.0, 0.0, 1.0], [4.5, 0.0, 0.0]])
+    assert unjammer.references(1.0, refs, on_ground, stuck)[1, 2] == 1.0 - UNJAM_HEIGHT
+    on_layer = np.array([[3.0, 0.0, 1.0], [4.5, 0.0, 1.0 - UNJAM_HEIGHT]])
+    assert np.array_equal(unjammer.references(2.0, refs, on_layer, stuck), refs)
+    assert not unjammer.active
+    assert np.array_equal(unjammer.references(2.1, refs, on_layer, stuck), refs), "spent"
+    moving = ProgressSnapshot(False, 0.1, 0, 0.1)
+    assert np.array_equal(unjammer.references(2.5, refs, on_layer, moving), refs)
+    assert unjammer.references(4.0, refs, on_ground, stuck)[1, 2] < 1.0, "armed again"
