@@ -16,6 +16,7 @@ from cnmpc_fleet.cli.argtypes import int_list
 from cnmpc_fleet.cli.errors import fail
 from cnmpc_fleet.cli.spec_args import add_spec_arguments, spec_from_args
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
+from cnmpc_fleet.contracts import INSTANCE_ENV, instance_controller_id, instance_id
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_fleet.spec.parse import SpecError
 from udp_proxy.wire.keys import LinkKeyError, load_optional_key
@@ -34,6 +35,8 @@ class CnmpcSettings:
     http_host: str
     http_port: int
     command_key_file: Path | None = None
+    instance: str = ""
+    """This instance of a replicated controller ("" when it runs alone)."""
     use_sim_time: bool = False
 
 
@@ -75,6 +78,13 @@ def add_subcommand(subparsers: Any) -> None:
         "$FLEET_COMMAND_KEY_FILE, $FLEET_COMMAND_KEY; none: commands are unsigned)",
     )
     parser.add_argument(
+        "--instance",
+        metavar="NAME",
+        help=f"this instance of a replicated controller (default ${INSTANCE_ENV}, in a pod its "
+        "name; the last dash-separated part is used): its commands carry "
+        "<controller>#<instance> and the proxy forwards one instance per agent at a time",
+    )
+    parser.add_argument(
         "--use-sim-time",
         action="store_true",
         help="take the time from the odometry stamps (a stepped simulation's clock, as ROS's "
@@ -87,9 +97,19 @@ def add_subcommand(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
-def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
+def settings_from_args(
+    args: argparse.Namespace, environ: dict[str, str] | None = None
+) -> CnmpcSettings:
     """Validate the arguments; raise SpecError naming the bad one."""
     agents = tuple(args.agent_ids)
+    named = getattr(args, "instance", None) or (environ or {}).get(INSTANCE_ENV, "")
+    instance = instance_id(named) if named else ""
+    if named and not re.fullmatch(r"[A-Za-z0-9_.]+", instance):
+        raise SpecError("--instance", f"must end in letters, digits, '_' or '.' (got {named!r})")
+    if len(instance_controller_id(args.controller, instance).encode("utf-8")) > 32:
+        raise SpecError(
+            "--instance", f"{args.controller}#{instance} is over the 32 bytes of a controller id"
+        )
     if args.generation < 0:
         raise SpecError("--generation", "must be >= 0")
     host, _, port = args.http.rpartition(":")
@@ -104,6 +124,7 @@ def settings_from_args(args: argparse.Namespace) -> CnmpcSettings:
         host,
         int(port),
         args.command_key,
+        instance,
         args.use_sim_time,
     )
 
@@ -142,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     from cnmpc_node.node import CnmpcNode, NodeIdentity
 
     try:
-        settings = settings_from_args(args)
+        settings = settings_from_args(args, dict(os.environ))
         command_key = load_optional_key(
             settings.command_key_file, os.environ, ENV_COMMAND_KEY, ENV_COMMAND_KEY_FILE
         )
@@ -157,10 +178,13 @@ def run(args: argparse.Namespace) -> int:
         fail("fleet cnmpc", str(error))
     LOG.info("settings: %s", settings)
     controller = CnmpcController(
-        settings.spec.nmpc, settings.agents, wall_budget=not settings.use_sim_time
+        settings.spec.nmpc,
+        settings.agents,
+        late_safe=True,
+        wall_budget=not settings.use_sim_time,
     )
     node = CnmpcNode(
-        NodeIdentity(settings.controller, settings.agents, settings.generation),
+        NodeIdentity(settings.controller, settings.agents, settings.generation, settings.instance),
         transport,
         controller,
         command_key=command_key,

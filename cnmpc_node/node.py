@@ -16,16 +16,17 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 from cnmpc_fleet.command_auth import sign
-from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
+from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic, instance_controller_id
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
-from cnmpc_node.controller import CnmpcController, StepResult
+from cnmpc_node.controller import Answer, CnmpcController, StepResult
 from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import (
     command_message,
@@ -56,6 +57,14 @@ class NodeIdentity:
     controller: str
     agents: tuple[int, ...]
     generation: int
+    instance: str = ""
+    """This instance of a replicated controller (``spec.replicas > 1``); its commands carry
+    ``<controller>#<instance>``, so the proxy can forward one instance at a time."""
+
+    @property
+    def command_controller_id(self) -> str:
+        """The ``controller_id`` of this instance's commands."""
+        return instance_controller_id(self.controller, self.instance)
 
 
 class CnmpcNode:
@@ -101,6 +110,11 @@ class CnmpcNode:
         self._status: Publisher[ControllerStatus] | None = None
         self._stop = threading.Event()
         self._miss_report = MissReport()
+        self._worker: ThreadPoolExecutor | None = None
+        """Late-safe controllers: the solver thread while :meth:`run` runs."""
+        self._solving: Future[Answer] | None = None
+        self._answer: Answer | None = None
+        """A solve made in :meth:`tick` itself (no worker), sent at the next tick."""
 
     def start(self) -> None:
         """Create the publishers and subscriptions of every agent."""
@@ -149,29 +163,26 @@ class CnmpcNode:
 
     def tick(self, now: float | None = None) -> StepResult:
         """Run one control step at ``now`` (default: the node's clock) and publish its
-        commands."""
+        commands.
+
+        A late-safe controller (``fleet cnmpc`` builds one) first sends this tick's commands
+        (the answer made for it, or the flown plan's next inputs), then starts the solve for
+        the next tick: in the worker thread while :meth:`run` runs on the wall clock, else
+        right here (stepped tests, and :meth:`run_on_odometry`: the simulation waits for
+        this tick's commands, not for the next solve), its answer going out at the next call.
+        """
         self.drain()
         if now is None:
             now = self.clock()
-        result = self.controller.step(now)
-        bounds = self.controller.spec.input_bounds
-        for agent, command in result.commands.items():
-            self._sequence += 1
-            msg = command_message(
-                agent_id=agent,
-                controller=self.identity.controller,
-                generation=self.identity.generation,
-                sequence=self._sequence,
-                now=now,
-                odometry_stamp=self._odometry_stamps.get(agent, Time()),
-                command=command,
-                yaw=self._yaw[agent],
-                yaw_rate_max=bounds.yaw_rate_max,
-            )
-            if self.command_key is not None:
-                sign(self.command_key, msg)
-            self._publishers[agent].publish(msg)
-            self.commands_published += 1
+        if not self.controller.late_safe:
+            result = self.controller.step(now)
+            self._publish(result, now)
+        else:
+            answer, solving = self._collect()
+            result = self.controller.publish_tick(now, answer, solving)
+            self._publish(result, now)
+            if not solving:
+                self._start_solve(now)
         solution = result.solution
         valid = solution is not None and solution.success and not result.missing
         self._invalid_steps = 0 if valid else self._invalid_steps + 1
@@ -189,6 +200,49 @@ class CnmpcNode:
         self._report_misses(result)
         return result
 
+    def _publish(self, result: StepResult, now: float) -> None:
+        bounds = self.controller.spec.input_bounds
+        for agent, command in result.commands.items():
+            self._sequence += 1
+            msg = command_message(
+                agent_id=agent,
+                controller=self.identity.command_controller_id,
+                generation=self.identity.generation,
+                sequence=self._sequence,
+                now=now,
+                odometry_stamp=self._odometry_stamps.get(agent, Time()),
+                command=command,
+                yaw=self._yaw[agent],
+                yaw_rate_max=bounds.yaw_rate_max,
+            )
+            if self.command_key is not None:
+                sign(self.command_key, msg)
+            self._publishers[agent].publish(msg)
+            self.commands_published += 1
+
+    def _collect(self) -> tuple[Answer | None, bool]:
+        """Return the finished solve's answer (if any) and whether one is still running."""
+        if self._solving is None:
+            answer, self._answer = self._answer, None
+            return answer, False
+        if not self._solving.done():
+            return None, True
+        future, self._solving = self._solving, None
+        try:
+            return future.result(), False
+        except Exception:
+            LOG.exception("%s: solve failed; the flown plan continues", self.identity.controller)
+            return None, False
+
+    def _start_solve(self, now: float) -> None:
+        request = self.controller.request(now)
+        if request is None:
+            return
+        if self._worker is None:
+            self._answer = self.controller.solve(request)
+        else:
+            self._solving = self._worker.submit(self.controller.solve, request)
+
     def _report_misses(self, result: StepResult) -> None:
         """Log deadline misses, at most once per :class:`MissReport` period."""
         stats = result.stats
@@ -197,7 +251,7 @@ class CnmpcNode:
             LOG.warning(
                 "%s missed its %.0f ms solve budget %d time(s) since the last report "
                 "(%d of %d solves since start, window p95 %.1f ms, %d periods overrun); "
-                "each miss sent the shifted previous plan",
+                "each miss sent the safe fallback (late-safe: the flown plan's next inputs)",
                 self.identity.controller,
                 self.controller.spec.time_budget * 1e3,
                 fresh,
@@ -208,8 +262,14 @@ class CnmpcNode:
             )
 
     def run(self, max_steps: int | None = None) -> None:
-        """Step every ``samplingTime`` on the monotonic clock (with ``use_sim_time``: every
-        control tick of the odometry, :meth:`run_on_odometry`) until :meth:`stop`."""
+        """Step every ``samplingTime`` on the monotonic clock until :meth:`stop` (with
+        ``use_sim_time``: every control tick of the odometry, :meth:`run_on_odometry`).
+
+        A late-safe controller solves in a worker thread, so the ticks (and the flown
+        plan's inputs while a solve is late) go out on time however long a solve takes;
+        what can still delay a tick is the machine itself, or one solver call that holds
+        the interpreter lock (a few milliseconds per CasADi call, measured).
+        """
         if self.use_sim_time:
             self.run_on_odometry(max_steps)
             return
@@ -217,20 +277,27 @@ class CnmpcNode:
         start = time.monotonic()
         next_status = start
         step = 0
-        while not self._stop.is_set() and (max_steps is None or step < max_steps):
-            self.tick()
-            step += 1
-            if time.monotonic() >= next_status:
-                self.publish_status()
-                next_status += STATUS_PERIOD
-            deadline = start + step * period
-            late = time.monotonic() - deadline
-            if late > 0:
-                skipped = int(late // period) + 1
-                self.overruns += skipped
-                step += skipped
+        if self.controller.late_safe:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="cnmpc-solve")
+        try:
+            while not self._stop.is_set() and (max_steps is None or step < max_steps):
+                self.tick()
+                step += 1
+                if time.monotonic() >= next_status:
+                    self.publish_status()
+                    next_status += STATUS_PERIOD
                 deadline = start + step * period
-            self._stop.wait(max(0.0, deadline - time.monotonic()))
+                late = time.monotonic() - deadline
+                if late > 0:
+                    skipped = int(late // period) + 1
+                    self.overruns += skipped
+                    step += skipped
+                    deadline = start + step * period
+                self._stop.wait(max(0.0, deadline - time.monotonic()))
+        finally:
+            if self._worker is not None:
+                self._worker.shutdown(wait=True, cancel_futures=True)
+                self._worker, self._solving = None, None
 
     def run_on_odometry(self, max_steps: int | None = None) -> None:
         """Step once per control tick of the odometry's clock until :meth:`stop`.
@@ -352,6 +419,12 @@ class CnmpcNode:
                 "Control periods skipped",
                 "counter",
                 {label: self.overruns},
+            ),
+            *metric_lines(
+                "cnmpc_late_ticks_total",
+                "Ticks without a ready answer (the flown plan's next inputs were sent)",
+                "counter",
+                {label: self.controller.late_ticks},
             ),
             *metric_lines(
                 "cnmpc_ready", "1 while solutions are valid", "gauge", {label: int(self.ready)}

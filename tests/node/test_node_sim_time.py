@@ -46,9 +46,11 @@ def test_a_tick_is_due_once_every_agent_reached_it() -> None:
 
 
 def test_the_node_steps_once_per_tick_of_the_odometry_whatever_the_wall_clock_does() -> None:
+    """As `fleet cnmpc --use-sim-time` builds it: late-safe, solving on the control thread
+    right after it sent a tick's commands (the simulation waits for those, not the solve)."""
     transport = LoopbackTransport()
     spec = NmpcSpec(horizon=10)
-    controller = CnmpcController(spec, AGENTS, wall_budget=False)
+    controller = CnmpcController(spec, AGENTS, late_safe=True, wall_budget=False)
     assert controller.solver.time_budget is None
     node = CnmpcNode(NodeIdentity("cnmpc-1", AGENTS, 1), transport, controller, use_sim_time=True)
     node.start()
@@ -73,27 +75,28 @@ def test_the_node_steps_once_per_tick_of_the_odometry_whatever_the_wall_clock_do
     try:
         link.publish(LinkState(agent_id=AGENTS[0], round_trip=0.3))
         publish(AGENTS, 0.0)
-        wait_for(2)
-        assert [c.agent_id for c in commands] == [3, 4], "one command per agent at tick 0"
+        time.sleep(0.5)
+        assert commands == [], "late-safe: the answer made at tick 0 is for tick 1"
         for k in range(1, 5):  # off-grid odometry: no step
             publish(AGENTS, k * ODOMETRY_PERIOD)
-        time.sleep(0.3)
-        assert len(commands) == 2
         publish((3,), 0.1)  # agent 4 has not reached tick 1 yet
-        time.sleep(0.3)
-        assert len(commands) == 2
+        time.sleep(0.5)
+        assert commands == []
         publish((4,), 0.1)
+        wait_for(2)
+        assert sorted(c.agent_id for c in commands) == [3, 4], "one command per agent"
+        publish(AGENTS, 0.2)
         wait_for(4)
         assert len(commands) == 4
         stamps = [c.odometry_stamp.sec + c.odometry_stamp.nanosec * 1e-9 for c in commands]
-        assert stamps == [0.0, 0.0, 0.1, 0.1], "each command answers its tick's odometry"
+        assert stamps == [0.1, 0.1, 0.2, 0.2], "each command answers its tick's odometry"
         assert [c.header.stamp.sec for c in commands] == [0, 0, 0, 0], "stamped on sim time"
     finally:
         node.stop()
         loop.join(timeout=10)
     assert not loop.is_alive()
     assert controller.delay == 0.0, "no delay compensation: a stepped sim has none"
-    assert controller.stats.deadline_misses == 0
+    assert controller.stats.deadline_misses == 0 and controller.late_ticks == 0
 
 
 def test_the_demo_asks_a_controller_for_sim_time_with_one_flag() -> None:
