@@ -26,6 +26,9 @@ def add_subcommand(subparsers: Any) -> None:
         description="Fly a growing swarm (the paper's 4 -> 7 -> 10 by default) in MuJoCo, over "
         "the UDP tunnel and the proxy, controlled by one `fleet cnmpc` process per controller "
         "of the operator's plan, migrating agents make-before-break when the fleet grows. "
+        "Runs in real time by default (controllers on the wall clock with their solve budget, "
+        "as in a cluster: on a busy machine they fall back and the flight gets worse); "
+        "--sim-time steps everything on the simulation's clock instead. "
         "Writes demo-summary.json, demo-record.npz and demo.png.",
     )
     parser.add_argument(
@@ -47,6 +50,14 @@ def add_subcommand(subparsers: Any) -> None:
         default=120.0,
         metavar="S",
         help="how long a new controller may take to become ready",
+    )
+    parser.add_argument(
+        "--sim-time",
+        action="store_true",
+        help="the stepped clock: the physics wait at every control tick for every agent's "
+        "command, the controllers take their time from the odometry and solve to convergence "
+        "(no wall-clock budget), so a slow machine flies the same mission slower, not worse "
+        "(default: real time)",
     )
     add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe"))
     parser.set_defaults(func=run)
@@ -70,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
     except (ScenarioError, SpecError) as error:
         fail(PROG, str(error))
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
-    settings = DemoSettings(spec, scenario, args.out, args.ready_timeout)
-    hint = busy_hint(machine_load())
+    settings = DemoSettings(spec, scenario, args.out, args.ready_timeout, args.sim_time)
+    hint = None if args.sim_time else busy_hint(machine_load())
     if hint:
         print(hint, flush=True)
     try:
@@ -102,7 +113,13 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"failsafe events: {len(summary['failsafe_events'])}")
     lockstep = summary["lockstep"]
-    if lockstep["waits"]:
+    if lockstep["clock"] == "sim":
+        print(
+            f"stepped clock: the physics waited for the controllers {lockstep['waits']} time(s), "
+            f"{lockstep['wall_seconds']:.1f} s of wall time in all"
+            + (f", {lockstep['timeouts']} timed out" if lockstep["timeouts"] else "")
+        )
+    elif lockstep["waits"]:
         print(
             f"the simulation waited {lockstep['waits']} time(s), {lockstep['wall_seconds']:.1f} s "
             "in all, for controllers that fell behind real time (a busy machine)"
@@ -118,13 +135,14 @@ def run(args: argparse.Namespace) -> int:
 def busy_hint(load: dict[str, float]) -> str | None:
     """Say so when other work already loads the machine before the demo starts.
 
-    The demo runs in real time: on a busy machine controllers miss their deadlines and
-    agents may fall back to their failsafe, which is the machine's fault, not the code's.
+    The demo runs in real time by default: on a busy machine controllers miss their
+    deadlines and fall back, which is the machine's fault, not the code's (``--sim-time``
+    does not depend on the machine's speed).
     """
     if load["load_1min"] <= 0.5 * load["cores"]:
         return None
     return (
         f"note: the machine is busy (load average {load['load_1min']:.1f} on "
         f"{load['cores']:.0f} cores before the demo started): controllers may miss their "
-        "deadlines and agents fall back to their failsafe; re-run when it is quiet"
+        "deadlines and fall back; re-run when it is quiet, or with --sim-time"
     )

@@ -15,12 +15,22 @@ solver build and first solve come before); the mission clock stands still while 
 is under way (the old controllers keep flying), so each phase is flown for its full length
 by its planned controllers, and the run ends ``scenario.duration`` of mission time later.
 
-The simulation clock waits for the cloud (lockstep): when an agent the cloud flies has
-heard no command for ``LOCKSTEP_LAG`` of sim time, the physics waits, up to
-``LOCKSTEP_TIMEOUT`` of wall time, for its controller to answer. A machine too busy to keep
-up with real time thus flies the same mission slower instead of tripping the failsafe; a
-controller that really stopped still trips it once the wait times out. The summary counts
-the waits.
+Two clocks (``DemoSettings.sim_time``):
+
+* real time (``fleet demo``'s default): the controllers run on the wall clock with their
+  solve budget, as in a cluster. The simulation clock still waits for the cloud when an
+  agent the cloud flies has heard no command for ``LOCKSTEP_LAG`` of sim time (up to
+  ``LOCKSTEP_TIMEOUT`` of wall time), so a busy machine trips no failsafe, but its
+  controllers fall back when starved: the flight's quality depends on the machine.
+* the stepped clock (``--sim-time``, what the tests use): the physics stop at every control
+  tick until every agent the cloud flies has taken the command answering that tick's
+  odometry (`sim.runner.SimConfig.cloud_period`); the controllers take their time from the
+  odometry stamps and solve to convergence (`fleet cnmpc --use-sim-time`). The closed loop's
+  logic is then independent of the machine's speed: a slow machine flies the same mission
+  slower, not worse. A controller that really stopped still trips the failsafe once the wait
+  times out.
+
+The summary counts the waits either way.
 """
 
 from __future__ import annotations
@@ -61,7 +71,7 @@ PROGRESS_PERIOD = 2.0
 RECORD_RATE = 50.0
 LOCKSTEP_LAG = 0.25
 """Sim seconds without a command after which the sim waits for the cloud (holdAfter is 0.5)."""
-LOCKSTEP_TIMEOUT = 20.0
+LOCKSTEP_TIMEOUT = 60.0
 """Wall seconds the sim waits at most; after that the failsafe acts as on a real robot."""
 
 
@@ -73,6 +83,8 @@ class DemoSettings:
     scenario: Scenario
     out_dir: Path
     ready_timeout: float = 120.0
+    sim_time: bool = False
+    """the stepped clock (module doc) instead of real time"""
 
 
 class _Mission:
@@ -90,6 +102,7 @@ class _Mission:
         """sim seconds the mission clock stood still for handovers before"""
         self.lockstep_waits = 0
         self.lockstep_wall_s = 0.0
+        self.lockstep_timeouts = 0
         self.handovers: list[Handover] = []
         self.error: BaseException | None = None
         self.done = threading.Event()
@@ -129,6 +142,7 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             ready_timeout=settings.ready_timeout,
             progress=progress,
             command_key=command_key,
+            use_sim_time=settings.sim_time,
         )
         capacity = max(scenario.schedule)
         config = SimConfig(
@@ -136,6 +150,8 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             columns=scenario.formation.columns,
             spacing=scenario.formation.spacing,
             record_rate=RECORD_RATE,
+            cloud_period=settings.spec.nmpc.sampling_time if settings.sim_time else 0.0,
+            cloud_timeout=LOCKSTEP_TIMEOUT,
             agent=AgentConfig(failsafe=settings.spec.failsafe),
         )
         recorder = Recorder(capacity, trajectory_every=config.steps_per(RECORD_RATE))
@@ -145,15 +161,26 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             target=_schedule, args=(scheduler, scenario, mission, progress), daemon=True
         )
         worker.start()
-        phases = _fly(runner, scenario, planner, mission, scheduler, progress)
+        phases = _fly(runner, scenario, planner, mission, settings.sim_time, progress)
         mission.done.set()
         worker.join(timeout=settings.ready_timeout)
         if mission.error is not None:
             raise mission.error
-        lockstep = {
-            "waits": mission.lockstep_waits,
-            "wall_seconds": round(mission.lockstep_wall_s, 3),
-        }
+        if settings.sim_time:
+            stepped = runner.lockstep
+            lockstep = {
+                "clock": "sim",
+                "waits": stepped.waits,
+                "wall_seconds": round(stepped.wall_seconds, 3),
+                "timeouts": stepped.timeouts,
+            }
+        else:
+            lockstep = {
+                "clock": "real",
+                "waits": mission.lockstep_waits,
+                "wall_seconds": round(mission.lockstep_wall_s, 3),
+                "timeouts": mission.lockstep_timeouts,
+            }
         return summarise(
             settings,
             runner,
@@ -207,7 +234,7 @@ def _fly(
     scenario: Scenario,
     planner: Transport,
     mission: _Mission,
-    scheduler: LocalScheduler,
+    sim_time: bool,
     progress: Callable[[str], None],
 ) -> list[PhaseResult]:
     """The sim thread: physics, joins and leaves, references, phase bookkeeping."""
@@ -240,13 +267,14 @@ def _fly(
                 mission.phase = phase
                 mission.paused_at = runner.time
         _resize(runner, scenario.agents(phase))
-        waited = _wait_for_the_cloud(runner)
+        waited = None if sim_time else _wait_for_the_cloud(runner)
         if waited is not None:
             with mission.lock:
                 mission.lockstep_waits += 1
                 mission.lockstep_wall_s += waited
+                mission.lockstep_timeouts += waited > LOCKSTEP_TIMEOUT
         if runner.time >= next_reference:
-            _publish_references(planner, references, scenario.targets(time_in))
+            _publish_references(runner.time, planner, references, scenario.targets(time_in))
             next_reference = runner.time + REFERENCE_PERIOD
         if runner.time >= next_progress:
             progress(_progress_line(runner, time_in))
@@ -256,7 +284,7 @@ def _fly(
         now = mission_time()
         return mission.done.is_set() or (now is not None and now >= scenario.duration)
 
-    run_paced(runner, None, 1.0, between_ticks, should_stop)
+    run_paced(runner, None, 1.0, between_ticks, should_stop, catch_up=not sim_time)
     final = mission_time()
     if final is not None and final >= scenario.duration:
         phases.append(_phase_result(runner, scenario, len(scenario.schedule) - 1, final))
@@ -288,11 +316,12 @@ def _resize(runner: SwarmRunner, agents: tuple[int, ...]) -> None:
 
 
 def _publish_references(
+    now: float,
     planner: Transport,
     publishers: dict[int, Publisher[MultiDOFJointTrajectory]],
     targets: dict[int, tuple[float, float, float]],
 ) -> None:
-    stamp = time.time_ns()
+    stamp = round(now * 1e9)
     for agent_id, target in targets.items():
         if agent_id not in publishers:
             publishers[agent_id] = planner.publisher(

@@ -108,10 +108,13 @@ class LocalScheduler:
         progress: Callable[[str], None] = lambda _line: None,
         on_start: Callable[[ControllerProcess], None] = lambda _controller: None,
         command_key: bytes | None = None,
+        use_sim_time: bool = False,
     ) -> None:
         """``command_key``: handed to every controller process ($FLEET_COMMAND_KEY) to
-        sign its commands with."""
+        sign its commands with. ``use_sim_time``: every controller steps on the odometry's
+        clock (`fleet cnmpc --use-sim-time`, for a simulation on the stepped clock)."""
         self.command_key = command_key
+        self.use_sim_time = use_sim_time
         self.spec = spec
         self.on_start = on_start
         """called with each controller process right after it started (e.g. to cgroup it)"""
@@ -217,7 +220,7 @@ class LocalScheduler:
             sys.executable,
             "-m",
             "fleet_app.cli.main",
-            *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0"),
+            *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0", self.use_sim_time),
         ]
         if instance:
             command += ["--instance", instance]

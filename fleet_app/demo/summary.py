@@ -46,7 +46,7 @@ def summarise(
     scheduler: LocalScheduler,
     handovers: list[Handover],
     phases: list[PhaseResult],
-    lockstep: dict[str, float] | None = None,
+    lockstep: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write ``demo-summary.json``, ``demo-record.npz`` and ``demo.png``; return the summary.
 
@@ -95,7 +95,9 @@ def summarise(
             },
         },
         "controllers": _controllers(scheduler),
-        "lockstep": dict(lockstep or {"waits": 0, "wall_seconds": 0.0}),
+        "lockstep": dict(
+            lockstep or {"clock": "real", "waits": 0, "wall_seconds": 0.0, "timeouts": 0}
+        ),
         "environment": environment(),
     }
     summary["checks"] = checks(summary, len(settings.scenario.schedule))

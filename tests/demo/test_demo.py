@@ -3,6 +3,10 @@
 A small mission that still does everything the default one does: take off, a head-on swap
 (collision avoidance), a phase where the fleet grows past agentMax so one agent migrates to a
 new controller while flying, and the swap back during that handover.
+
+It runs on the stepped clock (``sim_time``): the physics wait for every control tick's
+commands and the controllers solve to convergence on the odometry's clock, so what it
+asserts about the flight does not depend on the machine's speed or load.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
 ) -> None:
     spec = dataclasses.replace(FleetSpec(agents=4), agent_max=3)
     scenario = Scenario(schedule=(3, 4), phase_seconds=10.0)
-    summary = run_demo(DemoSettings(spec, scenario, tmp_path), print)
+    summary = run_demo(DemoSettings(spec, scenario, tmp_path, sim_time=True), print)
 
     first, second = summary["handovers"]
     assert first["controllers"] == {"cnmpc-1": {"agents": [1, 2, 3], "generation": 1}}
@@ -56,7 +60,7 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
         "separation_kept": True,
         "no_failsafe": True,
     }
-    assert set(summary["lockstep"]) == {"waits", "wall_seconds"}  # a busy machine shows here
+    assert summary["lockstep"]["clock"] == "sim" and summary["lockstep"]["timeouts"] == 0
     for name in ("demo-summary.json", "demo-record.npz", "demo.png"):
         assert (tmp_path / name).stat().st_size > 0
     assert sorted(p.name for p in (tmp_path / "logs").iterdir()) == [
