@@ -41,14 +41,24 @@ def _quiet(done: int, total: int, label: str) -> None:
 
 
 def bench_file(
-    scenario_file: Any, solver: str, horizon: int, budget: float, cold_budget: float
+    scenario_file: Any,
+    solver: str,
+    horizon: int,
+    budget: float,
+    cold_budget: float,
+    late_safe: bool = False,
 ) -> dict[str, Any]:
-    """Fly one scenario file with one solver; return its entry of the report."""
+    """Fly one scenario file with one solver; return its entry of the report.
+
+    ``late_safe`` flies it as `fleet cnmpc` does instead (:func:`closed_loop.simulate`
+    with ``late_safe``): real solve times, the spec's own ``timeBudget``, an answer acting
+    at the tick after its solve started and the flown plan continuing when it is late.
+    """
     from cnmpc_node.bench_solver import cold_start
     from cnmpc_node.closed_loop import simulate
 
     nominal = NmpcSpec(horizon=horizon)
-    spec = dataclasses.replace(nominal, time_budget=budget)
+    spec = nominal if late_safe else dataclasses.replace(nominal, time_budget=budget)
     scenario = scenario_file.scenario
     cold, plan = cold_start(dataclasses.replace(spec, time_budget=cold_budget), scenario, solver)
     steps = max(1, round(scenario_file.seconds / spec.sampling_time))
@@ -62,6 +72,7 @@ def bench_file(
         reach_tolerance=REACH,
         handover=plan,
         stop_after_arrival=SETTLE,
+        late_safe=late_safe,
     )
     times = np.asarray(result.solve_times, dtype=float) * 1e3
     steady = times[1:] if times.size > 1 else times
@@ -74,6 +85,7 @@ def bench_file(
         "scenario": scenario.name,
         "family": scenario_file.family,
         "solver": solver,
+        "mode": "late-safe" if late_safe else "lockstep",
         "agents": scenario.agents,
         "horizon": horizon,
         "seconds": scenario_file.seconds,
@@ -91,6 +103,7 @@ def bench_file(
         "deadline_misses": int(np.sum(times > nominal.time_budget * 1e3)),
         "fallbacks": int(result.fallbacks),
         "stalls": int(result.stalls),
+        "late_ticks": int(result.late_ticks),
         "iterations_mean": float(np.mean(result.iterations)),
         "statuses": statuses,
         "worst_final_error_m": float(np.max(final)),
@@ -100,7 +113,7 @@ def bench_file(
 
 def comparisons(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per scenario: the default solver's p95 speed-up and arrival ratio to each baseline."""
-    found = {(e["scenario"], e["solver"]): e for e in entries}
+    found = {(e["scenario"], e["solver"]): e for e in entries if e["mode"] == "lockstep"}
     out = []
     for (scenario, solver), fast in found.items():
         if solver != DEFAULT:
@@ -133,17 +146,26 @@ def run_scenarios(
     cold_budget: float,
     progress: Progress | None = None,
     notes: Sequence[str] = (),
+    late_safe: bool = False,
 ) -> dict[str, Any]:
     """Fly every file with its solvers (by scenario name), write ``bench-scenarios.json``
-    and ``bench-scenarios.png`` into ``out_dir``."""
+    and ``bench-scenarios.png`` into ``out_dir``. With ``late_safe`` each file is flown once
+    more by the default solver as `fleet cnmpc` flies it (entry ``mode`` "late-safe"; the
+    comparisons use the lockstep entries only)."""
     report_progress = progress or _quiet
     before = machine_load()
     entries: list[dict[str, Any]] = []
-    total = sum(len(solvers[f.scenario.name]) for f in files)
+    runs = {
+        f.scenario.name: [(s, False) for s in solvers[f.scenario.name]]
+        + ([(DEFAULT, True)] if late_safe else [])
+        for f in files
+    }
+    total = sum(len(r) for r in runs.values())
     for scenario_file in files:
-        for solver in solvers[scenario_file.scenario.name]:
-            report_progress(len(entries), total, f"{scenario_file.scenario.name} {solver}")
-            entries.append(bench_file(scenario_file, solver, horizon, budget, cold_budget))
+        for solver, late in runs[scenario_file.scenario.name]:
+            label = f"{scenario_file.scenario.name} {solver}{' late-safe' if late else ''}"
+            report_progress(len(entries), total, label)
+            entries.append(bench_file(scenario_file, solver, horizon, budget, cold_budget, late))
     report_progress(total, total, "done")
     machine = {"before": before, "after": machine_load()}
     report = {
@@ -172,8 +194,8 @@ def plot(entries: Sequence[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     scenarios = list(dict.fromkeys(e["scenario"] for e in entries))
-    solvers = list(dict.fromkeys(e["solver"] for e in entries))
-    found = {(e["scenario"], e["solver"]): e for e in entries}
+    solvers = list(dict.fromkeys(_label(e) for e in entries))
+    found = {(e["scenario"], _label(e)): e for e in entries}
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(max(6, 0.6 * len(scenarios) + 3), 7))
     width = 0.8 / max(len(solvers), 1)
     x = np.arange(len(scenarios))
@@ -195,6 +217,12 @@ def plot(entries: Sequence[dict[str, Any]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _label(entry: dict[str, Any]) -> str:
+    """The solver's name, with " (late-safe)" for an entry flown as `fleet cnmpc` flies."""
+    late = entry.get("mode") == "late-safe"
+    return f"{entry['solver']} (late-safe)" if late else str(entry["solver"])
 
 
 def render_table(report: dict[str, Any]) -> Any:
@@ -219,7 +247,7 @@ def render_table(report: dict[str, Any]) -> Any:
         arrival = "-" if e["arrival_s"] is None else f"{e['arrival_s']:.1f}"
         table.add_row(
             e["scenario"],
-            e["solver"],
+            _label(e),
             f"{e['solve_ms']['median']:.1f}",
             f"{e['solve_ms']['p95']:.1f}",
             f"{e['solve_ms']['max']:.1f}",

@@ -425,6 +425,12 @@ def add_bench(subparsers: Any) -> None:
         "repeatable; or the grid's crossing pattern: circle or lines (default lines)",
     )
     parser.add_argument(
+        "--late-safe",
+        action="store_true",
+        help=f"with --scenario FILE: fly each file once more with {DEFAULT_SOLVER} as "
+        "`fleet cnmpc` does (late-safe mode, real solve times, the spec's timeBudget)",
+    )
+    parser.add_argument(
         "--max-agents",
         type=_solver_limit,
         action="append",
@@ -567,6 +573,7 @@ def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int
             max(args.time_budget, COLD_BUDGET),
             progress,
             notes,
+            args.late_safe,
         )
     console.print(scenario_table(report))
     for c in report["comparisons"]:

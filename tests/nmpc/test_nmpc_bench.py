@@ -93,7 +93,7 @@ def test_a_bad_scenario_file_is_one_line_and_exit_2(
     assert not (tmp_path / "bench-scenarios.json").exists()
 
 
-def test_max_agents_leaves_a_baseline_out_of_the_larger_files_and_says_so(
+def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from cnmpc_fleet.cli.main import main
@@ -109,11 +109,19 @@ def test_max_agents_leaves_a_baseline_out_of_the_larger_files_and_says_so(
     )
     argv = ["bench", "solver", "--scenario", str(small), str(large), "--horizon", "8"]
     argv += ["--solvers", "sqp-corridor,ipopt-warm", "--max-agents", "ipopt-warm=2"]
-    assert main([*argv, "--out", str(tmp_path)]) == 0
+    assert main([*argv, "--late-safe", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench-scenarios.json").read_text())
-    ran = [(e["scenario"], e["solver"]) for e in report["results"]]
-    assert ran == [("two", "sqp-corridor"), ("two", "ipopt-warm"), ("three", "sqp-corridor")]
+    ran = [(e["scenario"], e["solver"], e["mode"]) for e in report["results"]]
+    assert ran == [
+        ("two", "sqp-corridor", "lockstep"),
+        ("two", "ipopt-warm", "lockstep"),
+        ("two", "sqp-corridor", "late-safe"),
+        ("three", "sqp-corridor", "lockstep"),
+        ("three", "sqp-corridor", "late-safe"),
+    ]
     assert any("ipopt-warm only on files with at most 2 agents" in n for n in report["notes"])
+    assert [c["baseline"] for c in report["comparisons"]] == ["ipopt-warm"]
+    assert all(e["min_separation_m"] >= e["r_safe_m"] for e in report["results"])
     with pytest.raises(SystemExit) as raised:
         main([*argv[:-1], "nothing=2", "--out", str(tmp_path)])
     err = capsys.readouterr().err
