@@ -96,7 +96,7 @@ def test_a_bad_scenario_file_is_one_line_and_exit_2(
 def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from cnmpc_fleet.cli.main import main
+    from fleet_app.cli.main import main
 
     small, large = tmp_path / "two.yaml", tmp_path / "three.yaml"
     small.write_text(
