@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cnmpc_fleet.bench.report import BUSY_HINT, machine_load, machine_was_busy
-from cnmpc_fleet.cli.argtypes import bounded_float, bounded_int, choice_list, int_list
+from cnmpc_fleet.cli_support.argtypes import bounded_float, bounded_int, choice_list, int_list
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec
 
@@ -425,6 +425,21 @@ def add_bench(subparsers: Any) -> None:
         "repeatable; or the grid's crossing pattern: circle or lines (default lines)",
     )
     parser.add_argument(
+        "--late-safe",
+        action="store_true",
+        help=f"with --scenario FILE: fly each file once more with {DEFAULT_SOLVER} as "
+        "`fleet cnmpc` does (late-safe mode, real solve times, the spec's timeBudget)",
+    )
+    parser.add_argument(
+        "--max-agents",
+        type=_solver_limit,
+        action="append",
+        default=[],
+        metavar="SOLVER=N",
+        help="with --scenario FILE: run SOLVER only on files with at most N agents "
+        "(repeatable; a slow baseline left out of the large crowds is listed in the JSON)",
+    )
+    parser.add_argument(
         "--time-budget",
         type=bounded_float(0.0, 60.0, low_open=True),
         default=MEASURE_BUDGET,
@@ -439,9 +454,20 @@ def add_bench(subparsers: Any) -> None:
     parser.set_defaults(func=_main)
 
 
+def _solver_limit(text: str) -> tuple[str, int]:
+    """Parse ``SOLVER=N`` (a benchmark solver and an agent count of at least 1)."""
+    name, sep, count = text.partition("=")
+    if not sep or name not in BENCH_SOLVERS or not count.isdigit() or int(count) < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected SOLVER=N with SOLVER one of {','.join(BENCH_SOLVERS)} and N >= 1, "
+            f"got {text!r}"
+        )
+    return name, int(count)
+
+
 def _scenario_files(values: list[str]) -> list[Any]:
     """Load every scenario file; a bad one ends the command with its reason."""
-    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_fleet.cli_support.errors import fail
     from cnmpc_node.scenario_file import ScenarioError, load
 
     try:
@@ -454,7 +480,7 @@ def _main(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import Progress as RichProgress
 
-    from cnmpc_fleet.cli.errors import fail
+    from cnmpc_fleet.cli_support.errors import fail
 
     values = args.scenario or ["lines"]
     patterns = [v for v in values if v in SCENARIO_NAMES and not Path(v).exists()]
@@ -512,12 +538,23 @@ def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int
         console.print(line)
         notes.append(line)
 
-    ready = {(f.scenario.agents, horizon) for f in files}
+    limits: dict[str, int] = dict(args.max_agents)
+
+    def runs(solver: str, agents: int) -> bool:
+        return agents <= limits.get(solver, agents)
+
+    for solver, most in sorted(limits.items()):
+        if solver in solvers:
+            notes.append(f"{solver} only on files with at most {most} agents (--max-agents)")
+    ready = {(f.scenario.agents, horizon) for f in files if runs("panoc", f.scenario.agents)}
     if "panoc" in solvers:
         ready = prepare_panoc(ready, say)
     solvers_by_file = {
         f.scenario.name: [
-            s for s in solvers if s != "panoc" or (f.scenario.agents, horizon) in ready
+            s
+            for s in solvers
+            if runs(s, f.scenario.agents)
+            and (s != "panoc" or (f.scenario.agents, horizon) in ready)
         ]
         for f in files
     }
@@ -536,6 +573,7 @@ def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int
             max(args.time_budget, COLD_BUDGET),
             progress,
             notes,
+            args.late_safe,
         )
     console.print(scenario_table(report))
     for c in report["comparisons"]:
