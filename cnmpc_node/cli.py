@@ -37,6 +37,7 @@ class CnmpcSettings:
     command_key_file: Path | None = None
     instance: str = ""
     """This instance of a replicated controller ("" when it runs alone)."""
+    use_sim_time: bool = False
 
 
 def add_subcommand(subparsers: Any) -> None:
@@ -83,6 +84,15 @@ def add_subcommand(subparsers: Any) -> None:
         "name; the last dash-separated part is used): its commands carry "
         "<controller>#<instance> and the proxy forwards one instance per agent at a time",
     )
+    parser.add_argument(
+        "--use-sim-time",
+        action="store_true",
+        help="take the time from the odometry stamps (a stepped simulation's clock, as ROS's "
+        "use_sim_time): step once per control tick when every agent's odometry of that tick "
+        "has arrived, with no wall-clock solve budget (each solve runs to convergence) and no "
+        "delay compensation; for a simulation that waits for the commands (`fleet demo "
+        "--sim-time`), never for real vehicles",
+    )
     add_spec_arguments(parser, sections=("nmpc",))
     parser.set_defaults(func=run)
 
@@ -115,6 +125,7 @@ def settings_from_args(
         int(port),
         args.command_key,
         instance,
+        args.use_sim_time,
     )
 
 
@@ -166,12 +177,18 @@ def run(args: argparse.Namespace) -> int:
         transport.close()
         fail("fleet cnmpc", str(error))
     LOG.info("settings: %s", settings)
-    controller = CnmpcController(settings.spec.nmpc, settings.agents, late_safe=True)
+    controller = CnmpcController(
+        settings.spec.nmpc,
+        settings.agents,
+        late_safe=True,
+        wall_budget=not settings.use_sim_time,
+    )
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation, settings.instance),
         transport,
         controller,
         command_key=command_key,
+        use_sim_time=settings.use_sim_time,
     )
     probes = ProbeServer(
         settings.http_host,

@@ -96,16 +96,22 @@ class CnmpcController:
         cold_start: str = "hover",
         warm_up: bool = True,
         late_safe: bool = False,
+        wall_budget: bool = True,
     ) -> None:
         """``late_safe`` selects the late-safe mode: a solve started at one tick computes
         the commands of the next tick, and a tick without a ready answer sends the next
         inputs of the plan the agents fly, whatever the solver does (:meth:`request`,
         :meth:`solve`, :meth:`publish_tick`). Without it, :meth:`step` solves for now and
-        its answer is sent as soon as it is ready (lockstep benchmarks)."""
+        its answer is sent as soon as it is ready (lockstep benchmarks).
+
+        ``wall_budget`` False: no solve is cut by wall time (a stepped clock, see
+        `cnmpc_node.sim_clock`); each runs to convergence or the iteration cap."""
         self.spec = spec
         self.agent_ids = tuple(agent_ids)
         self._index = {agent: i for i, agent in enumerate(self.agent_ids)}
         self.solver = NmpcSolver(spec, len(self.agent_ids), solver, cold_start)
+        if not wall_budget:
+            self.solver.time_budget = None
         if warm_up:
             self.solver.warm_up()
         self.predictor = DelayPredictor(self.solver.model)
@@ -151,6 +157,10 @@ class CnmpcController:
             self._states[i] = np.asarray(state, dtype=float)
             self._stamps[i] = stamp
         return True
+
+    def odometry_stamps(self) -> list[float]:
+        """Return the stamp of every agent's latest odometry (-inf for an agent without)."""
+        return [float(stamp) for stamp in self._stamps]
 
     def update_reference(self, agent_id: int, reference: npt.ArrayLike) -> bool:
         """Set an agent's reference, a position (3) or a state (8); False if rejected."""
