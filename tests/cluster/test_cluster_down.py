@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -79,8 +82,16 @@ def mounts_under(path: Path) -> list[str]:
     return sorted(found)
 
 
-def test_down_after_running_pods_leaves_nothing_behind(tmp_path: Path) -> None:
-    state = tmp_path / "state"
+@pytest.fixture
+def short_dir() -> Iterator[Path]:
+    """A state dir with a short path: the kubelet's unix sockets must fit 108 bytes."""
+    path = Path(tempfile.mkdtemp(prefix="cnmpc-down-", dir="/tmp"))
+    yield path
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def test_down_after_running_pods_leaves_nothing_behind(short_dir: Path) -> None:
+    state = short_dir / "state"
     fleet(state, "cluster", "up")
     cluster_dir = state / "cluster"
     holder = int(json.loads((cluster_dir / "state.json").read_text())["holder"])
@@ -116,11 +127,11 @@ def test_down_after_running_pods_leaves_nothing_behind(tmp_path: Path) -> None:
         assert Path("/sys/fs/cgroup/cpu", cgroup.lstrip("/")).exists()
     finally:
         fleet(state, "cluster", "down")
-    assert not Path(f"/proc/{holder}").exists(), "the namespace holder is gone"
+    assert not _alive(holder), "the namespace holder is gone"
     left_in_namespace = [
         pid
         for pid in (int(p.name) for p in HOST_PIDS.iterdir() if p.name.isdigit())
-        if _net_inode(pid) == net_inode
+        if _net_inode(pid) == net_inode and _alive(pid)
     ]
     assert left_in_namespace == [], "processes left in the cluster's network namespace"
     assert [h for h in Path("/sys/fs/cgroup").iterdir() if (h / cgroup.lstrip("/")).exists()] == []
@@ -133,3 +144,12 @@ def _net_inode(pid: int) -> int | None:
         return os.stat(f"/proc/{pid}/ns/net").st_ino
     except OSError:
         return None
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie (one the host's init has not reaped yet)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] not in ("Z", "X")
