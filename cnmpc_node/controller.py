@@ -33,9 +33,11 @@ from cnmpc_node.validation import (
     reference_state,
 )
 
-ON_TIME = 0.5
-"""Late-safe mode: an answer is sent at the tick whose time is within this fraction of a
-period of the tick it was made for (a tick the machine delayed still takes its answer)."""
+TICK_SPACING_LIMITS = (0.2, 5.0)
+"""Late-safe mode: the spacing of ticks on the controller's clock, as measured between the
+last two, is kept within these multiples of ``samplingTime`` (a shell ticking on the wall
+clock while its clock is the simulation's sees another spacing when the simulation runs
+slower or faster than real time)."""
 STALE_AFTER = 0.5
 """Odometry older than this [s] at a step is not used (the onboard failsafe holds then)."""
 
@@ -62,7 +64,9 @@ class SolveRequest:
     """One late-safe solve, prepared on the control thread for the tick after ``now``."""
 
     tick: float
-    """The tick [s] whose commands the solve computes."""
+    """The expected time [s] of the tick whose commands the solve computes."""
+    index: int
+    """The count of ticks published before the request: its answer is on time at the next."""
     acts_at: float
     """When the answer's first input acts on the vehicles [s]."""
     x0: FloatArray
@@ -132,6 +136,9 @@ class CnmpcController:
         self._flown: FlownPlan | None = None
         """Late-safe mode: the checked plan the agents fly, on its own time grid."""
         self._flown_stops_safely = False
+        self._ticks = 0
+        self._last_tick: float | None = None
+        self._tick_spacing = spec.sampling_time
         self.late_ticks = 0
         """Late-safe mode: ticks at which no answer was ready (the flown plan continued)."""
         self.unsafe_stops = 0
@@ -201,14 +208,16 @@ class CnmpcController:
         """
         if any(check_stamp(s, now, self.stale_after) is not None for s in self._stamps):
             return None
-        tick = now + self.spec.sampling_time
+        tick = now + self._tick_spacing
         acts_at = tick + (1.0 - self.uplink_share) * max(self.delay, 0.0)
         x0 = self._predict(now, acts_at)
         warm_start = self._take_handover(tick, x0)
         if warm_start is None and self._flown is not None:
             warm_start = self._flown.continued(self.solver.model, x0, acts_at, self.spec.horizon)
         refs = self._solve_refs(now, self._references())
-        return SolveRequest(tick, acts_at, x0, refs, self._last_command.copy(), warm_start)
+        return SolveRequest(
+            tick, self._ticks, acts_at, x0, refs, self._last_command.copy(), warm_start
+        )
 
     def solve(self, request: SolveRequest) -> Answer:
         """Run a prepared solve (late-safe mode; any thread: it touches only the solver)."""
@@ -221,18 +230,25 @@ class CnmpcController:
         """Return the commands to send at the tick ``now`` (late-safe mode, control thread).
 
         ``answer`` is the solve that finished since the last tick (None if none did);
-        ``solving`` says whether one is still running. An answer made for this tick becomes
-        the flown plan, unless its stopping tail is unsafe and the flown plan's is not; one
-        made for an earlier tick is late and only counted. The commands
+        ``solving`` says whether one is still running. An answer requested at the previous
+        tick is on time and becomes the flown plan, from this tick's act time on, unless its
+        stopping tail is unsafe and the flown plan's is not; one requested earlier is late
+        and only counted. The commands
         are the flown plan's inputs for now: the new answer's first, or the next of the
         plan the agents already fly. Before the first answer nothing is sent (the agents
         keep what they had: their previous controller or the ground).
         """
         missing = self._missing(now)
         period = self.spec.sampling_time
+        if self._last_tick is not None:
+            low, high = TICK_SPACING_LIMITS
+            self._tick_spacing = min(max(now - self._last_tick, low * period), high * period)
+        self._last_tick = now
+        self._ticks += 1
+        act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
         solution = None
         if answer is not None:
-            on_time = abs(answer.request.tick - now) < ON_TIME * period
+            on_time = answer.request.index == self._ticks - 1
             found = answer.solution
             keep_flying = not answer.stops_safely and self._flown_stops_safely
             self.unsafe_stops += int(on_time and keep_flying)
@@ -242,14 +258,13 @@ class CnmpcController:
                 found.fallback or keep_flying,
             )
             if on_time and not keep_flying:
-                self._flown = FlownPlan(answer.flown, answer.request.acts_at, period)
+                self._flown = FlownPlan(answer.flown, act_at, period)
                 self._flown_stops_safely = answer.stops_safely
                 solution = found
         late = solution is None and (solving or answer is not None)
         self.late_ticks += int(late)
         commands: dict[int, FloatArray] = {}
         if self._flown is not None:
-            act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
             command = self._flown.input_at(act_at, self.solver.model)
             self._send(command, act_at, now)
             commands = self._commands(command)
