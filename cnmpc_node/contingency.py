@@ -48,6 +48,11 @@ class FlownPlan:
             return np.tile(hover_input(model.params), (self.plan.agents, 1))
         return np.asarray(self.plan.inputs[stage], dtype=float).copy()
 
+    def rest(self, model: NumericModel, x0: FloatArray, time: float) -> Plan:
+        """Return what is left of the plan from ``time`` (hover after its end), rolled out
+        from ``x0``: what the agents fly from there if no new answer comes."""
+        return shifted_plan(model, self.plan, x0, self.index_at(time))
+
     def continued(self, model: NumericModel, x0: FloatArray, time: float, horizon: int) -> Plan:
         """Return the rest of the plan from ``time``, rolled out again from ``x0``.
 
@@ -55,7 +60,7 @@ class FlownPlan:
         (continuing the plan the agents fly needs no new command at all), so it keeps the
         length of a solver's plan, ``horizon``.
         """
-        rest = shifted_plan(model, self.plan, x0, self.index_at(time))
+        rest = self.rest(model, x0, time)
         return Plan(rest.states[: horizon + 1], rest.inputs[:horizon])
 
 

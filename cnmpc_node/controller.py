@@ -19,8 +19,8 @@ import numpy.typing as npt
 
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.contingency import FlownPlan, with_stop
-from cnmpc_node.model import NX, FloatArray, hover_input
-from cnmpc_node.plan import Plan, shifted_plan
+from cnmpc_node.model import NX, FloatArray, NumericModel, hover_input
+from cnmpc_node.plan import Plan, brake_plan, rollout_plan, shifted_plan
 from cnmpc_node.predictor import DelayPredictor, SentInput
 from cnmpc_node.progress import ProgressMonitor, ProgressSnapshot, Unjammer
 from cnmpc_node.solver import NmpcSolver, Solution
@@ -81,10 +81,6 @@ class Answer:
 
     request: SolveRequest
     solution: Solution
-    flown: Plan
-    """The solution followed by its stopping tail: what the agents fly if it is sent."""
-    stops_safely: bool
-    """Whether the stopping tail keeps every pair at the required clearance too."""
 
 
 class CnmpcController:
@@ -112,7 +108,9 @@ class CnmpcController:
         self.solver = NmpcSolver(spec, len(self.agent_ids), solver, cold_start)
         if warm_up:
             self.solver.warm_up()
-        self.predictor = DelayPredictor(self.solver.model)
+        self._model = NumericModel(self.solver.model.params, spec.sampling_time)
+        """The control thread's own model (a solve may run at the same time in a worker)."""
+        self.predictor = DelayPredictor(self._model)
         self.stats = SolveStats()
         self.progress = ProgressMonitor()
         self.unjammer: Unjammer | None = Unjammer()
@@ -135,15 +133,17 @@ class CnmpcController:
         self.late_safe = late_safe
         self._flown: FlownPlan | None = None
         """Late-safe mode: the checked plan the agents fly, on its own time grid."""
-        self._flown_stops_safely = False
         self._ticks = 0
         self._last_tick: float | None = None
         self._tick_spacing = spec.sampling_time
         self.late_ticks = 0
         """Late-safe mode: ticks at which no answer was ready (the flown plan continued)."""
-        self.unsafe_stops = 0
-        """Late-safe mode: on-time answers not sent because their stopping tail came closer
-        than the required clearance while the flown plan's did not."""
+        self.rejected_answers = 0
+        """Late-safe mode: on-time answers not flown because, rolled out from the latest
+        measurement with their stopping tail, some pair came closer than required."""
+        self.brakes = 0
+        """Late-safe mode: ticks at which the flown plan was no longer safe from the latest
+        measurement and a braking plan replaced it."""
 
     def update_odometry(self, agent_id: int, state: npt.ArrayLike, stamp: float) -> bool:
         """Store an agent's state (p, v, roll, pitch) measured at ``stamp``; False if rejected."""
@@ -198,6 +198,11 @@ class CnmpcController:
             self._commands(solution.command), solution, self.stats.snapshot(), (), progress
         )
 
+    @property
+    def flown(self) -> FlownPlan | None:
+        """Late-safe mode: the plan the agents fly (None before the first answer)."""
+        return self._flown
+
     def request(self, now: float) -> SolveRequest | None:
         """Prepare the solve for the tick after ``now`` (late-safe mode, control thread).
 
@@ -213,7 +218,7 @@ class CnmpcController:
         x0 = self._predict(now, acts_at)
         warm_start = self._take_handover(tick, x0)
         if warm_start is None and self._flown is not None:
-            warm_start = self._flown.continued(self.solver.model, x0, acts_at, self.spec.horizon)
+            warm_start = self._flown.continued(self._model, x0, acts_at, self.spec.horizon)
         refs = self._solve_refs(now, self._references())
         return SolveRequest(
             tick, self._ticks, acts_at, x0, refs, self._last_command.copy(), warm_start
@@ -222,21 +227,27 @@ class CnmpcController:
     def solve(self, request: SolveRequest) -> Answer:
         """Run a prepared solve (late-safe mode; any thread: it touches only the solver)."""
         solution = self.solver.solve(request.x0, request.refs, request.u_prev, request.warm_start)
-        tail = self.solver.brake_from(solution.plan[-1])
-        stops_safely = self.solver.worst_margin(tail) >= 0.0
-        return Answer(request, solution, with_stop(solution.as_plan(), tail), stops_safely)
+        return Answer(request, solution)
 
     def publish_tick(self, now: float, answer: Answer | None, solving: bool) -> StepResult:
         """Return the commands to send at the tick ``now`` (late-safe mode, control thread).
 
         ``answer`` is the solve that finished since the last tick (None if none did);
         ``solving`` says whether one is still running. An answer requested at the previous
-        tick is on time and becomes the flown plan, from this tick's act time on, unless its
-        stopping tail is unsafe and the flown plan's is not; one requested earlier is late
-        and only counted. The commands
-        are the flown plan's inputs for now: the new answer's first, or the next of the
-        plan the agents already fly. Before the first answer nothing is sent (the agents
-        keep what they had: their previous controller or the ground).
+        tick is on time; one requested earlier is late and only counted. The commands are
+        the flown plan's inputs for now. Each tick first re-checks from the latest
+        measurement, predicted to when this tick's command acts, so that a plant that is
+        not the model (or a wrong start) is caught within a period:
+
+        1. an on-time answer, rolled out from there and followed by its stopping tail,
+           becomes the flown plan if every pair keeps the required clearance along it;
+        2. else the flown plan's rest, rolled out from there, is kept if it keeps it;
+        3. else a braking plan from there (feedback on the measured state) replaces it
+           when its margin is no worse.
+
+        Before the first answer nothing is sent (the agents keep what they had: their
+        previous controller or the ground). With stale odometry the flown plan continues
+        unchecked.
         """
         missing = self._missing(now)
         period = self.spec.sampling_time
@@ -246,26 +257,26 @@ class CnmpcController:
         self._last_tick = now
         self._ticks += 1
         act_at = now + (1.0 - self.uplink_share) * max(self.delay, 0.0)
+        x_act = None if missing else self._predict(now, act_at)
         solution = None
         if answer is not None:
             on_time = answer.request.index == self._ticks - 1
             found = answer.solution
-            keep_flying = not answer.stops_safely and self._flown_stops_safely
-            self.unsafe_stops += int(on_time and keep_flying)
+            adopted = on_time and self._adopt(found, x_act, act_at)
+            self.rejected_answers += int(on_time and not adopted)
             self.stats.record(
                 found.solve_time,
                 not on_time or "deadline" in found.status,
-                found.fallback or keep_flying,
+                found.fallback or (on_time and not adopted),
             )
-            if on_time and not keep_flying:
-                self._flown = FlownPlan(answer.flown, act_at, period)
-                self._flown_stops_safely = answer.stops_safely
-                solution = found
+            solution = found if adopted else None
+        if solution is None and self._flown is not None and x_act is not None:
+            self._recheck(x_act, act_at)
         late = solution is None and (solving or answer is not None)
         self.late_ticks += int(late)
         commands: dict[int, FloatArray] = {}
         if self._flown is not None:
-            command = self._flown.input_at(act_at, self.solver.model)
+            command = self._flown.input_at(act_at, self._model)
             self._send(command, act_at, now)
             commands = self._commands(command)
         progress = None
@@ -273,6 +284,36 @@ class CnmpcController:
             refs = self._references()
             progress = self.progress.update(now, self._states[:, :3], refs[:, :3])
         return StepResult(commands, solution, self.stats.snapshot(), missing, progress, late)
+
+    def _adopt(self, found: Solution, x_act: FloatArray | None, act_at: float) -> bool:
+        """Make ``found`` (followed by its stopping tail) the flown plan if it is safe."""
+        plan = found.as_plan()
+        if x_act is not None:
+            plan = rollout_plan(self._model, x_act, plan.inputs)
+        flown = with_stop(plan, self._brake(plan.states[-1]))
+        if self._flown is not None and self.solver.worst_margin(flown) < 0.0:
+            return False
+        self._flown = FlownPlan(flown, act_at, self.spec.sampling_time)
+        return True
+
+    def _recheck(self, x_act: FloatArray, act_at: float) -> None:
+        """Keep the flown plan if its rest is safe from ``x_act``, else brake from there."""
+        assert self._flown is not None
+        rest = self._flown.rest(self._model, x_act, act_at)
+        margin = self.solver.worst_margin(rest)
+        if margin >= 0.0:
+            return
+        stop = self._brake(x_act)
+        if self.solver.worst_margin(stop) >= margin:
+            self._flown = FlownPlan(stop, act_at, self.spec.sampling_time)
+            self.brakes += 1
+
+    def _brake(self, x0: FloatArray) -> Plan:
+        m = self.spec.model
+        lower, upper = self.solver.u_lower, self.solver.u_upper
+        return brake_plan(
+            self._model, x0, self.spec.horizon, lower, upper, m.roll_gain, m.pitch_gain
+        )
 
     def _solve_refs(self, now: float, refs: FloatArray) -> FloatArray:
         if self.unjammer is None:

@@ -161,11 +161,12 @@ def test_late_safe_sends_nothing_before_its_first_answer_and_that_answer_at_its_
     request = controller.request(0.0)
     assert request is not None and request.tick == pytest.approx(SPEC.sampling_time)
     answer = controller.solve(request)
-    assert answer.solution.success and answer.stops_safely
-    assert answer.flown.horizon == 2 * SPEC.horizon, "the answer and its stopping tail"
-    assert np.abs(answer.flown.states[-1, :, 3:6]).max() < 0.05, "the tail ends at rest"
+    assert answer.solution.success
     sent = controller.publish_tick(request.tick, answer, False)
     assert sent.solution is answer.solution and not sent.late
+    flown = controller.flown
+    assert flown is not None and flown.plan.horizon == 2 * SPEC.horizon, "plan and its tail"
+    assert np.abs(flown.plan.states[-1, :, 3:6]).max() < 0.05, "the tail ends at rest"
     for i, agent in enumerate(IDS):
         assert np.array_equal(sent.commands[agent], answer.solution.inputs[0, i])
     with pytest.raises(RuntimeError):
@@ -182,13 +183,15 @@ def test_late_safe_continues_the_flown_plan_while_no_answer_is_ready() -> None:
     answer = controller.solve(request)
     dt = SPEC.sampling_time
     controller.publish_tick(dt, answer, False)
+    flown = controller.flown
+    assert flown is not None
     stale = controller.request(dt)
     assert stale is not None
     stale_answer = controller.solve(stale)
     for stage in range(1, 2 * SPEC.horizon + 3):
         result = controller.publish_tick(dt * (1 + stage), None, True)
         assert result.late and result.solution is None
-        expected = answer.flown.inputs[stage] if stage < answer.flown.horizon else HOVER
+        expected = flown.plan.inputs[stage] if stage < flown.plan.horizon else HOVER
         for i, agent in enumerate(IDS):
             assert np.allclose(
                 result.commands[agent], expected[i] if expected.ndim == 2 else expected
@@ -198,3 +201,24 @@ def test_late_safe_continues_the_flown_plan_while_no_answer_is_ready() -> None:
     assert late.late and late.solution is None
     assert controller.stats.snapshot().deadline_misses == misses + 1
     assert controller.late_ticks == 2 * SPEC.horizon + 3
+    assert controller.flown is flown and controller.brakes == 0, "a safe plan is kept"
+
+
+def test_late_safe_brakes_when_the_measured_state_leaves_the_flown_plan_unsafe() -> None:
+    """A plant that is not the model: the agents are measured heading at each other, which
+    the flown plan (made for agents at rest) does not know; the next tick without an answer
+    replaces it by a braking plan from the measured state."""
+    controller = _late_safe()
+    controller.publish_tick(0.0, None, False)
+    request = controller.request(0.0)
+    assert request is not None
+    dt = SPEC.sampling_time
+    controller.publish_tick(dt, controller.solve(request), False)
+    rushing = [_state(0.0), _state(2.2)]
+    rushing[0][3], rushing[1][3] = 1.5, -1.5
+    controller.update_odometry(4, rushing[0], dt)
+    controller.update_odometry(9, rushing[1], dt)
+    result = controller.publish_tick(2 * dt, None, True)
+    assert result.late and controller.brakes == 1
+    for i, agent in enumerate(IDS):
+        assert result.commands[agent][1] * rushing[i][3] < 0, "pitch against the velocity"
