@@ -97,6 +97,13 @@ def discovery_server(fleet: str, namespace: str, port: int = DISCOVERY_PORT) -> 
     return f"{fleet}-discovery.{namespace}.svc:{port}"
 
 
+POD_TRANSPORTS_ENV = "FASTDDS_BUILTIN_TRANSPORTS"
+POD_TRANSPORTS = "UDPv4"
+"""Fast DDS's transports in every ROS pod given a discovery server: UDP only. Every pod has a
+/dev/shm of its own, but pods on one node's host network look like one host to Fast DDS,
+which then sends their samples through shared memory the other pod cannot see."""
+
+
 # --- the CNMPC command line ---------------------------------------------------------------
 def spec_flag(path: tuple[str, ...]) -> str:
     """Return the flag of a spec path: ``("nmpc", "samplingTime")`` -> ``--nmpc-sampling-time``."""
@@ -130,11 +137,14 @@ def cnmpc_argv(
     generation: int,
     nmpc: NmpcSpec,
     http: str,
+    use_sim_time: bool = False,
 ) -> list[str]:
     """The arguments of one CNMPC after the ``fleet`` executable, for a pod and the demo alike.
 
     ``http`` is where it serves its probes: ``$(POD_IP):<port>`` in a pod (the address the
     kubelet probes; the port from ``spec.pods``), ``127.0.0.1:0`` (a free port) on one machine.
+    ``use_sim_time``: the controller steps on a stepped simulation's clock (`fleet demo
+    --sim-time`); never in a pod.
     """
     return [
         "cnmpc",
@@ -146,5 +156,6 @@ def cnmpc_argv(
         str(generation),
         "--http",
         http,
+        *(["--use-sim-time"] if use_sim_time else []),
         *nmpc_arguments(nmpc),
     ]

@@ -120,7 +120,17 @@ def add_subcommand(subparsers: Any) -> None:
         help="with --cluster: the image archive to import (default: this checkout's "
         "`fleet image build` from the image cache)",
     )
-    add_spec_arguments(parser, sections=("agentMax", "nmpc", "failsafe", "resources", "adaptive"))
+    parser.add_argument(
+        "--kill-driver-at",
+        type=float,
+        metavar="S",
+        help="at this mission time SIGKILL the controller instance driving agent 1 "
+        "(needs --replicas 2: the warm instance takes over)",
+    )
+    add_spec_arguments(
+        parser,
+        sections=("agentMax", "replicas", "nmpc", "failsafe", "resources", "adaptive"),
+    )
     parser.set_defaults(func=run)
 
 
@@ -165,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(error, MissionError | LinkProfileError | SpecError):
             fail(PROG, str(error))
         fail(PROG, f"--schedule: comma-separated integers, got {args.schedule!r}")
+    if args.cluster and args.kill_driver_at is not None:
+        fail(PROG, "--kill-driver-at works with the local scheduler only, not with --cluster")
     if os.geteuid() != 0:
         fail(PROG, "needs root (network namespaces, iptables, cgroups)")
     for tool in ("ip", "nsenter", "unshare"):
@@ -178,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = ExperimentSettings(
-        spec, mission, link, args.out, args.bench_steps, args.ready_timeout
+        spec, mission, link, args.out, args.bench_steps, args.ready_timeout, args.kill_driver_at
     )
     from fleet_app.demo.scheduler import SchedulerError
     from fleet_app.experiment.run import ExperimentError
@@ -216,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
         f"failsafe events {len(summary['failsafe_events'])}, "
         f"missed cycles at migrations {summary['missed_cycles_at_migrations']}"
     )
+    if summary["killed_driver"] is not None:
+        print(f"killed driver: {summary['killed_driver']}")
     if summary.get("failure"):
         print(f"mission stopped early: {summary['failure']}")
     failed = [name for name, passed in summary["checks"].items() if not passed]

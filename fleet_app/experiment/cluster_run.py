@@ -12,8 +12,9 @@ What runs where (no local scheduler anywhere in this path):
   network); every packet through the emulated link;
 * the **mission**, through the planner pod over ROS 2: ``/fleet/mission/desired_agents`` and
   ``/fleet/mission/command`` (takeoff, land) published by this process, in the cluster's
-  namespace (DDS on its loopback, the pods' domain 0); the planner patches the Fleet, the
-  operator re-partitions (make-before-break), and the planner's own crossing moves the agents;
+  namespace (a client of the chart's discovery server on the node, the pods' domain 0); the
+  planner patches the Fleet, the operator re-partitions (make-before-break), and the
+  planner's own crossing moves the agents;
 * the **record**: tracking error against the references the planner publishes, the proxy's
   measured delays, each CNMPC pod's CPU from its container's ``cpuacct`` cgroup against its
   ``/fleet/controller_status`` solve times; migrations from the Fleet's status.
@@ -57,7 +58,7 @@ from fleet_app.experiment.run import (
     _sim_argv,
 )
 from fleet_app.experiment.scheduling_bench import run_bench
-from local_cluster import image, local
+from local_cluster import image, local, node_discovery
 from local_cluster import node as real_node
 from local_cluster.handle import KubeCluster
 
@@ -70,8 +71,6 @@ FLEET = "experiment"
 NAMESPACE = "fleets"
 PROXY_PORT = 9000
 """the proxy pod's UDP port on the node (chart: FLEET_PROXY_LISTEN 0.0.0.0:9000)"""
-POD_DOMAIN = "0"
-"""the pods' ROS domain (they set no ROS_DOMAIN_ID)"""
 POLL_PERIOD = 1.0
 LOOP_PERIOD = 0.1
 INSTALL_TIMEOUT = 600.0
@@ -86,9 +85,9 @@ def local_fleet_spec() -> dict[str, Any]:
 def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None) -> dict[str, Any]:
     """The helm values beside values-local.yaml: the Fleet's spec, the planner's crossing.
 
-    The pods' placement and DDS discovery are values-local.yaml's (the real node, and DDS on
-    its loopback: no cluster DNS resolves a discovery Service there); the Eq. 1-2 constants
-    too unless ``resources`` gives them.
+    The ``pods`` settings values-local.yaml gives win over the spec's (the real node; no
+    cluster DNS there, so a spec default must not pick the pods' DDS discovery); the Eq. 1-2
+    constants are values-local.yaml's too unless ``resources`` gives them.
     """
     local = local_fleet_spec()
     spec = spec_to_dict(settings.spec)
@@ -245,11 +244,14 @@ def _install(cluster: KubeCluster, values: dict[str, Any], out: Path, progress: 
     )
     # Not `helm --wait`: helm 4 waits for the Fleet's Ready condition too, which needs the
     # robots' odometry, and the robots start only once the proxy runs.
-    for component in ("operator", "proxy", "planner"):
+    deployments = [f"{FLEET}-discovery"] + [
+        f"{RELEASE}-{c}" for c in ("operator", "proxy", "planner")
+    ]
+    for deployment in deployments:
         cluster.kubectl(
             "rollout",
             "status",
-            f"deployment/{RELEASE}-{component}",
+            f"deployment/{deployment}",
             "-n",
             NAMESPACE,
             f"--timeout={int(INSTALL_TIMEOUT)}s",
@@ -318,8 +320,8 @@ def run_cluster_experiment(
             cluster_netns=f"/proc/{info.holder}/ns/net",
             profile=settings.link,
         )
-        os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
-        transport = open_transport("experiment_mission")
+        with node_discovery.client_environment():  # where the pods meet: the node's server
+            transport = open_transport("experiment_mission")
         recorder = ExperimentRecorder(transport, mission, follow_references=True)
         watch = ClusterWatch(cluster, recorder)
         with RobotNetwork(net_config) as net:

@@ -18,6 +18,8 @@ from cnmpc_fleet.contracts import (
     INSTANCE_ENV,
     MANAGED_BY,
     PART_OF,
+    POD_TRANSPORTS,
+    POD_TRANSPORTS_ENV,
     cnmpc_argv,
     discovery_server,
 )
@@ -137,13 +139,21 @@ def placement(pods: PodSpec) -> dict[str, Any]:
 
 
 def discovery_env(fleet: FleetRef, pods: PodSpec) -> list[dict[str, Any]]:
-    """ROS_DISCOVERY_SERVER: the Fleet's discovery server (deploy/discovery/, the chart's
-    `discovery`), unless ``pods.discovery`` is ``loopback``: then none, and the CLI's loopback
-    profile keeps DDS on the node (the local cluster: one node, no cluster DNS)."""
+    """ROS_DISCOVERY_SERVER from ``pods.discovery``: ``service``, the Fleet's discovery Service
+    (deploy/discovery/, the chart's `discovery`); HOST:PORT, that server (the local cluster's:
+    on the real node's host network, where no Service name resolves); ``loopback``, none, and
+    the CLI's loopback profile keeps DDS on the node. With a server, Fast DDS uses UDP only
+    (``contracts.POD_TRANSPORTS``)."""
     if pods.discovery == "loopback":
         return []
+    server = (
+        discovery_server(fleet.name, fleet.namespace)
+        if pods.discovery == "service"
+        else pods.discovery
+    )
     return [
-        {"name": "ROS_DISCOVERY_SERVER", "value": discovery_server(fleet.name, fleet.namespace)}
+        {"name": "ROS_DISCOVERY_SERVER", "value": server},
+        {"name": POD_TRANSPORTS_ENV, "value": POD_TRANSPORTS},
     ]
 
 

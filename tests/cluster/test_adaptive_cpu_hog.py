@@ -20,7 +20,6 @@ are printed, not asserted (tests do not depend on CPU speed).
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from collections import defaultdict
@@ -34,7 +33,6 @@ import pytest
 import yaml
 from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
 from real_node_support import (
-    POD_DOMAIN,
     REAL_PODS,
     SMALL_RESOURCES,
     is_ready,
@@ -50,6 +48,7 @@ from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.adaptive_views import millicores
 from fleet_operator.resources import controller_resources
 from local_cluster import node as real_node
+from local_cluster import node_discovery
 from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
@@ -90,15 +89,8 @@ def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]
         with lock:
             samples[(str(msg.controller_id), sample.generation)].append(sample)
 
-    session_domain = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN
-    try:
+    with node_discovery.client_environment():
         transport = open_transport("adaptive_hog_test_status")
-    finally:
-        if session_domain is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = session_domain
     transport.subscribe("/fleet/controller_status", ControllerStatus, on_status)
     try:
         yield samples
@@ -199,7 +191,9 @@ def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
     kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
     name = new_namespace(kube_cluster)
+    node_discovery.start(kube_cluster.info, name)  # where the pods and this test meet
     yield name
+    node_discovery.stop(kube_cluster.info, name)
     kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
 
 
@@ -221,17 +215,10 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
         "adaptive": {"enabled": False},
     }
     apply_fleet(cluster, namespace, FLEET, spec)
-    session_domain = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN  # the operator hears the pods' status
-    try:
+    with node_discovery.client_environment():  # the operator hears the pods' status
         operator = OperatorProcess(
             cluster.kubeconfig, namespace, tmp_path / "operator.log", extra=("--adaptive",)
         ).start()
-    finally:
-        if session_domain is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = session_domain
     try:
         with odometry_flowing(range(1, AGENTS + 1)), controller_statuses() as statuses:
             (old_pod,) = wait_until(

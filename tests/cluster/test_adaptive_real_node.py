@@ -10,7 +10,6 @@ no restart, the CFS quota the new limit). The reaction time is printed, not asse
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,7 +18,6 @@ from typing import Any
 import pytest
 from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
 from real_node_support import (
-    POD_DOMAIN,
     container_cgroup,
     is_ready,
     odometry_flowing,
@@ -28,6 +26,7 @@ from real_node_support import (
     real_fleet_spec,
 )
 
+from local_cluster import node_discovery
 from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
@@ -40,7 +39,9 @@ def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
     kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
     name = new_namespace(kube_cluster)
+    node_discovery.start(kube_cluster.info, name)  # where the pods and this test meet
     yield name
+    node_discovery.stop(kube_cluster.info, name)
     kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)
 
 
@@ -74,17 +75,10 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
         "cpuStep": 0.1,
     }
     apply_fleet(cluster, namespace, FLEET, spec)
-    session_domain = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = POD_DOMAIN  # the operator hears the pods' status
-    try:
+    with node_discovery.client_environment():  # the operator hears the pods' status
         operator = OperatorProcess(
             cluster.kubeconfig, namespace, tmp_path / "operator.log", extra=("--adaptive",)
         ).start()
-    finally:
-        if session_domain is None:
-            os.environ.pop("ROS_DOMAIN_ID")
-        else:
-            os.environ["ROS_DOMAIN_ID"] = session_domain
     try:
         with odometry_flowing(range(1, 3)):
             (pod,) = wait_until(

@@ -27,6 +27,7 @@ from fleet_app.experiment.cluster_run import (
     cpu_cores,
     fleet_values,
     handover_from_status,
+    local_fleet_spec,
     parse_controller_args,
     settled,
 )
@@ -46,7 +47,7 @@ def test_controller_args_and_cpu_quantities_parse() -> None:
     assert cpu_cores("500m") == 0.5 and cpu_cores("1.5") == 1.5 and cpu_cores(None) == 0.0
 
 
-def test_the_release_values_put_the_fleet_on_the_real_node_with_loopback_dds(
+def test_the_release_values_put_the_fleet_on_the_real_node_as_values_local_says(
     tmp_path: Path,
 ) -> None:
     settings = ExperimentSettings(
@@ -55,7 +56,8 @@ def test_the_release_values_put_the_fleet_on_the_real_node_with_loopback_dds(
     values = fleet_values(settings, None)
     spec = values["fleet"]["spec"]
     assert spec["agents"] == 2
-    assert spec["pods"]["discovery"] == "loopback", "no cluster DNS on the one-node cluster"
+    local_pods = local_fleet_spec()["pods"]
+    assert {k: spec["pods"][k] for k in local_pods} == local_pods, "values-local.yaml's pods"
     assert spec["pods"]["nodeSelector"] == real_node.NODE_SELECTOR
     assert spec["resources"]["cpuMax"] == 0.5, "values-local.yaml's Eq. 1-2 constants"
     assert values["planner"]["crossEvery"] == 5.0
@@ -124,3 +126,24 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     left = kube_cluster.kubectl("get", "deploy", "-n", NAMESPACE, "-o", "name", check=False)
     assert RELEASE not in left.stdout, "helm uninstall removed the release"
     assert not [p for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")]
+
+
+def test_kill_driver_at_is_refused_with_cluster() -> None:
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleet_app.cli.main",
+            "experiment",
+            "--cluster",
+            "--kill-driver-at",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=ROOT,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "--kill-driver-at works with the local scheduler only" in done.stderr
