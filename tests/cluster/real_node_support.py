@@ -9,6 +9,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from cnmpc_fleet.contracts import FLEET_LABEL
 from cnmpc_fleet.ros import open_transport
 from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
 from cnmpc_node.ros_messages import time_from_seconds
@@ -83,6 +84,14 @@ def odometry_flowing(agents: range, rate: float = 20.0) -> Iterator[None]:
 
 def pods(cluster: KubeCluster, namespace: str) -> list[dict[str, Any]]:
     items: list[dict[str, Any]] = cluster.kubectl_json("-n", namespace, "get", "pods")["items"]
+    return items
+
+
+def fleet_pods(cluster: KubeCluster, namespace: str, fleet: str) -> list[dict[str, Any]]:
+    """The CNMPC pods of one Fleet (not the namespace's discovery server or other pods)."""
+    selector = f"{FLEET_LABEL}={fleet}"
+    listed = cluster.kubectl_json("-n", namespace, "get", "pods", "-l", selector)
+    items: list[dict[str, Any]] = listed["items"]
     return items
 
 

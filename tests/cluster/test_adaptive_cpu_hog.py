@@ -35,10 +35,10 @@ from operator_support import OperatorProcess, apply_fleet, fleet_status, new_nam
 from real_node_support import (
     REAL_PODS,
     SMALL_RESOURCES,
+    fleet_pods,
     is_ready,
     odometry_flowing,
     pod_agents,
-    pods,
     put_image_on_node,
 )
 
@@ -222,7 +222,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
     try:
         with odometry_flowing(range(1, AGENTS + 1)), controller_statuses() as statuses:
             (old_pod,) = wait_until(
-                lambda: [p for p in pods(cluster, namespace) if is_ready(p)] or None,
+                lambda: [p for p in fleet_pods(cluster, namespace, FLEET) if is_ready(p)] or None,
                 420,
                 f"the {AGENTS}-agent CNMPC pod Ready on the real node\n{operator.log()}",
             )
@@ -286,14 +286,14 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
                 Make-before-break, from the operator's side: at the first poll that sees the
                 old pod terminating (or gone), every new controller has a Ready pod.
                 """
-                fleet_pods = [p for p in pods(cluster, namespace) if p["metadata"]["name"] != HOG]
-                ready = [p for p in fleet_pods if is_ready(p)]
+                current = fleet_pods(cluster, namespace, FLEET)
+                ready = [p for p in current if is_ready(p)]
                 if set(range(1, AGENTS + 1)) - _served(ready):
                     unready.append(time.monotonic())
                 controllers = fleet_status(cluster, namespace, FLEET).get("controllers") or []
                 names = {c["name"] for c in controllers}
-                old = [p for p in fleet_pods if p["metadata"]["uid"] == old_uid]
-                new = [p for p in fleet_pods if p["metadata"]["uid"] != old_uid]
+                old = [p for p in current if p["metadata"]["uid"] == old_uid]
+                new = [p for p in current if p["metadata"]["uid"] != old_uid]
                 released = not old or bool(old[0]["metadata"].get("deletionTimestamp"))
                 if released and not released_before_ready and len(names) >= 2:
                     ready_new = {
@@ -302,7 +302,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
                         if is_ready(p)
                     }
                     released_before_ready.extend(sorted(names - ready_new) or ["-"])
-                if old or len(names) < 2 or len(ready) != len(fleet_pods):
+                if old or len(names) < 2 or len(ready) != len(current):
                     return None
                 labels = {p["metadata"]["labels"].get("cnmpc.io/controller") for p in new}
                 return ready if labels == names and len(new) == len(names) else None

@@ -19,9 +19,9 @@ import pytest
 from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
 from real_node_support import (
     container_cgroup,
+    fleet_pods,
     is_ready,
     odometry_flowing,
-    pods,
     put_image_on_node,
     real_fleet_spec,
 )
@@ -82,7 +82,7 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
     try:
         with odometry_flowing(range(1, 3)):
             (pod,) = wait_until(
-                lambda: [p for p in pods(cluster, namespace) if is_ready(p)] or None,
+                lambda: [p for p in fleet_pods(cluster, namespace, FLEET) if is_ready(p)] or None,
                 420,
                 f"the CNMPC pod Ready on the real node\n{operator.log()}",
             )
@@ -104,7 +104,9 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
 
             def applied_in_place() -> dict[str, Any] | None:
                 """The same pod, its limit raised, and its container's quota at that limit."""
-                (now,) = [p for p in pods(cluster, namespace) if p["metadata"]["uid"] == uid]
+                (now,) = [
+                    p for p in fleet_pods(cluster, namespace, FLEET) if p["metadata"]["uid"] == uid
+                ]
                 limit = _millicores(_cpu_limit(now)) / 1000
                 if _cpu_limit(now) == before or abs(_quota_cores(now, cluster) - limit) > 1e-3:
                     return None
@@ -117,6 +119,8 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
                 f"quota applied {reaction:.1f} s after the pod was Ready (window 2 s)"
             )
             assert resized["status"]["containerStatuses"][0]["restartCount"] == 0
-            assert len(pods(cluster, namespace)) == 1, "no rollout: the same pod, resized"
+            assert len(fleet_pods(cluster, namespace, FLEET)) == 1, (
+                "no rollout: the same pod, resized"
+            )
     finally:
         operator.stop()

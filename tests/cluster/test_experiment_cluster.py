@@ -40,6 +40,10 @@ from local_cluster.handle import KubeCluster
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def _robot_namespaces() -> set[str]:
+    return {p.name for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")}
+
+
 def test_controller_args_and_cpu_quantities_parse() -> None:
     args = ["cnmpc", "--controller", "cnmpc-2", "--agent-ids", "5,6", "--generation", "3"]
     assert parse_controller_args(args) == ("cnmpc-2", (5, 6), 3)
@@ -94,6 +98,7 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     kube_cluster: KubeCluster, tmp_path: Path
 ) -> None:
     put_image_on_node(kube_cluster)  # fails clearly when this checkout's image is not built
+    robots_before = _robot_namespaces()  # other runs' on this shared machine
     out = tmp_path / "experiment"
     done = subprocess.run(
         [
@@ -125,7 +130,7 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     assert any(p.name.startswith(f"{RELEASE}-operator") for p in (out / "pod-logs").iterdir())
     left = kube_cluster.kubectl("get", "deploy", "-n", NAMESPACE, "-o", "name", check=False)
     assert RELEASE not in left.stdout, "helm uninstall removed the release"
-    assert not [p for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")]
+    assert not _robot_namespaces() - robots_before, "the run removed its robots' namespace"
 
 
 def test_kill_driver_at_is_refused_with_cluster() -> None:

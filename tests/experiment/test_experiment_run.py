@@ -37,8 +37,21 @@ def test_handed_over_counts_a_new_generation_and_a_new_controller_not_newcomers(
     os.geteuid() != 0 or not (shutil.which("iptables-legacy") or shutil.which("iptables")),
     reason="needs root and iptables",
 )
+def _ours_left(before: set[str]) -> list[str]:
+    """Robots' namespaces and node cgroups there now that were not before this run.
+
+    Names that existed before belong to other runs on this shared machine, not to this one.
+    """
+    now = {p.name for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")}
+    cgroups = Path("/sys/fs/cgroup/cpu")
+    if cgroups.exists():
+        now |= {p.name for p in cgroups.iterdir() if p.name.startswith("fleet-kubepods-")}
+    return sorted(now - before)
+
+
 def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: Path) -> None:
     out = tmp_path / "experiment"
+    before = set(_ours_left(set()))
     done = subprocess.run(
         [
             sys.executable,
@@ -81,7 +94,4 @@ def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: P
     (migration,) = numbers["migrations"]
     assert migration["agents"] == 4 and migration["moved"] == [1, 2]
     assert summary["settings"]["link_emulator"]["uplink"]["admitted"] > 0
-    assert not [p for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")]
-    cgroups = Path("/sys/fs/cgroup/cpu")
-    if cgroups.exists():
-        assert not [p for p in cgroups.iterdir() if p.name.startswith("fleet-kubepods-")]
+    assert not _ours_left(before), "the run removed its robots' namespace and node cgroup"

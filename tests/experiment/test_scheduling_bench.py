@@ -18,6 +18,8 @@ pytestmark = [
 
 
 def test_each_layout_is_measured_from_its_cgroups_and_they_are_removed_after() -> None:
+    root = Path(CGROUP_V1_CPU if CGROUP_V1_CPU.exists() else CGROUP_V2)
+    others = {p.name for p in root.iterdir()}  # other runs' groups on this shared machine
     layouts = (Layout("scheduled", "2 x 1", (1, 1)), Layout("unscheduled", "1 x 2", (2,)))
     lines: list[str] = []
     bench = run_bench(ResourceModel(), steps=10, horizon=10, progress=lines.append, layouts=layouts)
@@ -26,5 +28,5 @@ def test_each_layout_is_measured_from_its_cgroups_and_they_are_removed_after() -
         assert configuration.cpu_seconds > 0 and configuration.steps == 10
         assert configuration.cpu_cores.values and min(configuration.cpu_cores.values) >= 0
     assert bench["scheduled"].controllers == 2 and len(lines) == 2
-    root = CGROUP_V1_CPU if CGROUP_V1_CPU.exists() else CGROUP_V2
-    assert not [p for p in Path(root).iterdir() if p.name.startswith("fleet-kubepods-")]
+    left = [p for p in root.iterdir() if p.name.startswith("fleet-kubepods-")]
+    assert not [p for p in left if p.name not in others]
