@@ -117,6 +117,11 @@ class Plant:
         """Queue inputs (agents, 3) that take effect at ``apply_at``."""
         self._pending.append((apply_at, u.copy()))
 
+    def queued_or_flown(self) -> FloatArray:
+        """The inputs the agents will fly once every queued command acted (a lost command
+        changes nothing for its agent)."""
+        return (self._pending[-1][1] if self._pending else self.u).copy()
+
     def advance(self, until: float) -> float:
         """Integrate to ``until``; return the smallest pairwise distance seen on the way."""
         closest = math.inf
@@ -155,6 +160,7 @@ def simulate(
     late_safe: bool = False,
     stall: Callable[[int], float] | None = None,
     on_loop: Callable[[], None] | None = None,
+    loss: float = 0.0,
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
@@ -173,7 +179,11 @@ def simulate(
     ``stall(k)`` seconds for the ``k``-th solve (a solver starved or descheduled that long);
     the next solve starts at the first tick after the previous one ended.
     ``on_loop`` is called once the controller is built, right before the first period.
+    ``loss`` drops each agent's odometry on the uplink and each agent's command on the
+    downlink with that probability (seeded, so runs repeat); a lost command leaves the agent
+    on the inputs it flies, as the onboard shell keeps its last valid command.
     """
+    rng = np.random.default_rng(13)
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
     controller = CnmpcController(spec, ids, solver, cold_start=cold_start, late_safe=late_safe)
@@ -196,7 +206,8 @@ def simulate(
         now = k * dt
         stamp, state = plant.measured(delay / 2)
         for i, agent in enumerate(ids):
-            controller.update_odometry(agent, state[i], stamp)
+            if loss == 0.0 or rng.random() >= loss:
+                controller.update_odometry(agent, state[i], stamp)
         if late_safe:
             answer = worker.finished(now)
             step = controller.publish_tick(now, answer, worker.busy(now))
@@ -209,7 +220,11 @@ def simulate(
             assert step.solution is not None
             _record_solution(result, step.solution)
         if step.commands:
-            plant.command(now + delay / 2, np.stack([step.commands[a] for a in ids]))
+            inputs = np.stack([step.commands[a] for a in ids])
+            if loss > 0.0:
+                kept = rng.random(len(ids)) >= loss
+                inputs = np.where(kept[:, None], inputs, plant.queued_or_flown())
+            plant.command(now + delay / 2, inputs)
         result.min_separation = min(result.min_separation, plant.advance(now + dt))
         result.positions.append(plant.x[:, POSITION].copy())
         error = float(np.max(np.linalg.norm(plant.x[:, POSITION] - scenario.goals, axis=1)))

@@ -60,6 +60,19 @@ def test_a_round_trip_delay_is_compensated_by_the_predictor() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("stalls", [False, True])
+def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(stalls: bool) -> None:
+    """F8 (issue 13): 10 % loss of odometry and of commands, 100 ms each way, four agents
+    crossing the centre, on the deployed node's late-safe loop; with ``stalls`` every fifth
+    solve is also 0.25 s late (a starved controller, as on the busy host of the report)."""
+    stall = (lambda k: 0.25 if k % 5 == 4 else 0.0) if stalls else None
+    result = simulate(
+        SPEC, circle_swap(4), steps=120, delay=0.2, loss=0.1, late_safe=True, stall=stall
+    )
+    _assert_safe_and_done(result, SPEC, 10.0)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["ipopt", "ipopt-tuned"])
 def test_the_ipopt_solvers_fly_the_same_swap_safely(solver: str) -> None:
     result = simulate(SPEC, line_swap(4), steps=60, solver=solver)
