@@ -25,7 +25,9 @@ def add_subcommand(subparsers: Any) -> None:
         help="fly the whole closed loop locally: MuJoCo swarm, proxy, CNMPCs, scheduler",
         description="Fly a growing swarm (the paper's 4 -> 7 -> 10 by default) in MuJoCo, over "
         "the UDP tunnel and the proxy, controlled by one `fleet cnmpc` process per controller "
-        "of the operator's plan, migrating agents make-before-break when the fleet grows. "
+        "that the operator's own reconcile asks for, migrating agents make-before-break when "
+        "the fleet grows; the mission planner node publishes the references and the "
+        "assignment. "
         "Runs in real time by default (controllers on the wall clock with their solve budget, "
         "as in a cluster: on a busy machine they fall back and the flight gets worse); "
         "--sim-time steps everything on the simulation's clock instead. "

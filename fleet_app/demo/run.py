@@ -5,10 +5,14 @@ Every part is the real one, wired as in a cluster but as local processes and thr
 * the MuJoCo swarm (`sim.runner.SwarmRunner`) on this thread, paced to real time, the
   agent end of the tunnel on real UDP sockets, the onboard failsafe armed;
 * the proxy (`udp_proxy.proxy.Proxy`) on its own ROS node, a fresh random link key;
-* one `fleet cnmpc` process per controller, run by the local scheduler (the operator's plan,
-  make-before-break) on a thread of its own, so a handover never stalls the physics;
-* the planner's part: the mission (`scenario`) decides how many agents fly, agents join the
-  swarm at each phase start, and every agent's reference is published twice a second.
+* one `fleet cnmpc` process per controller, run by the local scheduler (the operator's own
+  reconcile over an in-memory Fleet, processes for pods, make-before-break) on a thread of
+  its own, so a handover never stalls the physics;
+* the real mission planner node (`mission_planner.node.PlannerNode`, stepped twice a second
+  of mission time): it republishes the Fleet status' assignment and publishes every agent's
+  reference; its mission takes off at once, and neighbours cross in turns, one turn in the
+  second half of each phase (`Scenario.mission`);
+* the scenario decides how many agents fly; agents join the swarm at each phase start.
 
 Mission time 0 is when the first controller has taken its agents over (its start-up,
 solver build and first solve come before); the mission clock stands still while a handover
@@ -37,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import secrets
 import threading
 import time
@@ -47,15 +52,12 @@ from typing import Any
 
 import numpy as np
 
-from cnmpc_fleet.contracts import agent_topic
-from cnmpc_fleet.ros import topics
-from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
-from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
+from cnmpc_fleet.ros.transport import Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_app.demo.scenario import Scenario
 from fleet_app.demo.scheduler import Handover, LocalScheduler, SchedulerError
 from fleet_app.demo.summary import PhaseResult, summarise
-from mission_planner.references import reference_message
+from mission_planner.formation import Point
 from sim.agent import AgentConfig
 from sim.recorder import Recorder
 from sim.runner import SimConfig, SwarmRunner, run_paced
@@ -66,7 +68,7 @@ from udp_proxy.settings import ProxySettings
 LOG = logging.getLogger("fleet.demo")
 FLEET = "demo"
 REFERENCE_PERIOD = 0.5
-"""Simulated seconds between reference messages of each agent."""
+"""Simulated seconds between the planner's steps (the references of every agent)."""
 PROGRESS_PERIOD = 2.0
 RECORD_RATE = 50.0
 LOCKSTEP_LAG = 0.25
@@ -106,6 +108,13 @@ class _Mission:
         self.handovers: list[Handover] = []
         self.error: BaseException | None = None
         self.done = threading.Event()
+        self.now = 0.0
+        """mission time [s] as the sim thread last computed it (0 before mission time 0)"""
+
+    def clock_ns(self) -> int:
+        """The mission clock for the planner: it times the crossing turns."""
+        with self.lock:
+            return round(max(self.now, 0.0) * 1e9)
 
 
 def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[str, Any]:
@@ -132,18 +141,6 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
             command_key=command_key,
         )
         proxy = Proxy(proxy_settings, key, proxy_node).start()
-        planner = open_transport("demo_mission")
-        transports.append(planner)
-        scheduler = LocalScheduler(
-            dataclasses.replace(settings.spec, agents=scenario.schedule[0]),
-            planner,
-            FLEET,
-            settings.out_dir / "logs",
-            ready_timeout=settings.ready_timeout,
-            progress=progress,
-            command_key=command_key,
-            use_sim_time=settings.sim_time,
-        )
         capacity = max(scenario.schedule)
         config = SimConfig(
             capacity=capacity,
@@ -157,11 +154,25 @@ def run_demo(settings: DemoSettings, progress: Callable[[str], None]) -> dict[st
         recorder = Recorder(capacity, trajectory_every=config.steps_per(RECORD_RATE))
         runner = SwarmRunner(config, scenario.agents(0), UdpLinks(proxy.address), key, recorder)
         mission = _Mission()
+        planner = open_transport("mission_planner")
+        transports.append(planner)
+        scheduler = LocalScheduler(
+            dataclasses.replace(settings.spec, agents=scenario.schedule[0]),
+            planner,
+            FLEET,
+            settings.out_dir / "logs",
+            ready_timeout=settings.ready_timeout,
+            progress=progress,
+            command_key=command_key,
+            use_sim_time=settings.sim_time,
+            mission=scenario.mission(),
+            mission_clock_ns=mission.clock_ns,
+        )
         worker = threading.Thread(
             target=_schedule, args=(scheduler, scenario, mission, progress), daemon=True
         )
         worker.start()
-        phases = _fly(runner, scenario, planner, mission, settings.sim_time, progress)
+        phases = _fly(runner, scenario, scheduler, mission, settings.sim_time, progress)
         mission.done.set()
         worker.join(timeout=settings.ready_timeout)
         if mission.error is not None:
@@ -232,13 +243,12 @@ def _schedule(
 def _fly(
     runner: SwarmRunner,
     scenario: Scenario,
-    planner: Transport,
+    scheduler: LocalScheduler,
     mission: _Mission,
     sim_time: bool,
     progress: Callable[[str], None],
 ) -> list[PhaseResult]:
-    """The sim thread: physics, joins and leaves, references, phase bookkeeping."""
-    references: dict[int, Publisher[MultiDOFJointTrajectory]] = {}
+    """The sim thread: physics, joins and leaves, the planner's steps, phase bookkeeping."""
     phases: list[PhaseResult] = []
     next_reference = 0.0
     next_progress = 0.0
@@ -254,7 +264,8 @@ def _fly(
                 mission.paused_total += runner.time - mission.paused_at
                 mission.paused_at = None
             now = runner.time if mission.paused_at is None else mission.paused_at
-            return now - mission.start - mission.paused_total
+            mission.now = now - mission.start - mission.paused_total
+            return mission.now
 
     def between_ticks() -> None:
         nonlocal next_reference, next_progress
@@ -263,7 +274,8 @@ def _fly(
         phase = scenario.phase(time_in)
         with mission.lock:
             if phase != mission.phase:
-                phases.append(_phase_result(runner, scenario, mission.phase, time_in))
+                targets = scheduler.planner_targets()
+                phases.append(_phase_result(runner, scenario, mission.phase, time_in, targets))
                 mission.phase = phase
                 mission.paused_at = runner.time
         _resize(runner, scenario.agents(phase))
@@ -274,7 +286,7 @@ def _fly(
                 mission.lockstep_wall_s += waited
                 mission.lockstep_timeouts += waited > LOCKSTEP_TIMEOUT
         if runner.time >= next_reference:
-            _publish_references(runner.time, planner, references, scenario.targets(time_in))
+            scheduler.step_planner()
             next_reference = runner.time + REFERENCE_PERIOD
         if runner.time >= next_progress:
             progress(_progress_line(runner, time_in))
@@ -287,7 +299,8 @@ def _fly(
     run_paced(runner, None, 1.0, between_ticks, should_stop, catch_up=not sim_time)
     final = mission_time()
     if final is not None and final >= scenario.duration:
-        phases.append(_phase_result(runner, scenario, len(scenario.schedule) - 1, final))
+        targets = scheduler.planner_targets()
+        phases.append(_phase_result(runner, scenario, len(scenario.schedule) - 1, final, targets))
     return phases
 
 
@@ -315,30 +328,21 @@ def _resize(runner: SwarmRunner, agents: tuple[int, ...]) -> None:
             runner.leave(agent_id)
 
 
-def _publish_references(
-    now: float,
-    planner: Transport,
-    publishers: dict[int, Publisher[MultiDOFJointTrajectory]],
-    targets: dict[int, tuple[float, float, float]],
-) -> None:
-    stamp = round(now * 1e9)
-    for agent_id, target in targets.items():
-        if agent_id not in publishers:
-            publishers[agent_id] = planner.publisher(
-                agent_topic(agent_id, "reference"), MultiDOFJointTrajectory, topics.REFERENCE_QOS
-            )
-        publishers[agent_id].publish(reference_message(agent_id, target, stamp))
-
-
 def _phase_result(
-    runner: SwarmRunner, scenario: Scenario, phase: int, mission_time: float
+    runner: SwarmRunner,
+    scenario: Scenario,
+    phase: int,
+    mission_time: float,
+    targets: dict[int, Point],
 ) -> PhaseResult:
-    """Where every agent is at the end of ``phase``, against its target."""
-    targets = scenario.targets(min(mission_time, (phase + 1) * scenario.phase_seconds) - 1e-6)
+    """Where every agent of ``phase`` is at its end, against the target the planner published
+    last (infinitely far for an agent it gave none)."""
     positions = runner.swarm.state().positions
     errors = {
-        agent_id: float(np.linalg.norm(positions[agent_id - 1] - np.array(target)))
-        for agent_id, target in targets.items()
+        agent_id: float(np.linalg.norm(positions[agent_id - 1] - np.array(targets[agent_id])))
+        if agent_id in targets
+        else math.inf
+        for agent_id in scenario.agents(phase)
     }
     return PhaseResult(phase, scenario.schedule[phase], mission_time, errors)
 

@@ -1,16 +1,19 @@
-"""The demo's mission as a function of time: how many agents fly, and where each should be.
+"""The demo's mission as a function of time: how many agents fly in each phase. Pure.
 
-Pure. Time is mission time: 0 when the first controller has taken its agents over. Each
-phase flies ``schedule[k]`` agents (1..n) for ``phase_seconds``; the fleet grows (or shrinks)
-at each phase start, as in the paper's 4 -> 7 -> 10. In the second half of every phase the
-agents of ``swap`` exchange places head-on, and they swap back at the next phase start.
+Time is mission time: 0 when the first controller has taken its agents over. Each phase
+flies ``schedule[k]`` agents (1..n) for ``phase_seconds``; the fleet grows (or shrinks) at
+each phase start, as in the paper's 4 -> 7 -> 10. Where the agents fly is the mission
+planner's (`mission_planner.mission.Mission`, taken off at once): each hovers above its
+start cell, and neighbours exchange places head-on in turns (`Crossing`), one turn in the
+second half of every phase, so that the fleet changes while every agent is home.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mission_planner.formation import Formation, Point, swapped
+from mission_planner.formation import Crossing, Formation
+from mission_planner.mission import Mission
 
 MAX_AGENTS = 100
 
@@ -21,11 +24,10 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Scenario:
-    """Agent counts per phase, phase length and the pair that swaps."""
+    """Agent counts per phase, phase length and the hover grid."""
 
     schedule: tuple[int, ...] = (4, 7, 10)
     phase_seconds: float = 20.0
-    swap: tuple[int, int] = (1, 2)
     formation: Formation = field(default_factory=Formation)
 
     def validate(self) -> None:
@@ -48,11 +50,12 @@ class Scenario:
         """Return the agents flying in ``phase``."""
         return tuple(range(1, self.schedule[phase] + 1))
 
-    def targets(self, time: float) -> dict[int, Point]:
-        """Return every flying agent's target point at mission time ``time``."""
-        phase = self.phase(time)
-        points = self.formation.hover_points(self.agents(phase))
-        into_phase = time - phase * self.phase_seconds
-        if time >= 0 and into_phase >= self.phase_seconds / 2:
-            return swapped(points, *self.swap)
-        return points
+    def mission(self) -> Mission:
+        """Return the planner's mission, airborne: home in the first half of each phase,
+        a crossing turn (even rows, then odd rows, ...) in the second half."""
+        mission = Mission(
+            altitude=self.formation.altitude,
+            crossing=Crossing(self.phase_seconds / 2, self.formation.columns),
+        )
+        mission.command("takeoff")
+        return mission

@@ -1,20 +1,24 @@
-"""The local scheduler: the operator's plan, run as `fleet cnmpc` processes instead of pods.
+"""The local scheduler: the operator and the planner of a cluster, with processes for pods.
 
-What the operator and the planner do in a cluster, on one machine: the same partitioning and
-generations (`fleet_operator.plan`, `fleet_operator.generations`), one `fleet cnmpc` process
-per controller with the operator's own NMPC arguments, and the assignment on the latched
-`/fleet/assignment`. A change is make-before-break, as the operator's surge rollout is:
-
-1. start a process for every controller whose agent set changed (the old one keeps flying);
-2. wait until each new process reports ``ready`` at its generation on
-   `/fleet/controller_status` (its first valid solution);
-3. publish the new assignment: the proxy switches each agent on its new owner's first command;
-4. after ``handover_grace`` stop the processes that were replaced or are no longer planned.
+What runs in a cluster runs here, with the same code: the operator's pure reconcile
+(`fleet_operator.reconcile.reconcile`: plan, generations, desired Deployments and its rollout
+rules, make-before-break) over an in-memory Fleet, and the real mission planner node
+(`mission_planner.node.PlannerNode`), which republishes the Fleet status' assignment on the
+latched `/fleet/assignment` when its generation moves and, once its mission has taken off,
+every agent's reference. Only the kubelet is local: each desired Deployment is one
+`fleet cnmpc` process started with the Deployment's own container arguments (its probes on a
+free loopback port), updated surge-first like a Deployment (`maxSurge 1, maxUnavailable 0`):
+the new process starts, and the old one stops ``handover_grace`` after the new one reports
+``ready`` at its generation on `/fleet/controller_status`. So the rollout is the operator's:
+a controller handing agents over keeps flying them until the controllers receiving them are
+ready, surplus controllers go only when every remaining one is ready, and the proxy switches
+each agent on its new owner's first command.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import os
 import signal
 import subprocess
@@ -24,17 +28,31 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from cnmpc_fleet.command_auth import ENV_COMMAND_KEY
-from cnmpc_fleet.contracts import ASSIGNMENT_TOPIC, CONTROLLER_STATUS_TOPIC, cnmpc_argv
+from cnmpc_fleet.contracts import (
+    CONTROLLER_LABEL,
+    CONTROLLER_STATUS_TOPIC,
+    GENERATION_ANNOTATION,
+    MISSION_ANNOTATION,
+)
 from cnmpc_fleet.ros import topics
-from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment, ControllerStatus
+from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
 from cnmpc_fleet.ros.transport import Transport
 from cnmpc_fleet.spec.model import FleetSpec
-from fleet_operator.generations import next_generations
+from cnmpc_fleet.spec.parse import spec_to_dict
+from fleet_operator.desired import FleetRef
+from fleet_operator.diff import ObjectKey
 from fleet_operator.partition import Migration
-from fleet_operator.plan import make_plan
+from fleet_operator.reconcile import ClusterView, reconcile
+from mission_planner.formation import Point
+from mission_planner.mission import Mission
+from mission_planner.node import PlannerNode
+
+LOOP_PERIOD = 0.1
+"""Wall seconds between reconcile passes while a change rolls out."""
+LOCAL_NAMESPACE = "local"
 
 
 class SchedulerError(RuntimeError):
@@ -43,9 +61,9 @@ class SchedulerError(RuntimeError):
 
 @dataclass
 class ControllerProcess:
-    """One running `fleet cnmpc`: who it is and its process; with ``spec.replicas > 1`` the
-    first instance, the others in ``standbys`` (hot standby: same inputs, warm plans; the proxy
-    forwards one instance per agent at a time)."""
+    """One running `fleet cnmpc` (a pod): who it is and its process; with ``spec.replicas >
+    1`` the first instance, the others in ``standbys`` (hot standby: same inputs, warm plans;
+    the proxy forwards one instance per agent at a time)."""
 
     name: str
     agents: tuple[int, ...]
@@ -91,11 +109,68 @@ class Handover:
     stopped: tuple[str, ...]
     migrations: tuple[Migration, ...]
     seconds: float
-    """from the request to the assignment being published"""
+    """from the request until the Fleet is Ready (every controller ready, old pods gone)"""
+
+
+class LocalFleet:
+    """The Fleet resource in memory: what the planner reads and patches, and its status."""
+
+    def __init__(self, name: str, spec: FleetSpec) -> None:
+        self.name = name
+        self.spec = spec
+        self.generation = 1
+        """metadata.generation: moves with every change of the spec"""
+        self.status: dict[str, Any] = {}
+        self.annotations: dict[str, str] = {}
+        self.lock = threading.Lock()
+
+    def get(self) -> dict[str, Any] | None:
+        """Return the Fleet as the apiserver would (name, annotations, spec.agents, status)."""
+        with self.lock:
+            return {
+                "metadata": {"name": self.name, "annotations": dict(self.annotations)},
+                "spec": {"agents": self.spec.agents},
+                "status": dict(self.status),
+            }
+
+    def set_agents(self, agents: int) -> None:
+        """Patch spec.agents (what `kubectl scale` and the planner do)."""
+        with self.lock:
+            if agents != self.spec.agents:
+                self.spec = dataclasses.replace(self.spec, agents=agents)
+                self.generation += 1
+
+    def set_mission_state(self, text: str) -> None:
+        """Keep the planner's mission annotation."""
+        with self.lock:
+            self.annotations[MISSION_ANNOTATION] = text
+
+
+@dataclass
+class _Deployment:
+    """One desired Deployment and the processes that are its pods."""
+
+    manifest: dict[str, Any]
+    template: int
+    """the Deployment's metadata.generation: how often its pod template changed"""
+    current: ControllerProcess | None = None
+    """the pod of the current template"""
+    old: list[ControllerProcess] = dataclasses.field(default_factory=list)
+    """pods of earlier templates, kept until the current one is ready (surge)"""
+
+
+def _identity(manifest: dict[str, Any]) -> tuple[str, int]:
+    """The controller and generation a Deployment's pods run."""
+    meta = manifest["metadata"]
+    return meta["labels"][CONTROLLER_LABEL], int(meta["annotations"][GENERATION_ANNOTATION])
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 class LocalScheduler:
-    """Run the plan for a changing agent count as local controller processes."""
+    """Run the operator's reconcile for a changing agent count, with processes for pods."""
 
     def __init__(
         self,
@@ -109,125 +184,269 @@ class LocalScheduler:
         on_start: Callable[[ControllerProcess], None] = lambda _controller: None,
         command_key: bytes | None = None,
         use_sim_time: bool = False,
+        mission: Mission | None = None,
+        mission_clock_ns: Callable[[], int] = time.time_ns,
     ) -> None:
-        """``command_key``: handed to every controller process ($FLEET_COMMAND_KEY) to
-        sign its commands with. ``use_sim_time``: every controller steps on the odometry's
-        clock (`fleet cnmpc --use-sim-time`, for a simulation on the stepped clock)."""
-        self.command_key = command_key
-        self.use_sim_time = use_sim_time
+        """``command_key``: handed to every controller process ($FLEET_COMMAND_KEY) to sign
+        its commands with. ``use_sim_time``: every controller steps on the odometry's clock
+        (`fleet cnmpc --use-sim-time`). ``mission`` and ``mission_clock_ns``: the planner's
+        mission (default: one that never takes off, so the planner only publishes the
+        assignment) and its clock."""
         self.spec = spec
-        self.on_start = on_start
-        """called with each controller process right after it started (e.g. to cgroup it)"""
-        self.fleet = fleet
+        self.fleet = LocalFleet(fleet, spec)
+        self.ref = FleetRef(fleet, LOCAL_NAMESPACE)
         self.log_dir = log_dir
         self.ready_timeout = ready_timeout
         self.handover_grace = handover_grace
         self.progress = progress
-        self.generation = 0
-        self.running: dict[str, ControllerProcess] = {}
+        self.on_start = on_start
+        """called with each controller process right after it started (e.g. to cgroup it)"""
+        self.command_key = command_key
+        self.use_sim_time = use_sim_time
+        self.deployments: dict[str, _Deployment] = {}
+        self.services: dict[str, dict[str, Any]] = {}
+        """the Services the operator asked for (nothing serves them here)"""
         self.started: list[ControllerProcess] = []
         """every process ever started, running or not"""
         self.statuses: dict[tuple[str, int], ControllerStatus] = {}
         self._status_lock = threading.Lock()
-        self._assignments = transport.publisher(ASSIGNMENT_TOPIC, Assignment, topics.ASSIGNMENT_QOS)
         self._subscription = transport.subscribe(
             CONTROLLER_STATUS_TOPIC, ControllerStatus, self._on_status, topics.STATUS_QOS
         )
+        self._announced_generation = 0
+        self._announced: set[tuple[str, int]] = set()
+        """(controller, generation) whose readiness was reported"""
+        self._planner_lock = threading.Lock()
+        self.planner = PlannerNode(
+            transport, self.fleet, mission or Mission(), clock_ns=mission_clock_ns
+        )
+        """the real planner node: the status' assignment on /fleet/assignment, references"""
+
+    @property
+    def running(self) -> dict[str, ControllerProcess]:
+        """The current pod of every Deployment, by controller name."""
+        return {
+            _identity(d.manifest)[0]: d.current
+            for d in self.deployments.values()
+            if d.current is not None
+        }
+
+    @property
+    def generation(self) -> int:
+        """The fleet's assignment generation (0 before the first plan)."""
+        with self.fleet.lock:
+            return int(self.fleet.status.get("assignmentGeneration", 0))
+
+    def step_planner(self) -> None:
+        """Run one step of the planner node (from any thread)."""
+        with self._planner_lock:
+            self.planner.step()
+
+    def planner_targets(self) -> dict[int, Point]:
+        """Return the targets the planner published last, by agent id."""
+        with self._planner_lock:
+            return dict(self.planner.targets)
 
     def _on_status(self, status: ControllerStatus) -> None:
         with self._status_lock:
             self.statuses[(status.controller_id, status.generation)] = status
 
+    def _ready(self, process: ControllerProcess | None) -> bool:
+        if process is None:
+            return False
+        with self._status_lock:
+            status = self.statuses.get((process.name, process.generation))
+        return status is not None and status.ready
+
     def apply(self, agents: int) -> Handover:
-        """Make ``agents`` agents (1..agents) flown by the planned controllers."""
+        """Scale the Fleet to ``agents`` and run reconcile passes until it is Ready."""
         began = time.monotonic()
-        previous = {name: c.agents for name, c in self.running.items()}
-        plan = make_plan(dataclasses.replace(self.spec, agents=agents), previous or None)
-        generations = next_generations(
-            self.generation,
-            {name: (c.agents, c.generation) for name, c in self.running.items()},
-            plan.assignment(),
-        )
-        changed = [
-            c
-            for c in plan.controllers
-            if c.name not in self.running or self.running[c.name].agents != c.agents
-        ]
-        fresh: dict[str, ControllerProcess] = {}
-        try:
-            for c in changed:
-                fresh[c.name] = self._start(c.name, c.agents, generations.per_controller[c.name])
-            for controller in fresh.values():
-                self._wait_ready(controller)
-        except BaseException:
-            for controller in fresh.values():
-                controller.stop()
-            raise
-        self.generation = generations.fleet
-        self._publish(plan.assignment(), generations.per_controller)
-        seconds = time.monotonic() - began
-        replaced = [self.running[name] for name in fresh if name in self.running]
-        retired = [c for name, c in self.running.items() if name not in plan.assignment()]
-        self.running = {name: fresh.get(name) or self.running[name] for name in plan.assignment()}
-        if replaced or retired:
-            time.sleep(self.handover_grace)
-        for controller in replaced + retired:
-            controller.stop()
+        self.fleet.set_agents(agents)
+        first_started = len(self.started)
+        stopped: list[str] = []
+        while True:
+            with self.fleet.lock:
+                raw, generation, status = (
+                    spec_to_dict(self.fleet.spec),
+                    self.fleet.generation,
+                    dict(self.fleet.status),
+                )
+            outcome = reconcile(
+                self.ref, raw, generation, status, ClusterView(live=self._live()), _now()
+            )
+            with self.fleet.lock:
+                self.fleet.status = {**self.fleet.status, **outcome.status}
+            self.step_planner()
+            for manifest in outcome.changes.apply:
+                if manifest["kind"] == "Deployment":
+                    self._apply(manifest)
+                else:
+                    self.services[manifest["metadata"]["name"]] = manifest
+            for kind, name in outcome.changes.delete:
+                if kind == "Deployment" and name in self.deployments:
+                    stopped += self._delete(name)
+                if kind == "Service":
+                    self.services.pop(name, None)
+            stopped += self._roll()
+            self.check_alive()
+            self._report()
+            if self._converged(outcome.status) and not outcome.changes.apply:
+                break
+            if time.monotonic() - began > self.ready_timeout:
+                self._time_out()
+            time.sleep(LOOP_PERIOD)
+        with self.fleet.lock:
+            status = dict(self.fleet.status)
         return Handover(
             agents=agents,
-            generation=self.generation,
-            controllers={n: (c.agents, c.generation) for n, c in self.running.items()},
-            started=tuple(fresh),
-            stopped=tuple(c.name for c in replaced + retired),
-            migrations=plan.migrations,
-            seconds=seconds,
+            generation=int(status.get("assignmentGeneration", 0)),
+            controllers={
+                str(c["name"]): (tuple(int(a) for a in c["agents"]), int(c["generation"]))
+                for c in status.get("controllers", [])
+            },
+            started=tuple(dict.fromkeys(p.name for p in self.started[first_started:])),
+            stopped=tuple(dict.fromkeys(stopped)),
+            migrations=tuple(
+                Migration(int(m["agent"]), m["from"], str(m["to"]))
+                for m in status.get("migrations", [])
+            ),
+            seconds=time.monotonic() - began,
         )
 
+    def _time_out(self) -> None:
+        late = [
+            d.current
+            for d in self.deployments.values()
+            if d.current is not None and not self._ready(d.current)
+        ]
+        names = ", ".join(f"{p.name} (generation {p.generation})" for p in late)
+        logs = ", ".join(p.log.name for p in late)
+        raise SchedulerError(
+            f"{names or 'the fleet'} not ready after {self.ready_timeout:.0f} s; "
+            f"its log: {logs or self.log_dir}"
+        )
+
+    def _report(self) -> None:
+        """Say once when a pod is ready and when the planner published a new assignment."""
+        for process in self.running.values():
+            key = (process.name, process.generation)
+            if key not in self._announced and self._ready(process):
+                self._announced.add(key)
+                self.progress(f"{process.name} (generation {process.generation}) ready")
+        generation = self.generation
+        if generation and generation != self._announced_generation:
+            self._announced_generation = generation
+            with self.fleet.lock:
+                controllers = list(self.fleet.status.get("controllers", []))
+            self.progress(
+                f"assignment generation {generation} (published by the planner): "
+                + ", ".join(f"{c['name']} {c['agents']}" for c in controllers)
+            )
+
+    def _converged(self, status: dict[str, Any]) -> bool:
+        ready: dict[str, Any] = next(
+            (c for c in status.get("conditions", []) if c["type"] == "Ready"), {}
+        )
+        return ready.get("status") == "True" and all(not d.old for d in self.deployments.values())
+
+    def _live(self) -> dict[ObjectKey, dict[str, Any]]:
+        """The Deployments as the apiserver would show them, status from the processes."""
+        live: dict[ObjectKey, dict[str, Any]] = {}
+        for name, deployment in self.deployments.items():
+            replicas = int(deployment.manifest["spec"].get("replicas", 1))
+            ready = replicas * int(self._ready(deployment.current))
+            live[("Deployment", name)] = {
+                **deployment.manifest,
+                "metadata": {**deployment.manifest["metadata"], "generation": deployment.template},
+                "status": {
+                    "observedGeneration": deployment.template,
+                    "replicas": ready + replicas * len(deployment.old),
+                    "updatedReplicas": replicas * int(deployment.current is not None),
+                    "readyReplicas": ready,
+                },
+            }
+        live.update({("Service", name): manifest for name, manifest in self.services.items()})
+        return live
+
+    def _apply(self, manifest: dict[str, Any]) -> None:
+        """Create or update one Deployment: a new pod template starts a new pod (surge)."""
+        name = manifest["metadata"]["name"]
+        known = self.deployments.get(name)
+        if known is not None and _identity(known.manifest) == _identity(manifest):
+            known.manifest = manifest
+            return
+        if known is None:
+            known = self.deployments[name] = _Deployment(manifest, 1)
+        else:
+            known.manifest, known.template = manifest, known.template + 1
+            if known.current is not None:
+                known.old.append(known.current)
+        known.current = self._start(manifest)
+
+    def _roll(self) -> list[str]:
+        """Stop the old pods of every Deployment whose current pod is ready."""
+        stopped: list[str] = []
+        for deployment in self.deployments.values():
+            if deployment.old and self._ready(deployment.current):
+                time.sleep(self.handover_grace)
+                for process in deployment.old:
+                    process.stop()
+                    stopped.append(process.name)
+                deployment.old = []
+        return stopped
+
+    def _delete(self, name: str) -> list[str]:
+        deployment = self.deployments.pop(name)
+        pods = [p for p in (deployment.current, *deployment.old) if p is not None]
+        for process in pods:
+            process.stop()
+        return [p.name for p in pods]
+
     def check_alive(self) -> None:
-        """Raise SchedulerError if a running controller process has exited."""
-        for controller in self.running.values():
-            code = controller.process.poll()
-            if code is not None and not controller.alive():
-                raise SchedulerError(
-                    f"{controller.name} (generation {controller.generation}) exited with code "
-                    f"{code}; its log: {controller.log.name}"
-                )
+        """Raise SchedulerError if every instance of a controller that should run exited."""
+        for deployment in self.deployments.values():
+            for controller in [deployment.current, *deployment.old]:
+                code = None if controller is None else controller.process.poll()
+                if controller is not None and code is not None and not controller.alive():
+                    raise SchedulerError(
+                        f"{controller.name} (generation {controller.generation}) exited with "
+                        f"code {code}; its log: {controller.log.name}"
+                    )
 
     def close(self) -> None:
         """Stop every controller process and stop listening."""
-        for controller in self.running.values():
-            controller.stop()
-        self.running = {}
+        for name in list(self.deployments):
+            self._delete(name)
         self._subscription.close()
+        self.planner.close()
 
-    def _start(self, name: str, agents: tuple[int, ...], generation: int) -> ControllerProcess:
-        """Start the controller's ``spec.replicas`` instances (instance ids a, b, ... when
-        more than one)."""
-        replicas = self.spec.replicas
+    def _start(self, manifest: dict[str, Any]) -> ControllerProcess:
+        """Start the Deployment's pods: its ``replicas`` instances (a, b, ... when more than
+        one, as the pod-name suffix names them in a cluster), each with the container's
+        arguments and its probes on a free port."""
+        replicas = int(manifest["spec"].get("replicas", 1))
         ids = [chr(ord("a") + k) for k in range(replicas)] if replicas > 1 else [""]
-        instances = [self._start_instance(name, agents, generation, i) for i in ids]
-        first = instances[0]
-        first.standbys = instances[1:]
+        first, *standbys = [self._start_instance(manifest, instance) for instance in ids]
+        first.standbys = standbys
         return first
 
-    def _start_instance(
-        self, name: str, agents: tuple[int, ...], generation: int, instance: str
-    ) -> ControllerProcess:
+    def _start_instance(self, manifest: dict[str, Any], instance: str) -> ControllerProcess:
+        name, generation = _identity(manifest)
+        args = list(manifest["spec"]["template"]["spec"]["containers"][0]["args"])
+        args[args.index("--http") + 1] = "127.0.0.1:0"  # a pod's own port, here a free one
+        if instance:
+            args += ["--instance", instance]
+        if self.use_sim_time:
+            args.append("--use-sim-time")
         self.log_dir.mkdir(parents=True, exist_ok=True)
         suffix = f"-{instance}" if instance else ""
         log = (self.log_dir / f"{name}-g{generation}{suffix}.log").open("wb")
-        command = [
-            sys.executable,
-            "-m",
-            "fleet_app.cli.main",
-            *cnmpc_argv(name, agents, generation, self.spec.nmpc, "127.0.0.1:0", self.use_sim_time),
-        ]
-        if instance:
-            command += ["--instance", instance]
+        command = [sys.executable, "-m", "fleet_app.cli.main", *args]
         env = dict(os.environ)
         if self.command_key is not None:
             env[ENV_COMMAND_KEY] = self.command_key.hex()
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+        agents = tuple(int(a) for a in args[args.index("--agent-ids") + 1].split(","))
         self.progress(
             f"started {name}{'#' + instance if instance else ''} (generation {generation}) "
             f"for agents {list(agents)}"
@@ -236,40 +455,3 @@ class LocalScheduler:
         self.started.append(controller)
         self.on_start(controller)
         return controller
-
-    def _wait_ready(self, controller: ControllerProcess) -> None:
-        deadline = time.monotonic() + self.ready_timeout
-        key = (controller.name, controller.generation)
-        while time.monotonic() < deadline:
-            for instance in controller.instances():
-                if instance.process.poll() is not None:
-                    raise SchedulerError(
-                        f"{controller.name} exited with code {instance.process.returncode} "
-                        f"before it was ready; its log: {instance.log.name}"
-                    )
-            with self._status_lock:
-                status = self.statuses.get(key)
-            if status is not None and status.ready:
-                self.progress(f"{controller.name} (generation {controller.generation}) ready")
-                return
-            time.sleep(0.1)
-        raise SchedulerError(
-            f"{controller.name} (generation {controller.generation}) not ready after "
-            f"{self.ready_timeout:.0f} s; its log: {controller.log.name}"
-        )
-
-    def _publish(self, assignment: dict[str, tuple[int, ...]], generations: dict[str, int]) -> None:
-        self._assignments.publish(
-            Assignment(
-                generation=self.generation,
-                fleet=self.fleet,
-                controllers=[
-                    ControllerAssignment(name, list(agents), generations[name])
-                    for name, agents in assignment.items()
-                ],
-            )
-        )
-        self.progress(
-            f"assignment generation {self.generation}: "
-            + ", ".join(f"{name} {list(agents)}" for name, agents in assignment.items())
-        )

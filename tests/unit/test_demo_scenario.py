@@ -20,17 +20,28 @@ def test_hover_points_are_straight_above_the_simulators_start_grid() -> None:
         assert (x, y) == grid.position(agent_id) and z == 1.2
 
 
-def test_phases_grow_the_fleet_and_the_pair_swaps_in_each_second_half() -> None:
+def test_phases_grow_the_fleet_and_the_planners_mission_crosses_in_each_second_half() -> None:
+    """The planner's mission (taken off at once, anchored where the agents stand): home in
+    the first half of each phase, a crossing turn in the second (even rows, then odd)."""
     scenario = Scenario(schedule=(4, 7, 10), phase_seconds=20.0)
     assert scenario.duration == 60.0
     assert [scenario.phase(t) for t in (-3.0, 0.0, 19.9, 20.0, 59.9, 75.0)] == [0, 0, 0, 1, 2, 2]
     assert scenario.agents(1) == tuple(range(1, 8))
-    hover = Formation().hover_points(range(1, 5))
-    assert scenario.targets(5.0) == hover
-    assert scenario.targets(15.0) == swapped(hover, 1, 2)
-    assert scenario.targets(15.0)[1] == hover[2] and scenario.targets(15.0)[3] == hover[3]
-    assert len(scenario.targets(25.0)) == 7 and scenario.targets(25.0)[1] == hover[1]
-    assert scenario.targets(-1.0) == hover, "before mission time 0: take off and hover"
+    mission, grid = scenario.mission(), Grid()
+    assert mission.phase.value == "airborne"
+    for agent_id in range(1, 11):
+        mission.observe(agent_id, (*grid.position(agent_id), 0.0))
+    hover = Formation().hover_points(range(1, 11))
+    assert mission.targets(range(1, 5), 0.0) == {a: hover[a] for a in range(1, 5)}
+    assert mission.targets(range(1, 5), 15.0) == swapped(
+        swapped({a: hover[a] for a in range(1, 5)}, 1, 2), 3, 4
+    )
+    seven = mission.targets(range(1, 8), 25.0)
+    assert seven == {a: hover[a] for a in range(1, 8)}, "home while the fleet changes"
+    assert mission.targets(range(1, 8), 35.0) == swapped(seven, 6, 7), "then the odd row"
+    assert mission.targets(range(1, 8), 35.0, lambda a, b: False) == seven, (
+        "agents of two controllers never cross"
+    )
 
 
 def test_a_swap_needs_both_agents() -> None:
