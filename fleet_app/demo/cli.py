@@ -82,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         spec = spec_from_args(args, fixed={"agents": max(scenario.schedule)})
     except (ScenarioError, SpecError) as error:
         fail(PROG, str(error))
+    if args.sim_time:
+        check_stepped_clock(spec.nmpc.sampling_time)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = DemoSettings(spec, scenario, args.out, args.ready_timeout, args.sim_time)
     hint = None if args.sim_time else busy_hint(machine_load())
@@ -132,6 +134,22 @@ def run(args: argparse.Namespace) -> int:
     if failed and hint:
         print(hint)
     return 1 if failed else 0
+
+
+def check_stepped_clock(sampling_time: float) -> None:
+    """Exit 2 with one line unless the controllers' period fits the simulation's stepped
+    clock (a whole number of odometry periods)."""
+    from sim.runner import SimConfig, SimConfigError
+
+    config = SimConfig(cloud_period=sampling_time)
+    try:
+        config.validate()
+    except SimConfigError:
+        fail(
+            PROG,
+            f"--sim-time needs --nmpc-sampling-time to be a multiple of the simulation's "
+            f"odometry period ({1.0 / config.odometry_rate:g} s), got {sampling_time:g}",
+        )
 
 
 def busy_hint(load: dict[str, float]) -> str | None:

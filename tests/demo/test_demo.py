@@ -81,3 +81,18 @@ def test_a_bad_schedule_exits_with_one_line_naming_the_flag() -> None:
     assert done.stderr.strip().splitlines() == [
         "fleet demo: error: argument --schedule: must be comma-separated integers, got '4,x'"
     ]
+
+
+def test_a_sampling_time_off_the_stepped_clock_exits_with_one_line() -> None:
+    argv = ["demo", "--sim-time", "--nmpc-sampling-time", "0.11"]
+    done = subprocess.run(
+        [sys.executable, "-m", "fleet_app.cli.main", *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "fleet demo: error: --sim-time needs --nmpc-sampling-time to be a multiple of the "
+        "simulation's odometry period (0.02 s), got 0.11"
+    ]
