@@ -23,6 +23,9 @@ from fleet_app.demo.run import DemoSettings, run_demo
 from fleet_app.demo.scenario import Scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
+READY_TIMEOUT = 600.0
+"""Wall seconds a controller process may take to start (imports, solver build, warm-up,
+first solve): behaviour, not speed, so generous enough for a machine as loaded as it gets."""
 
 
 def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
@@ -30,7 +33,8 @@ def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
 ) -> None:
     spec = dataclasses.replace(FleetSpec(agents=4), agent_max=3)
     scenario = Scenario(schedule=(3, 4), phase_seconds=10.0)
-    summary = run_demo(DemoSettings(spec, scenario, tmp_path, sim_time=True), print)
+    settings = DemoSettings(spec, scenario, tmp_path, ready_timeout=READY_TIMEOUT, sim_time=True)
+    summary = run_demo(settings, print)
 
     first, second = summary["handovers"]
     assert first["controllers"] == {"cnmpc-1": {"agents": [1, 2, 3], "generation": 1}}

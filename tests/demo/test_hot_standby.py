@@ -36,6 +36,9 @@ from udp_proxy.wire import (
 )
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
+READY_TIMEOUT = 600.0
+"""Wall seconds a controller process may take to start (imports, solver build, warm-up,
+first solve): behaviour, not speed, so generous enough for a machine as loaded as it gets."""
 FLEET = "standby"
 
 
@@ -112,7 +115,7 @@ def test_killing_the_driving_instance_hands_every_agent_to_the_warm_one(
     settings = ProxySettings(("127.0.0.1", 0), None, None, FLEET, command_key=command_key)
     spec = dataclasses.replace(FleetSpec(agents=2), agent_max=2, replicas=2)
     scheduler = LocalScheduler(
-        spec, cloud, FLEET, tmp_path, ready_timeout=90, command_key=command_key
+        spec, cloud, FLEET, tmp_path, ready_timeout=READY_TIMEOUT, command_key=command_key
     )
     agents: list[HoveringAgent] = []
     with Proxy(settings, link_key, proxy_node) as proxy:

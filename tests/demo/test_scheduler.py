@@ -18,6 +18,9 @@ from cnmpc_fleet.spec.model import FleetSpec
 from fleet_app.demo.scheduler import LocalScheduler, SchedulerError
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
+READY_TIMEOUT = 600.0
+"""Wall seconds a controller process may take to start (imports, solver build, warm-up,
+first solve): behaviour, not speed, so generous enough for a machine as loaded as it gets."""
 
 
 @pytest.fixture
@@ -47,7 +50,7 @@ def test_ready_controllers_get_the_assignment_and_a_crash_is_reported(
     reporter = threading.Thread(target=hover_odometry, args=(transport, [1, 2], stop))
     reporter.start()
     spec = dataclasses.replace(FleetSpec(agents=2), agent_max=2)
-    scheduler = LocalScheduler(spec, transport, "t", tmp_path, ready_timeout=60)
+    scheduler = LocalScheduler(spec, transport, "t", tmp_path, ready_timeout=READY_TIMEOUT)
     try:
         handover = scheduler.apply(2)
         assert handover.controllers == {"cnmpc-1": ((1, 2), 1)}
