@@ -216,6 +216,10 @@ class LocalScheduler:
         self._announced_generation = 0
         self._announced: set[tuple[str, int]] = set()
         """(controller, generation) whose readiness was reported"""
+        self._pass = threading.Lock()
+        """held through one reconcile pass and by `close`: apply() may run in another thread
+        than check_alive() and close() (the experiment's)"""
+        self._closed = False
         self._planner_lock = threading.Lock()
         self.planner = PlannerNode(
             transport, self.fleet, mission or Mission(), clock_ns=mission_clock_ns
@@ -227,7 +231,7 @@ class LocalScheduler:
         """The current pod of every Deployment, by controller name."""
         return {
             _identity(d.manifest)[0]: d.current
-            for d in self.deployments.values()
+            for d in list(self.deployments.values())
             if d.current is not None
         }
 
@@ -265,32 +269,14 @@ class LocalScheduler:
         first_started = len(self.started)
         stopped: list[str] = []
         while True:
-            with self.fleet.lock:
-                raw, generation, status = (
-                    spec_to_dict(self.fleet.spec),
-                    self.fleet.generation,
-                    dict(self.fleet.status),
-                )
-            outcome = reconcile(
-                self.ref, raw, generation, status, ClusterView(live=self._live()), _now()
-            )
-            with self.fleet.lock:
-                self.fleet.status = {**self.fleet.status, **outcome.status}
-            self.step_planner()
-            for manifest in outcome.changes.apply:
-                if manifest["kind"] == "Deployment":
-                    self._apply(manifest)
-                else:
-                    self.services[manifest["metadata"]["name"]] = manifest
-            for kind, name in outcome.changes.delete:
-                if kind == "Deployment" and name in self.deployments:
-                    stopped += self._delete(name)
-                if kind == "Service":
-                    self.services.pop(name, None)
-            stopped += self._roll()
+            with self._pass:
+                if self._closed:
+                    raise SchedulerError("the local scheduler was closed during the change")
+                gone, converged = self._reconcile_once()
+            stopped += gone
             self.check_alive()
             self._report()
-            if self._converged(outcome.status) and not outcome.changes.apply:
+            if converged:
                 break
             if time.monotonic() - began > self.ready_timeout:
                 self._time_out()
@@ -312,6 +298,43 @@ class LocalScheduler:
             ),
             seconds=time.monotonic() - began,
         )
+
+    def _reconcile_once(self) -> tuple[list[str], bool]:
+        """One reconcile pass and what the kubelet does about it; return who was stopped and
+        whether the Fleet has converged (Ready, nothing left to apply, no old pods)."""
+        with self.fleet.lock:
+            raw, generation, status = (
+                spec_to_dict(self.fleet.spec),
+                self.fleet.generation,
+                dict(self.fleet.status),
+            )
+        outcome = reconcile(
+            self.ref, raw, generation, status, ClusterView(live=self._live()), _now()
+        )
+        with self.fleet.lock:
+            self.fleet.status = {**self.fleet.status, **outcome.status}
+        self.step_planner()
+        for manifest in outcome.changes.apply:
+            if manifest["kind"] == "Deployment":
+                self._apply(manifest)
+            else:
+                self.services[manifest["metadata"]["name"]] = manifest
+        stopped: list[str] = []
+        for kind, name in outcome.changes.delete:
+            if kind == "Deployment" and name in self.deployments:
+                stopped += self._delete(name)
+            if kind == "Service":
+                self.services.pop(name, None)
+        stopped += self._roll()
+        ready: dict[str, Any] = next(
+            (c for c in outcome.status.get("conditions", []) if c["type"] == "Ready"), {}
+        )
+        converged = (
+            ready.get("status") == "True"
+            and not outcome.changes.apply
+            and all(not d.old for d in self.deployments.values())
+        )
+        return stopped, converged
 
     def _time_out(self) -> None:
         late = [
@@ -342,12 +365,6 @@ class LocalScheduler:
                 f"assignment generation {generation} (published by the planner): "
                 + ", ".join(f"{c['name']} {c['agents']}" for c in controllers)
             )
-
-    def _converged(self, status: dict[str, Any]) -> bool:
-        ready: dict[str, Any] = next(
-            (c for c in status.get("conditions", []) if c["type"] == "Ready"), {}
-        )
-        return ready.get("status") == "True" and all(not d.old for d in self.deployments.values())
 
     def _live(self) -> dict[ObjectKey, dict[str, Any]]:
         """The Deployments as the apiserver would show them, status from the processes."""
@@ -389,10 +406,10 @@ class LocalScheduler:
         for deployment in self.deployments.values():
             if deployment.old and self._ready(deployment.current):
                 time.sleep(self.handover_grace)
-                for process in deployment.old:
+                old, deployment.old = deployment.old, []  # no longer expected to run
+                for process in old:
                     process.stop()
                     stopped.append(process.name)
-                deployment.old = []
         return stopped
 
     def _delete(self, name: str) -> list[str]:
@@ -404,8 +421,8 @@ class LocalScheduler:
 
     def check_alive(self) -> None:
         """Raise SchedulerError if every instance of a controller that should run exited."""
-        for deployment in self.deployments.values():
-            for controller in [deployment.current, *deployment.old]:
+        for deployment in list(self.deployments.values()):  # apply() may run in another thread
+            for controller in [deployment.current, *list(deployment.old)]:
                 code = None if controller is None else controller.process.poll()
                 if controller is not None and code is not None and not controller.alive():
                     raise SchedulerError(
@@ -414,9 +431,12 @@ class LocalScheduler:
                     )
 
     def close(self) -> None:
-        """Stop every controller process and stop listening."""
-        for name in list(self.deployments):
-            self._delete(name)
+        """Stop every controller process and stop listening (an `apply` under way in another
+        thread stops at its next pass with SchedulerError)."""
+        with self._pass:
+            self._closed = True
+            for name in list(self.deployments):
+                self._delete(name)
         self._subscription.close()
         self.planner.close()
 
