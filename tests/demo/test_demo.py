@@ -28,6 +28,7 @@ READY_TIMEOUT = 600.0
 first solve): behaviour, not speed, so generous enough for a machine as loaded as it gets."""
 
 
+@pytest.mark.timeout(3 * 900)  # three controller start-ups and the flight, on the stepped clock
 def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
     tmp_path: Path,
 ) -> None:
