@@ -5,7 +5,8 @@ and the real operator runs with ``--adaptive``. After a baseline of its measured
 a CPU-hog pod lands on the same node: busy loops on every core, and a CPU request that leaves
 the node room for the re-partitioned controllers but not for one ``cpuStep`` more. Its CPU
 shares dwarf the controller's, so the controller's solve-time p95 goes up; then the Fleet's
-adaptive scheduling is switched on, with a threshold above the baseline. The operator must see
+adaptive scheduling is switched on, with a threshold above the baseline (at least the
+default 0.6 x samplingTime). The operator must see
 the overload in the pods' ``/fleet/controller_status`` and, finding no room for a raise on
 the node, lower the effective agentMax (4 -> 3): the fleet is re-partitioned into two
 controllers, make-before-break, every agent served by a Ready pod at every poll. The hog is
@@ -58,6 +59,9 @@ AGENTS = 4
 SAMPLING_TIME = 0.1
 BASELINE_SECONDS = 12.0
 HOG = "cpu-hog"
+SETTLE_SECONDS = 10.0
+"""after the re-partition, before the deadline misses are counted (the new pods' first solves)"""
+TAIL_SECONDS = 10.0
 
 
 @dataclass(frozen=True)
@@ -245,7 +249,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             _wait_hog_running(cluster, namespace)
             hog_from = time.monotonic()
             worst_baseline = max(baseline)
-            threshold = min(max(1.5 * worst_baseline / SAMPLING_TIME, 0.1), 0.9)
+            threshold = min(max(1.5 * worst_baseline / SAMPLING_TIME, 0.6), 0.9)  # 0.6: the default
             spec["adaptive"] = {
                 "enabled": True,
                 "threshold": round(threshold, 3),
@@ -315,26 +319,30 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             assert _served(new_pods) == set(range(1, AGENTS + 1))
             assert all(len(pod_agents(p)) < AGENTS for p in new_pods)
 
-            time.sleep(10.0)
-            after = {
-                f"{name}@g{generation}": _misses_between(samples, done_at, time.monotonic())
-                for (name, generation), samples in list(statuses.items())
-                if (name, generation) != serving
+            time.sleep(SETTLE_SECONDS + TAIL_SECONDS)
+            tail_from = time.monotonic() - TAIL_SECONDS
+            new_keys = [key for key in list(statuses) if key != serving]
+            misses = {
+                f"{n}@g{g}": _misses_between(statuses[(n, g)], tail_from, math.inf)
+                for n, g in new_keys
             }
-            p95_after = {
-                f"{name}@g{generation}": max(_p95s(samples, done_at), default=math.nan) * 1e3
-                for (name, generation), samples in list(statuses.items())
-                if (name, generation) != serving
+            last_p95 = {
+                f"{n}@g{g}": round(statuses[(n, g)][-1].p95 * 1e3, 1)
+                for n, g in new_keys
+                if statuses[(n, g)]
             }
+            decisions = fleet_status(cluster, namespace, FLEET)["adaptive"]["decisions"]
             print(
                 f"\nCPU hog on the real node: baseline p95 max {worst_baseline * 1e3:.1f} ms, "
                 f"under the hog max {max(under_hog, default=math.nan) * 1e3:.1f} ms; threshold "
                 f"{threshold:.2f} x Ts; hog request {hog_request}m; decision "
                 f"{first['kind']} ({first['message']}) {reaction:.1f} s after the hog ran "
                 f"(window 3 s); re-partitioned into {len(new_pods)} controllers "
-                f"{done_at - hog_from:.1f} s after the hog ran; after it, 10 s: p95 max "
-                f"{ {k: round(v, 1) for k, v in p95_after.items()} } ms, deadline misses {after}; "
-                f"{len(unready)} polls saw an agent without a Ready pod (the starved old pod)"
+                f"{done_at - hog_from:.1f} s after the hog ran (the hog removed at the decision); "
+                f"{SETTLE_SECONDS:.0f} s later, over {TAIL_SECONDS:.0f} s: deadline misses "
+                f"{misses}, last p95 {last_p95} ms; {len(unready)} polls saw an agent "
+                "without a Ready pod (the starved old pod); decisions "
+                f"{[d['kind'] for d in decisions]}"
             )
     finally:
         operator.stop()
