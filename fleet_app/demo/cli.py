@@ -25,7 +25,9 @@ def add_subcommand(subparsers: Any) -> None:
         help="fly the whole closed loop locally: MuJoCo swarm, proxy, CNMPCs, scheduler",
         description="Fly a growing swarm (the paper's 4 -> 7 -> 10 by default) in MuJoCo, over "
         "the UDP tunnel and the proxy, controlled by one `fleet cnmpc` process per controller "
-        "of the operator's plan, migrating agents make-before-break when the fleet grows. "
+        "that the operator's own reconcile asks for, migrating agents make-before-break when "
+        "the fleet grows; the mission planner node publishes the references and the "
+        "assignment. "
         "Runs in real time by default (controllers on the wall clock with their solve budget, "
         "as in a cluster: on a busy machine they fall back and the flight gets worse); "
         "--sim-time steps everything on the simulation's clock instead. "
@@ -80,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         spec = spec_from_args(args, fixed={"agents": max(scenario.schedule)})
     except (ScenarioError, SpecError) as error:
         fail(PROG, str(error))
+    if args.sim_time:
+        check_stepped_clock(spec.nmpc.sampling_time)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     settings = DemoSettings(spec, scenario, args.out, args.ready_timeout, args.sim_time)
     hint = None if args.sim_time else busy_hint(machine_load())
@@ -130,6 +134,22 @@ def run(args: argparse.Namespace) -> int:
     if failed and hint:
         print(hint)
     return 1 if failed else 0
+
+
+def check_stepped_clock(sampling_time: float) -> None:
+    """Exit 2 with one line unless the controllers' period fits the simulation's stepped
+    clock (a whole number of odometry periods)."""
+    from sim.runner import SimConfig, SimConfigError
+
+    config = SimConfig(cloud_period=sampling_time)
+    try:
+        config.validate()
+    except SimConfigError:
+        fail(
+            PROG,
+            f"--sim-time needs --nmpc-sampling-time to be a multiple of the simulation's "
+            f"odometry period ({1.0 / config.odometry_rate:g} s), got {sampling_time:g}",
+        )
 
 
 def busy_hint(load: dict[str, float]) -> str | None:

@@ -23,14 +23,19 @@ from fleet_app.demo.run import DemoSettings, run_demo
 from fleet_app.demo.scenario import Scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.dds]
+READY_TIMEOUT = 600.0
+"""Wall seconds a controller process may take to start (imports, solver build, warm-up,
+first solve): behaviour, not speed, so generous enough for a machine as loaded as it gets."""
 
 
+@pytest.mark.timeout(3 * 900)  # three controller start-ups and the flight, on the stepped clock
 def test_the_fleet_grows_past_agent_max_and_the_migrating_agent_never_drops(
     tmp_path: Path,
 ) -> None:
     spec = dataclasses.replace(FleetSpec(agents=4), agent_max=3)
     scenario = Scenario(schedule=(3, 4), phase_seconds=10.0)
-    summary = run_demo(DemoSettings(spec, scenario, tmp_path, sim_time=True), print)
+    settings = DemoSettings(spec, scenario, tmp_path, ready_timeout=READY_TIMEOUT, sim_time=True)
+    summary = run_demo(settings, print)
 
     first, second = summary["handovers"]
     assert first["controllers"] == {"cnmpc-1": {"agents": [1, 2, 3], "generation": 1}}
@@ -80,4 +85,19 @@ def test_a_bad_schedule_exits_with_one_line_naming_the_flag() -> None:
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [
         "fleet demo: error: argument --schedule: must be comma-separated integers, got '4,x'"
+    ]
+
+
+def test_a_sampling_time_off_the_stepped_clock_exits_with_one_line() -> None:
+    argv = ["demo", "--sim-time", "--nmpc-sampling-time", "0.11"]
+    done = subprocess.run(
+        [sys.executable, "-m", "fleet_app.cli.main", *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "fleet demo: error: --sim-time needs --nmpc-sampling-time to be a multiple of the "
+        "simulation's odometry period (0.02 s), got 0.11"
     ]

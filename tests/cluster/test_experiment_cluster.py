@@ -1,0 +1,154 @@
+"""A shortened `fleet experiment --cluster` (2 -> 4 agents) on the local cluster's real node.
+
+The chart is installed with helm (operator, proxy and planner pods from this checkout's
+image), the swarm flies in its own network namespace joined by the veth to the cluster's
+namespace, the mission goes through the planner pod over ROS 2, and the operator's CNMPC pods
+fly it. Whether the flight passes its checks depends on how busy the machine is, so the test
+asserts what does not: the planner scaled the Fleet through both counts (settled, on a
+busy machine maybe only after its phase), the pods' container cgroups were read, the delays
+were measured through the proxy pod, and nothing is left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from real_node_support import put_image_on_node
+
+from cnmpc_fleet.spec.model import FleetSpec
+from fleet_app.experiment.cluster_run import (
+    NAMESPACE,
+    RELEASE,
+    cpu_cores,
+    fleet_values,
+    handover_from_status,
+    local_fleet_spec,
+    parse_controller_args,
+    settled,
+)
+from fleet_app.experiment.link import LinkProfile
+from fleet_app.experiment.mission import ExperimentMission
+from fleet_app.experiment.run import ExperimentSettings
+from local_cluster import node as real_node
+from local_cluster.handle import KubeCluster
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _robot_namespaces() -> set[str]:
+    return {p.name for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")}
+
+
+def test_controller_args_and_cpu_quantities_parse() -> None:
+    args = ["cnmpc", "--controller", "cnmpc-2", "--agent-ids", "5,6", "--generation", "3"]
+    assert parse_controller_args(args) == ("cnmpc-2", (5, 6), 3)
+    assert parse_controller_args(["proxy", "--fleet", "x"]) is None
+    assert cpu_cores("500m") == 0.5 and cpu_cores("1.5") == 1.5 and cpu_cores(None) == 0.0
+
+
+def test_the_release_values_put_the_fleet_on_the_real_node_as_values_local_says(
+    tmp_path: Path,
+) -> None:
+    settings = ExperimentSettings(
+        FleetSpec(), ExperimentMission(schedule=(2, 4), phase_seconds=25.0), LinkProfile(), tmp_path
+    )
+    values = fleet_values(settings, None)
+    spec = values["fleet"]["spec"]
+    assert spec["agents"] == 2
+    local_pods = local_fleet_spec()["pods"]
+    assert {k: spec["pods"][k] for k in local_pods} == local_pods, "values-local.yaml's pods"
+    assert spec["pods"]["nodeSelector"] == real_node.NODE_SELECTOR
+    assert spec["resources"]["cpuMax"] == 0.5, "values-local.yaml's Eq. 1-2 constants"
+    assert values["planner"]["crossEvery"] == 5.0
+    assert fleet_values(settings, {"cpuMin": 0.2})["fleet"]["spec"]["resources"] == {"cpuMin": 0.2}
+
+
+def test_a_change_is_settled_only_with_every_controller_ready_for_the_count() -> None:
+    status = {
+        "agents": 4,
+        "assignmentGeneration": 2,
+        "controllers": [
+            {
+                "name": "cnmpc-1",
+                "agents": [1, 2, 3, 4],
+                "generation": 2,
+                "replicas": 1,
+                "readyReplicas": 0,
+            },
+        ],
+    }
+    assert not settled(status, 4)
+    status["controllers"][0]["readyReplicas"] = 1
+    assert settled(status, 4) and not settled(status, 2) and not settled(None, 4)
+    handover = handover_from_status(status, 1.5)
+    assert handover.agents == 4 and handover.controllers == {"cnmpc-1": ((1, 2, 3, 4), 2)}
+
+
+@pytest.mark.cluster
+@pytest.mark.slow
+@pytest.mark.dds
+@pytest.mark.netns
+@pytest.mark.timeout(1500)
+def test_a_short_cluster_experiment_flies_with_the_operators_pods(
+    kube_cluster: KubeCluster, tmp_path: Path
+) -> None:
+    put_image_on_node(kube_cluster)  # fails clearly when this checkout's image is not built
+    robots_before = _robot_namespaces()  # other runs' on this shared machine
+    out = tmp_path / "experiment"
+    done = subprocess.run(
+        [
+            sys.executable, "-m", "fleet_app.cli.main", "experiment", "--cluster",
+            "--schedule", "2,4", "--phase-seconds", "25", "--land-seconds", "5",
+            "--bench-steps", "0", "--ready-timeout", "400",
+            "--uplink-delay", "15", "--uplink-jitter", "5", "--out", str(out),
+        ],
+        capture_output=True, text=True, timeout=1400, check=False, cwd=ROOT,
+        env={**os.environ, "ROS_DOMAIN_ID": "0"},
+    )  # fmt: skip
+    tail = done.stdout[-3000:] + done.stderr[-3000:]
+    assert done.returncode in (0, 1), tail
+    summary_file = out / "experiment-summary.json"
+    assert summary_file.exists(), f"no summary written\n{tail}"
+    summary = json.loads(summary_file.read_text())
+    flown = summary["settings"]["changes_completed_at"]
+    assert [agents for agents, _ in flown] == [2, 4], tail
+    numbers = summary["numbers"]
+    uplink = numbers["delays"]["uplink"]
+    assert uplink["samples"] > 0 and uplink["median_ms"] >= 15 - 5, numbers["delays"]
+    controllers = numbers["controllers"]
+    assert {c.split("@")[0] for c in controllers} == {"cnmpc-1"}, controllers
+    assert all(c["cpu_cores_mean"] is not None for c in controllers.values()), controllers
+    (migration,) = numbers["migrations"]
+    assert migration["agents"] == 4, migration
+    for name in ("fig6-tracking", "fig7-delays", "fig8-cpu-vs-solve"):
+        assert (out / f"{name}.png").stat().st_size > 0
+    assert any(p.name.startswith(f"{RELEASE}-operator") for p in (out / "pod-logs").iterdir())
+    left = kube_cluster.kubectl("get", "deploy", "-n", NAMESPACE, "-o", "name", check=False)
+    assert RELEASE not in left.stdout, "helm uninstall removed the release"
+    assert not _robot_namespaces() - robots_before, "the run removed its robots' namespace"
+
+
+def test_kill_driver_at_is_refused_with_cluster() -> None:
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleet_app.cli.main",
+            "experiment",
+            "--cluster",
+            "--kill-driver-at",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=ROOT,
+    )
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "--kill-driver-at works with the local scheduler only" in done.stderr
