@@ -19,11 +19,9 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -144,44 +142,6 @@ def _wait(probe: Callable[[], bool], timeout: float, what: str) -> None:
     raise RuntimeError(f"timed out after {timeout:.0f}s waiting for {what}")
 
 
-@contextmanager
-def _odometry(agents: int) -> Iterator[None]:
-    """Every agent's odometry at 20 Hz on DDS until the block ends: a client of the node's
-    discovery server, in the pods' domain, as the proxy would be."""
-    from cnmpc_fleet.ros import open_transport
-    from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance, Time
-
-    with node_discovery.client_environment():
-        transport = open_transport("bench_pods_odometry")
-    publishers = {
-        a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in range(1, agents + 1)
-    }
-    stop = threading.Event()
-
-    def feed() -> None:
-        while not stop.wait(0.05):
-            now = time.time_ns()
-            stamp = Time(sec=now // 10**9, nanosec=now % 10**9)
-            for agent, publisher in publishers.items():
-                position = Point(x=2.0 * agent, y=0.0, z=1.0)
-                publisher.publish(
-                    Odometry(
-                        header=Header(stamp=stamp, frame_id="world"),
-                        child_frame_id=f"uav{agent}/base_link",
-                        pose=PoseWithCovariance(pose=Pose(position=position)),
-                    )
-                )
-
-    thread = threading.Thread(target=feed, daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        transport.close()
-
-
 def _one_run(
     kubectl: Kubectl, namespace: str, agents: int, progress: Progress
 ) -> tuple[float, float, int]:
@@ -199,7 +159,7 @@ def _one_run(
     _wait(all_running, 600, "every CNMPC pod Running")
     running = time.monotonic() - started
     progress(f"[bench pods] {expected[0]} CNMPC pods Running after {running:.1f}s")
-    with _odometry(agents):
+    with node_discovery.odometry_feed(range(1, agents + 1)):
         _wait(
             lambda: all(_ready(p) for p in _cnmpc_pods(kubectl, namespace)),
             600,

@@ -6,7 +6,7 @@ instead as the chart's discovery Deployment on the real node's host network, and
 participant is given the node's IP and the server's port, :data:`DISCOVERY_SERVER`: the
 chart's pods through ``discovery.host`` (deploy/local-cluster/values-local.yaml), a Fleet's
 CNMPC pods through ``spec.pods.discovery``, and a client in the namespace (the tests,
-`fleet bench pods`) through :func:`client_environment`. Pods on the bridge network
+`fleet bench pods`) through :func:`odometry_feed`. Pods on the bridge network
 (``pods.network: pod``) reach the same address through their gateway. The server holds its
 UDP port on the node, so one runs per node (a second one stays Pending on the host port).
 """
@@ -16,8 +16,10 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -118,33 +120,42 @@ def _pods(info: ClusterInfo, namespace: str) -> list[dict[str, Any]]:
     return items
 
 
-@contextmanager
-def client_environment() -> Iterator[None]:
-    """This process's environment for a DDS participant created inside the block: a client of
-    the node's discovery server in the pods' domain, on UDP like the pods (no loopback
-    profile), restored after.
-
-    Only participants created in the block take it: Fast DDS reads it when one is created.
-    """
-    chosen: dict[str, str | None] = dict.fromkeys(USER_CHOICES)
-    chosen.update(
+def client_env(environ: Mapping[str, str]) -> dict[str, str]:
+    """``environ`` made that of a client of the node's discovery server in the pods' domain,
+    on UDP like the pods (no loopback profile, no other discovery choice)."""
+    env = {name: value for name, value in environ.items() if name not in USER_CHOICES}
+    env.update(
         {
             DISCOVERY_SERVER_ENV: DISCOVERY_SERVER,
             POD_TRANSPORTS_ENV: POD_TRANSPORTS,
             "ROS_DOMAIN_ID": POD_DOMAIN,
         }
     )
-    saved = {name: os.environ.get(name) for name in chosen}
-    try:
-        for name, value in chosen.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-        yield
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+    return env
+
+
+@contextmanager
+def odometry_feed(agents: Sequence[int], rate: float = 20.0) -> Iterator[None]:
+    """Every agent's odometry on DDS while the block runs, from a child process that is a
+    client of the node's discovery server (`local_cluster.odometry_feed`)."""
+    with tempfile.TemporaryFile("w+") as errors:
+        feed = subprocess.Popen(
+            [sys.executable, "-m", "local_cluster.odometry_feed", "--rate", str(rate)]
+            + [str(agent) for agent in agents],
+            env=client_env(os.environ),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=errors,
+        )
+        try:
+            yield
+            if feed.poll() is not None:
+                errors.seek(0)
+                raise DiscoveryError(f"the odometry feed exited {feed.returncode}: {errors.read()}")
+        finally:
+            feed.terminate()
+            try:
+                feed.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                feed.kill()
+                feed.wait()

@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from cnmpc_fleet.ros import open_transport
-from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance
-from cnmpc_node.ros_messages import time_from_seconds
 from local_cluster import image, local, node_discovery
 from local_cluster import node as real_node
 from local_cluster.bench_pods import RESOURCES as SMALL_RESOURCES
@@ -46,39 +41,14 @@ def put_image_on_node(cluster: KubeCluster) -> str:
     return reference
 
 
-def odometry(agent: int) -> Odometry:
-    """Agent ``i`` hovering 1 m up at x = 2i (no two closer than rSafe)."""
-    return Odometry(
-        header=Header(stamp=time_from_seconds(time.time()), frame_id="world"),
-        child_frame_id=f"uav{agent}/base_link",
-        pose=PoseWithCovariance(pose=Pose(position=Point(x=2.0 * agent, y=0.0, z=1.0))),
-    )
-
-
 @contextmanager
 def odometry_flowing(agents: range, rate: float = 20.0) -> Iterator[None]:
     """Publish every agent's odometry on DDS, as the proxy would: a client of the node's
     discovery server (the pods' only way to find it: they are its clients too), in the
-    pods' ROS domain (0: they set none), not the test session's own domain.
+    pods' ROS domain (0: they set none), from a child process (`node_discovery.odometry_feed`).
     """
-    with node_discovery.client_environment():
-        transport = open_transport("real_node_test_odometry")
-    publishers = {a: transport.publisher(f"/uav{a}/odometry", Odometry) for a in agents}
-    stop = threading.Event()
-
-    def feed() -> None:
-        while not stop.wait(1.0 / rate):
-            for agent, publisher in publishers.items():
-                publisher.publish(odometry(agent))
-
-    thread = threading.Thread(target=feed, name="odometry", daemon=True)
-    thread.start()
-    try:
+    with node_discovery.odometry_feed(list(agents), rate):
         yield
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        transport.close()
 
 
 def pods(cluster: KubeCluster, namespace: str) -> list[dict[str, Any]]:

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-import pytest
 import yaml
 
 from cnmpc_fleet.ros.dds_env import PROFILES_ENV
@@ -21,19 +19,14 @@ def test_the_chart_values_and_the_fleets_name_the_same_discovery_server() -> Non
     assert "discovery" not in values["fleet"]["spec"]["pods"], "the chart gives it the address"
 
 
-def test_a_client_environment_replaces_the_loopback_profile_and_is_restored(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    monkeypatch.setenv(PROFILES_ENV, "/some/profile.xml")
-    monkeypatch.setenv("ROS_DOMAIN_ID", "37")
-    monkeypatch.delenv("ROS_DISCOVERY_SERVER", raising=False)
-    with node_discovery.client_environment():
-        assert os.environ["ROS_DISCOVERY_SERVER"] == node_discovery.DISCOVERY_SERVER
-        assert os.environ["ROS_DOMAIN_ID"] == node_discovery.POD_DOMAIN
-        assert PROFILES_ENV not in os.environ
-    assert os.environ[PROFILES_ENV] == "/some/profile.xml"
-    assert os.environ["ROS_DOMAIN_ID"] == "37"
-    assert "ROS_DISCOVERY_SERVER" not in os.environ
+def test_a_client_environment_replaces_the_loopback_profile() -> None:
+    before = {PROFILES_ENV: "/some/profile.xml", "ROS_DOMAIN_ID": "37", "PATH": "/bin"}
+    env = node_discovery.client_env(before)
+    assert env["ROS_DISCOVERY_SERVER"] == node_discovery.DISCOVERY_SERVER
+    assert env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert env["ROS_DOMAIN_ID"] == node_discovery.POD_DOMAIN
+    assert PROFILES_ENV not in env and env["PATH"] == "/bin"
+    assert before[PROFILES_ENV] == "/some/profile.xml", "the caller's mapping is left alone"
 
 
 def test_the_bridge_network_keeps_its_state_under_the_node_dir(tmp_path: Path) -> None:
