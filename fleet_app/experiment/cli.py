@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.cli_support.errors import fail
-from cnmpc_fleet.cli_support.spec_args import add_spec_arguments, spec_from_args
+from cnmpc_fleet.cli_support.spec_args import add_spec_arguments, section_given, spec_from_args
 from cnmpc_fleet.spec.parse import SpecError
 from fleet_app.experiment.link import Direction, LinkProfile, LinkProfileError
 from fleet_app.experiment.mission import ExperimentMission, MissionError
@@ -102,13 +102,35 @@ def add_subcommand(subparsers: Any) -> None:
         help="output folder (default results/experiment)",
     )
     parser.add_argument(
+        "--cluster",
+        action="store_true",
+        help="fly with the operator's CNMPC pods on the local cluster's real node (the chart "
+        "installed with helm, the mission through the planner pod; needs `fleet image build`); "
+        "default: the local scheduler's processes",
+    )
+    parser.add_argument(
+        "--keep-cluster",
+        action="store_true",
+        help="with --cluster: leave a cluster this run started running (default: stop it)",
+    )
+    parser.add_argument(
+        "--image-archive",
+        type=Path,
+        metavar="TAR",
+        help="with --cluster: the image archive to import (default: this checkout's "
+        "`fleet image build` from the image cache)",
+    )
+    parser.add_argument(
         "--kill-driver-at",
         type=float,
         metavar="S",
         help="at this mission time SIGKILL the controller instance driving agent 1 "
         "(needs --replicas 2: the warm instance takes over)",
     )
-    add_spec_arguments(parser, sections=("agentMax", "replicas", "nmpc", "failsafe", "resources"))
+    add_spec_arguments(
+        parser,
+        sections=("agentMax", "replicas", "nmpc", "failsafe", "resources", "adaptive"),
+    )
     parser.set_defaults(func=run)
 
 
@@ -124,6 +146,15 @@ def _private_namespace_argv() -> list[str] | None:
     script = 'ip link set lo up && exec "$@"'
     command = [sys.executable, "-m", "fleet_app.cli.main", *sys.argv[1:]]
     return ["unshare", "-n", "sh", "-c", script, "sh", *command]
+
+
+def _explicit_resources(args: argparse.Namespace, spec: Any) -> dict[str, Any] | None:
+    """The spec's resources when a flag or --spec set them, else None (the node's defaults)."""
+    if not section_given(args, "resources"):
+        return None
+    from cnmpc_fleet.spec.parse import spec_to_dict
+
+    return dict(spec_to_dict(spec.resources))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(error, MissionError | LinkProfileError | SpecError):
             fail(PROG, str(error))
         fail(PROG, f"--schedule: comma-separated integers, got {args.schedule!r}")
+    if args.cluster and args.kill_driver_at is not None:
+        fail(PROG, "--kill-driver-at works with the local scheduler only, not with --cluster")
     if os.geteuid() != 0:
         fail(PROG, "needs root (network namespaces, iptables, cgroups)")
     for tool in ("ip", "nsenter", "unshare"):
@@ -161,10 +194,25 @@ def run(args: argparse.Namespace) -> int:
     )
     from fleet_app.demo.scheduler import SchedulerError
     from fleet_app.experiment.run import ExperimentError
+    from local_cluster.local import ClusterError
+
+    def say(line: str) -> None:
+        print(line, flush=True)
 
     try:
-        summary = run_experiment(settings, lambda line: print(line, flush=True))
-    except (SchedulerError, ExperimentError) as error:
+        if args.cluster:
+            from fleet_app.experiment.cluster_run import run_cluster_experiment
+
+            summary = run_cluster_experiment(
+                settings,
+                say,
+                resources=_explicit_resources(args, spec),
+                keep_cluster=args.keep_cluster,
+                image_archive=args.image_archive,
+            )
+        else:
+            summary = run_experiment(settings, say)
+    except (SchedulerError, ExperimentError, ClusterError, subprocess.CalledProcessError) as error:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
