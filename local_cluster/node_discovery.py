@@ -135,6 +135,22 @@ def client_env(environ: Mapping[str, str]) -> dict[str, str]:
 
 
 @contextmanager
+def client_environment() -> Iterator[None]:
+    """This process's environment made :func:`client_env` while the block runs, restored after:
+    for child processes started in the block (an operator with ``--adaptive``). A participant
+    created in this process takes it only if this process made none before: Fast DDS loads its
+    XML profiles (the loopback one, in a test session) once per process."""
+    saved = dict(os.environ)
+    try:
+        os.environ.clear()
+        os.environ.update(client_env(saved))
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+@contextmanager
 def odometry_feed(agents: Sequence[int], rate: float = 20.0) -> Iterator[None]:
     """Every agent's odometry on DDS while the block runs, from a child process that is a
     client of the node's discovery server (`local_cluster.odometry_feed`)."""

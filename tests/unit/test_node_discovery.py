@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+import pytest
 import yaml
 
 from cnmpc_fleet.ros.dds_env import PROFILES_ENV
@@ -36,3 +38,13 @@ def test_the_bridge_network_keeps_its_state_under_the_node_dir(tmp_path: Path) -
     assert Path(bridge["ipam"]["dataDir"]).is_relative_to(paths.root)
     assert bridge["ipam"]["ranges"] == [[{"subnet": node.POD_SUBNET}]]
     assert "netns_mounts_under_state_dir = true" in node.containerd_config(paths)
+
+
+def test_the_client_environment_is_restored(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(PROFILES_ENV, "/some/profile.xml")
+    monkeypatch.delenv("ROS_DISCOVERY_SERVER", raising=False)
+    with node_discovery.client_environment():
+        assert os.environ["ROS_DISCOVERY_SERVER"] == node_discovery.DISCOVERY_SERVER
+        assert PROFILES_ENV not in os.environ
+    assert os.environ[PROFILES_ENV] == "/some/profile.xml"
+    assert "ROS_DISCOVERY_SERVER" not in os.environ
