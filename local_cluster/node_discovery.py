@@ -26,8 +26,8 @@ from typing import Any
 
 from cnmpc_fleet.contracts import DISCOVERY_PORT, POD_TRANSPORTS, POD_TRANSPORTS_ENV
 from cnmpc_fleet.ros.dds_env import DISCOVERY_SERVER_ENV, USER_CHOICES
-from local_cluster import node
-from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo
+from local_cluster import image, node
+from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo, ensure_image
 
 DISCOVERY_SERVER = f"{node.NODE_IP}:{DISCOVERY_PORT}"
 """``ROS_DISCOVERY_SERVER`` of every ROS participant of the local cluster."""
@@ -84,19 +84,42 @@ def _kubectl(info: ClusterInfo, *args: str, input: str | None = None) -> str:
 
 
 def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
-    """Run the server in ``namespace`` on the real node; return its pod's name once Running."""
+    """Run the server in ``namespace`` on the real node; return its pod's name once Running.
+
+    It runs from this checkout's image, which is imported into the node first (`fleet image
+    build` must have built it). A server that does not run in time is deleted again, so it
+    does not hold the node's port for the next one, and the error says what its pod waits on.
+    """
+    _put_image_on_node(info)
     _kubectl(info, "-n", namespace, "apply", "-f", "-", input=manifests(info.bin_dir / "helm"))
     deadline = time.monotonic() + timeout
+    pods: list[dict[str, Any]] = []
     while time.monotonic() < deadline:
-        running = [
-            p for p in _pods(info, namespace) if p.get("status", {}).get("phase") == "Running"
-        ]
+        pods = _pods(info, namespace)
+        running = [p for p in pods if p.get("status", {}).get("phase") == "Running"]
         if running:
             return str(running[0]["metadata"]["name"])
         time.sleep(0.5)
+    waiting = [
+        (p.get("status", {}).get("phase"), p.get("status", {}).get("containerStatuses"))
+        for p in pods
+    ]
+    stop(info, namespace)
     raise DiscoveryError(
-        f"the discovery server in {namespace} was not Running after {timeout:.0f}s"
+        f"the discovery server in {namespace} was not Running after {timeout:.0f}s "
+        f"(removed again); its pods: {waiting}"
     )
+
+
+def _put_image_on_node(info: ClusterInfo) -> None:
+    key = image.build_key()
+    archive = image.archive_path(key)
+    if not archive.exists():
+        raise DiscoveryError(
+            f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image build`"
+        )
+    reference = image.image_reference()
+    ensure_image(archive, reference, image.marker_reference(reference, key), info.state_dir)
 
 
 def stop(info: ClusterInfo, namespace: str, timeout: float = 120.0) -> None:
