@@ -93,7 +93,7 @@ def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]
         with lock:
             samples[(str(msg.controller_id), sample.generation)].append(sample)
 
-    with node_discovery.client_environment():
+    with node_discovery.client_environment():  # the first participant of this process
         transport = open_transport("adaptive_hog_test_status")
     transport.subscribe("/fleet/controller_status", ControllerStatus, on_status)
     try:
@@ -233,7 +233,11 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             baseline_from = time.monotonic()
             time.sleep(BASELINE_SECONDS)
             (serving,) = [key for key in list(statuses) if key[0] == "cnmpc-1"] or [None]
-            assert serving, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"
+            assert serving, (
+                f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s (the listener is this "
+                "process's DDS participant: Fast DDS loads its profile once per process, so it "
+                "must be the first one made here; run this module on its own)"
+            )
             baseline = _p95s(statuses[serving], baseline_from)
             assert baseline, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"
 
