@@ -6,7 +6,7 @@ instead as the chart's discovery Deployment on the real node's host network, and
 participant is given the node's IP and the server's port, :data:`DISCOVERY_SERVER`: the
 chart's pods through ``discovery.host`` (deploy/local-cluster/values-local.yaml), a Fleet's
 CNMPC pods through ``spec.pods.discovery``, and a client in the namespace (the tests,
-`fleet bench pods`) through :func:`client_environment`. Pods on the bridge network
+`fleet bench pods`) through :func:`odometry_feed`. Pods on the bridge network
 (``pods.network: pod``) reach the same address through their gateway. The server holds its
 UDP port on the node, so one runs per node (a second one stays Pending on the host port).
 """
@@ -16,16 +16,18 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.contracts import DISCOVERY_PORT, POD_TRANSPORTS, POD_TRANSPORTS_ENV
 from cnmpc_fleet.ros.dds_env import DISCOVERY_SERVER_ENV, USER_CHOICES
-from local_cluster import node
-from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo
+from local_cluster import image, node
+from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo, ensure_image
 
 DISCOVERY_SERVER = f"{node.NODE_IP}:{DISCOVERY_PORT}"
 """``ROS_DISCOVERY_SERVER`` of every ROS participant of the local cluster."""
@@ -82,19 +84,42 @@ def _kubectl(info: ClusterInfo, *args: str, input: str | None = None) -> str:
 
 
 def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
-    """Run the server in ``namespace`` on the real node; return its pod's name once Running."""
+    """Run the server in ``namespace`` on the real node; return its pod's name once Running.
+
+    It runs from this checkout's image, which is imported into the node first (`fleet image
+    build` must have built it). A server that does not run in time is deleted again, so it
+    does not hold the node's port for the next one, and the error says what its pod waits on.
+    """
+    _put_image_on_node(info)
     _kubectl(info, "-n", namespace, "apply", "-f", "-", input=manifests(info.bin_dir / "helm"))
     deadline = time.monotonic() + timeout
+    pods: list[dict[str, Any]] = []
     while time.monotonic() < deadline:
-        running = [
-            p for p in _pods(info, namespace) if p.get("status", {}).get("phase") == "Running"
-        ]
+        pods = _pods(info, namespace)
+        running = [p for p in pods if p.get("status", {}).get("phase") == "Running"]
         if running:
             return str(running[0]["metadata"]["name"])
         time.sleep(0.5)
+    waiting = [
+        (p.get("status", {}).get("phase"), p.get("status", {}).get("containerStatuses"))
+        for p in pods
+    ]
+    stop(info, namespace)
     raise DiscoveryError(
-        f"the discovery server in {namespace} was not Running after {timeout:.0f}s"
+        f"the discovery server in {namespace} was not Running after {timeout:.0f}s "
+        f"(removed again); its pods: {waiting}"
     )
+
+
+def _put_image_on_node(info: ClusterInfo) -> None:
+    key = image.build_key()
+    archive = image.archive_path(key)
+    if not archive.exists():
+        raise DiscoveryError(
+            f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image build`"
+        )
+    reference = image.image_reference()
+    ensure_image(archive, reference, image.marker_reference(reference, key), info.state_dir)
 
 
 def stop(info: ClusterInfo, namespace: str, timeout: float = 120.0) -> None:
@@ -118,33 +143,58 @@ def _pods(info: ClusterInfo, namespace: str) -> list[dict[str, Any]]:
     return items
 
 
-@contextmanager
-def client_environment() -> Iterator[None]:
-    """This process's environment for a DDS participant created inside the block: a client of
-    the node's discovery server in the pods' domain, on UDP like the pods (no loopback
-    profile), restored after.
-
-    Only participants created in the block take it: Fast DDS reads it when one is created.
-    """
-    chosen: dict[str, str | None] = dict.fromkeys(USER_CHOICES)
-    chosen.update(
+def client_env(environ: Mapping[str, str]) -> dict[str, str]:
+    """``environ`` made that of a client of the node's discovery server in the pods' domain,
+    on UDP like the pods (no loopback profile, no other discovery choice)."""
+    env = {name: value for name, value in environ.items() if name not in USER_CHOICES}
+    env.update(
         {
             DISCOVERY_SERVER_ENV: DISCOVERY_SERVER,
             POD_TRANSPORTS_ENV: POD_TRANSPORTS,
             "ROS_DOMAIN_ID": POD_DOMAIN,
         }
     )
-    saved = {name: os.environ.get(name) for name in chosen}
+    return env
+
+
+@contextmanager
+def client_environment() -> Iterator[None]:
+    """This process's environment made :func:`client_env` while the block runs, restored after:
+    for child processes started in the block (an operator with ``--adaptive``). A participant
+    created in this process takes it only if this process made none before: Fast DDS loads its
+    XML profiles (the loopback one, in a test session) once per process."""
+    saved = dict(os.environ)
     try:
-        for name, value in chosen.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        os.environ.clear()
+        os.environ.update(client_env(saved))
         yield
     finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+@contextmanager
+def odometry_feed(agents: Sequence[int], rate: float = 20.0) -> Iterator[None]:
+    """Every agent's odometry on DDS while the block runs, from a child process that is a
+    client of the node's discovery server (`local_cluster.odometry_feed`)."""
+    with tempfile.TemporaryFile("w+") as errors:
+        feed = subprocess.Popen(
+            [sys.executable, "-m", "local_cluster.odometry_feed", "--rate", str(rate)]
+            + [str(agent) for agent in agents],
+            env=client_env(os.environ),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=errors,
+        )
+        try:
+            yield
+            if feed.poll() is not None:
+                errors.seek(0)
+                raise DiscoveryError(f"the odometry feed exited {feed.returncode}: {errors.read()}")
+        finally:
+            feed.terminate()
+            try:
+                feed.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                feed.kill()
+                feed.wait()
