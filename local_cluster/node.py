@@ -191,8 +191,10 @@ def kubelet_config(paths: NodePaths, state_dir: Path, ca_file: Path) -> dict[str
 
     Client certificates signed by the cluster CA only (anonymous off); the apiserver
     presents one (``--kubelet-client-certificate``) for logs and exec. Image GC is off so an
-    imported image (nothing can be pulled here) is never collected; eviction thresholds
-    are low because the disk is shared with other work.
+    imported image (nothing can be pulled here) is never collected. The disk thresholds are
+    small absolute sizes, not percentages: on a large disk shared with other work, 2 % (5 GB
+    of 252 GB) was reached, and the kubelet's reclaim then deleted the sandbox (pause) image
+    and the imported CNMPC image, so no pod could start until the cluster was restarted.
     """
     return {
         "apiVersion": "kubelet.config.k8s.io/v1beta1",
@@ -222,8 +224,8 @@ def kubelet_config(paths: NodePaths, state_dir: Path, ca_file: Path) -> dict[str
         "imageGCLowThresholdPercent": 99,
         "evictionHard": {
             "memory.available": "200Mi",
-            "nodefs.available": "2%",
-            "imagefs.available": "2%",
+            "nodefs.available": "512Mi",
+            "imagefs.available": "512Mi",
             "nodefs.inodesFree": "2%",
         },
         "serializeImagePulls": False,
