@@ -20,7 +20,11 @@ are printed, not asserted (tests do not depend on CPU speed).
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
+import sys
 import threading
 import time
 from collections import defaultdict
@@ -43,8 +47,6 @@ from real_node_support import (
     put_image_on_node,
 )
 
-from cnmpc_fleet.ros import open_transport
-from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.adaptive_views import millicores
 from fleet_operator.resources import controller_resources
@@ -80,26 +82,35 @@ def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]
     Keyed by (controller, generation): a re-partition may keep a controller's name.
     """
     samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
-    lock = threading.Lock()
+    listener = subprocess.Popen(
+        [sys.executable, "-m", "local_cluster.status_listen"],
+        env=node_discovery.client_env(os.environ),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
-    def on_status(msg: Any) -> None:
-        sample = StatusSample(
-            time.monotonic(),
-            int(msg.generation),
-            float(msg.solve_time_p95),
-            int(msg.deadline_misses),
-            int(msg.solves),
-        )
-        with lock:
-            samples[(str(msg.controller_id), sample.generation)].append(sample)
+    def read() -> None:
+        assert listener.stdout is not None
+        for line in listener.stdout:
+            status = json.loads(line)
+            sample = StatusSample(
+                time.monotonic(),
+                status["generation"],
+                status["p95"],
+                status["deadline_misses"],
+                status["solves"],
+            )
+            samples[(status["controller"], sample.generation)].append(sample)
 
-    with node_discovery.client_environment():  # the first participant of this process
-        transport = open_transport("adaptive_hog_test_status")
-    transport.subscribe("/fleet/controller_status", ControllerStatus, on_status)
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
     try:
         yield samples
     finally:
-        transport.close()
+        listener.terminate()
+        listener.wait(timeout=30)
+        reader.join(timeout=5)
 
 
 def _p95s(samples: list[StatusSample], since: float) -> list[float]:
@@ -234,9 +245,8 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             time.sleep(BASELINE_SECONDS)
             (serving,) = [key for key in list(statuses) if key[0] == "cnmpc-1"] or [None]
             assert serving, (
-                f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s (the listener is this "
-                "process's DDS participant: Fast DDS loads its profile once per process, so it "
-                "must be the first one made here; run this module on its own)"
+                f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s (the listener is a "
+                "child process, a client of the node's discovery server)"
             )
             baseline = _p95s(statuses[serving], baseline_from)
             assert baseline, f"no controller status from cnmpc-1 in {BASELINE_SECONDS} s"

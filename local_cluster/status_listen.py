@@ -1,0 +1,53 @@
+"""Print every ``/fleet/controller_status`` as one JSON line until SIGTERM, as a client of the
+node's discovery server: the listener of the real-node adaptive tests.
+
+    python -m local_cluster.status_listen
+
+Run in a child process with :func:`local_cluster.node_discovery.client_env` for the same
+reason as :mod:`local_cluster.odometry_feed`: Fast DDS loads its XML profiles once per process,
+so a test session that already made a loopback participant cannot make a discovery-server
+client, and a session whose first participant was such a client breaks its later loopback ones.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+from typing import Any
+
+
+def main() -> int:
+    from cnmpc_fleet.ros import open_transport
+    from cnmpc_fleet.ros.fleet_msgs import ControllerStatus
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    lock = threading.Lock()
+
+    def on_status(msg: Any) -> None:
+        line = json.dumps(
+            {
+                "controller": str(msg.controller_id),
+                "generation": int(msg.generation),
+                "p95": float(msg.solve_time_p95),
+                "deadline_misses": int(msg.deadline_misses),
+                "solves": int(msg.solves),
+            }
+        )
+        with lock:
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+    transport = open_transport("status_listen")
+    transport.subscribe("/fleet/controller_status", ControllerStatus, on_status)
+    try:
+        stop.wait()
+    finally:
+        transport.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
