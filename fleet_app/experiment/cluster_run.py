@@ -341,7 +341,7 @@ def run_cluster_experiment(
                 handovers = _fly(settings, transport, recorder, watch, sim, progress)
             finally:
                 if sim is not None and sim.poll() is None:
-                    sim.send_signal(signal.SIGINT)
+                    sim.send_signal(signal.SIGTERM)
                     try:
                         sim.wait(timeout=30)
                     except subprocess.TimeoutExpired:

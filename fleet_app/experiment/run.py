@@ -184,7 +184,7 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
                 progress(f"mission stopped: {failure}; recording what was flown")
         finally:
             if sim is not None and sim.poll() is None:
-                sim.send_signal(signal.SIGINT)
+                sim.send_signal(signal.SIGTERM)
                 try:
                     sim.wait(timeout=30)
                 except subprocess.TimeoutExpired:
