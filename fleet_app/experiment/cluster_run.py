@@ -27,7 +27,6 @@ import itertools
 import json
 import logging
 import os
-import signal
 import subprocess
 import threading
 import time
@@ -56,6 +55,7 @@ from fleet_app.experiment.run import (
     _check_sim,
     _finish,
     _sim_argv,
+    stop_sim,
 )
 from fleet_app.experiment.scheduling_bench import run_bench
 from local_cluster import image, local, node_discovery
@@ -340,12 +340,8 @@ def run_cluster_experiment(
                 watch.start()
                 handovers = _fly(settings, transport, recorder, watch, sim, progress)
             finally:
-                if sim is not None and sim.poll() is None:
-                    sim.send_signal(signal.SIGTERM)
-                    try:
-                        sim.wait(timeout=30)
-                    except subprocess.TimeoutExpired:
-                        sim.kill()
+                if sim is not None:
+                    stop_sim(sim)
                 watch.close()
                 recorder.close()
         link_stats = net.link_stats

@@ -63,6 +63,21 @@ from fleet_operator.resources import controller_resources
 from mission_planner.references import reference_message
 
 LOG = logging.getLogger("fleet.experiment")
+
+
+def stop_sim(sim: subprocess.Popen[bytes]) -> None:
+    """End a running sim so that it writes its flight record: SIGTERM, which it handles (a
+    process started in a non-interactive shell's background ignores SIGINT), then a kill
+    after 30 s."""
+    if sim.poll() is not None:
+        return
+    sim.send_signal(signal.SIGTERM)
+    try:
+        sim.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        sim.kill()
+
+
 FLEET = "experiment"
 PROXY_PORT = 9000
 REFERENCE_PERIOD = 0.5
@@ -183,12 +198,8 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
                 failure = str(error)
                 progress(f"mission stopped: {failure}; recording what was flown")
         finally:
-            if sim is not None and sim.poll() is None:
-                sim.send_signal(signal.SIGTERM)
-                try:
-                    sim.wait(timeout=30)
-                except subprocess.TimeoutExpired:
-                    sim.kill()
+            if sim is not None:
+                stop_sim(sim)
             cloud.close()
     link_stats = net.link_stats
     bench = {}
