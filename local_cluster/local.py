@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from local_cluster import archive, netns, node, pki
+from local_cluster import archive, cpu_weights, netns, node, pki
 
 Progress = Callable[[str], None]
 
@@ -712,8 +712,9 @@ def _start_component(name: str, state_dir: Path, state: dict[str, Any], clock: _
     log = state_dir / "logs" / f"{name}.log"
     where = "unix socket" if name == "containerd" else f"port {state['ports'].get(name, 2379)}"
     clock.say(f"starting {name} ({where})")
-    preexec = netns.Namespaces(state["holder"]).enter_all() if name in IN_MOUNT_NAMESPACE else None
-    pid = _spawn(argv, log, _child_env(home), preexec)
+    enter = netns.Namespaces(state["holder"]).enter_all() if name in IN_MOUNT_NAMESPACE else None
+    group = cpu_weights.apply(_cpu_group(state_dir, cpu_weights.COMPONENT_ROLES[name]))
+    pid = _spawn(argv, log, _child_env(home), cpu_weights.chain(cpu_weights.joiner(group), enter))
     state["components"][name] = {"pid": pid, "binary": binary, "log": str(log)}
     _save_state(state_dir, state)
     try:
@@ -745,8 +746,29 @@ def _create_namespaces(state_dir: Path, state: dict[str, Any], clock: _Clock) ->
     )
 
 
+CLUSTER_ROLES = ("pods", "node", "control")
+"""The cgroups of the cluster itself (`cpu_weights`); ``robots`` belongs to the experiment."""
+
+
+def _cpu_group(state_dir: Path, role: str) -> cpu_weights.CpuGroup:
+    """``role``'s cgroup and weight for this process's nice value."""
+    return cpu_weights.group(state_dir, role, os.nice(0))
+
+
+def _apply_cpu_weights(state_dir: Path, clock: _Clock) -> None:
+    """Create the cluster's cgroups and set their weights for the caller's nice value."""
+    groups = [_cpu_group(state_dir, role) for role in CLUSTER_ROLES]
+    applied = [g for g in groups if cpu_weights.apply(g) is not None]
+    if applied:
+        clock.say(f"CPU weights (cpu.shares, nice {os.nice(0)}): {cpu_weights.describe(applied)}")
+    else:
+        clock.say("no cgroup CPU controller on this host: the cluster's parts are not weighted")
+
+
 def _start_cluster(state_dir: Path, state: dict[str, Any], clock: _Clock) -> None:
     _create_namespaces(state_dir, state, clock)
+    node.create_cgroup_root(state_dir)
+    _apply_cpu_weights(state_dir, clock)
     for name in COMPONENTS[:5]:
         _start_component(name, state_dir, state, clock)
     server = state["server"]
@@ -759,7 +781,6 @@ def _start_cluster(state_dir: Path, state: dict[str, Any], clock: _Clock) -> Non
     )
     clock.say("default ServiceAccount exists; registering fake worker nodes")
     _create_nodes(state_dir, server)
-    node.create_cgroup_root(state_dir)
     _start_component("containerd", state_dir, state, clock)
     _import_sandbox_image(state_dir, Path(state["bin_dir"]))
     clock.say(f"sandbox image {node.SANDBOX_IMAGE} imported")
@@ -785,6 +806,7 @@ def up(state_dir: Path | None = None, *, progress: Progress = print) -> ClusterI
         if _healthy(state_dir, state):
             assert state is not None
             clock.say(f"already running: {state['server']}")
+            _apply_cpu_weights(state_dir, clock)
             return _info(state_dir, state, started=False)
         if state_dir.exists():
             clock.say(f"removing stale cluster state in {state_dir}")
@@ -815,6 +837,8 @@ def _stop_all(state_dir: Path, state: dict[str, Any]) -> None:
     if namespaces is not None:
         _kill_all(namespaces)
     node.remove_cgroup_root(state_dir)
+    for role in CLUSTER_ROLES[1:]:
+        cpu_weights.remove(_cpu_group(state_dir, role))
     if namespaces is not None:
         if netns.in_network(namespaces):
             netns.leave_network()

@@ -7,6 +7,7 @@ by the agents that migrated, around each migration.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -121,3 +122,93 @@ def checks(
         "no_failsafe": not failsafe,
         "no_missed_cycles_at_migrations": all(m == 0 for m in migration_misses),
     }
+
+
+def _agent_commands(commands: NDArray[Any], agent: int, generation: int) -> NDArray[Any]:
+    """One agent's (time, generation) rows of the applied commands, in time order."""
+    rows: NDArray[Any] = commands[commands[:, 1] == agent][:, [0, generation]]
+    ordered: NDArray[Any] = rows[np.argsort(rows[:, 0], kind="stable")]
+    return ordered
+
+
+def command_gaps(
+    commands: NDArray[Any],
+    generation: int,
+    agents: Sequence[int],
+    around: float,
+    sampling_time: float,
+) -> dict[str, dict[str, float | int]]:
+    """Split the command gaps of ``agents`` near sim time ``around`` by where they came from.
+
+    ``generation`` is the column of the assignment generation in ``commands`` (the flight
+    record's ``command_columns``). A *hand-over* gap lies between the last command of one
+    generation and the first of the next: the proxy switching the agent from the old
+    controller to the new one. An *in-generation* gap lies between two commands of one
+    controller: its ticks, or the path from it to the robot, paused. Each kind reports its
+    longest gap [s] and the control periods it skipped (as `missed_cycles` counts them).
+    """
+    before, after = MIGRATION_WINDOW_S
+    kinds: dict[str, dict[str, float | int]] = {
+        "handover": {"largest_s": 0.0, "missed": 0},
+        "in_generation": {"largest_s": 0.0, "missed": 0},
+    }
+    for agent in agents:
+        rows = _agent_commands(commands, agent, generation)
+        rows = rows[(rows[:, 0] >= around - before) & (rows[:, 0] <= around + after)]
+        for (t0, g0), (t1, g1) in itertools.pairwise(rows.tolist()):
+            kind = kinds["handover" if g1 != g0 else "in_generation"]
+            gap = t1 - t0
+            kind["largest_s"] = round(max(float(kind["largest_s"]), gap), 3)
+            if gap > 1.5 * sampling_time:
+                kind["missed"] = int(kind["missed"]) + round(gap / sampling_time) - 1
+    return kinds
+
+
+def failsafe_causes(
+    arrays: dict[str, NDArray[Any]],
+    migrations: Sequence[float],
+    landing_from: float,
+) -> dict[str, dict[str, int]]:
+    """Count the failsafe entries by when they happened and which command gap led to them.
+
+    When: within `MIGRATION_WINDOW_S` of a migration (sim times ``migrations``), from
+    ``landing_from`` (sim time) on, or elsewhere. Which gap: the agent's last command before
+    the event and its next one after came from different generations (``handover``), from
+    the same one (``in_generation``), or no command followed (``no_command_after``).
+    """
+    columns = [str(c) for c in arrays["command_columns"]]
+    generation = columns.index("generation")
+    before, after = MIGRATION_WINDOW_S
+    counts: dict[str, dict[str, int]] = {}
+    for event in failsafe_events(arrays):
+        at, agent = event["time"], event["agent"]
+        if any(m - before <= at <= m + after for m in migrations):
+            when = "migration"
+        elif at >= landing_from:
+            when = "landing"
+        else:
+            when = "elsewhere"
+        rows = _agent_commands(arrays["commands"], agent, generation)
+        earlier, later = rows[rows[:, 0] < at], rows[rows[:, 0] >= at]
+        if not len(later):
+            gap = "no_command_after"
+        elif len(earlier) and earlier[-1, 1] != later[0, 1]:
+            gap = "handover"
+        else:
+            gap = "in_generation"
+        row = counts.setdefault(when, {})
+        row[gap] = row.get(gap, 0) + 1
+    return counts
+
+
+def ignored_commands(arrays: dict[str, NDArray[Any]]) -> dict[str, int]:
+    """Commands that reached the robots but were not flown, per reason, over all agents.
+
+    ``stale_answer``: the command answered odometry older than ``maxCommandAge`` when it
+    arrived (a round trip through the cloud too slow); such commands are not in the flight
+    record's command table, so their gaps count as missed cycles.
+    """
+    if "ignored_reasons" not in arrays:
+        return {}
+    totals = np.asarray(arrays["ignored_commands"]).sum(axis=0)
+    return {str(r): int(n) for r, n in zip(arrays["ignored_reasons"], totals, strict=True)}

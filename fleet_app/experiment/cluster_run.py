@@ -58,7 +58,7 @@ from fleet_app.experiment.run import (
     stop_sim,
 )
 from fleet_app.experiment.scheduling_bench import run_bench
-from local_cluster import image, local, node_discovery
+from local_cluster import cpu_weights, image, local, node_discovery
 from local_cluster import node as real_node
 from local_cluster.handle import KubeCluster
 
@@ -303,6 +303,7 @@ def run_cluster_experiment(
     settings.link.validate()
     out = settings.out_dir
     out.mkdir(parents=True, exist_ok=True)
+    load_at_start = os.getloadavg()
     info = local.up(state_dir, progress=progress)  # this process joins the cluster's namespace
     cluster = KubeCluster(info)
     handovers: list[tuple[float, Handover]] = []
@@ -310,16 +311,22 @@ def run_cluster_experiment(
     watch: ClusterWatch | None = None
     transport: Transport | None = None
     sim: subprocess.Popen[bytes] | None = None
+    robots_group: cpu_weights.CpuGroup | None = None
+    weights: dict[str, int | None] = {}
     try:
         _image_on_node(cluster, image_archive, progress)
         _install(cluster, fleet_values(settings, resources), out, progress)
         key_file = out / "link.key"
         _link_key(cluster, key_file)
+        robots_group = cpu_weights.group(info.state_dir, "robots", os.nice(0))
         net_config = RobotNetConfig(
             name=f"fleet-robots-{uuid.uuid4().hex[:4]}",
             cluster_netns=f"/proc/{info.holder}/ns/net",
             profile=settings.link,
+            cpu_group=cpu_weights.apply(robots_group),
         )
+        weights = _weights(info.state_dir)
+        progress(f"CPU weights (cpu.shares): {json.dumps(weights)}")
         with node_discovery.client_environment():  # where the pods meet: the node's server
             transport = open_transport("experiment_mission")
         recorder = ExperimentRecorder(transport, mission, follow_references=True)
@@ -346,6 +353,8 @@ def run_cluster_experiment(
                 recorder.close()
         link_stats = net.link_stats
     finally:
+        if robots_group is not None:
+            cpu_weights.remove(robots_group)
         if transport is not None:
             transport.close()
         _collect_logs(cluster, out)
@@ -359,8 +368,18 @@ def run_cluster_experiment(
         bench = run_bench(
             settings.spec.resources, settings.bench_steps, settings.spec.nmpc.horizon, progress
         )
-    summary = _finish(settings, recorder, handovers, bench, link_stats, progress)
-    return summary
+    load = {"start": list(load_at_start), "end": list(os.getloadavg())}
+    extra = {"load_average": load, "cpu_weights": weights}
+    return _finish(settings, recorder, handovers, bench, link_stats, progress, extra=extra)
+
+
+def _weights(state_dir: Path) -> dict[str, int | None]:
+    """Each part's ``cpu.shares`` as the kernel holds it now (None: no such cgroup)."""
+    nice = os.nice(0)
+    return {
+        role: cpu_weights.shares_of(cpu_weights.group(state_dir, role, nice))
+        for role in cpu_weights.ROLES
+    }
 
 
 def _collect_logs(cluster: KubeCluster, out: Path) -> None:

@@ -29,6 +29,7 @@ from typing import Any
 
 from fleet_app.experiment.emulator import DOWNLINK_QUEUE, UPLINK_QUEUE
 from fleet_app.experiment.link import LinkProfile
+from local_cluster.cpu_weights import joiner
 
 NETNS_DIR = Path("/run/netns")
 
@@ -50,6 +51,9 @@ class RobotNetConfig:
     robot_address: str = "10.77.0.2"
     prefix: int = 30
     profile: LinkProfile = field(default_factory=LinkProfile)
+    cpu_group: Path | None = None
+    """a cgroup directory the emulator and every started process join (robots are separate
+    hardware: `local_cluster.cpu_weights`), or None: the caller's own"""
 
     @property
     def robot_veth(self) -> str:
@@ -165,7 +169,9 @@ class RobotNetwork:
 
     def popen(self, argv: Sequence[str], **kwargs: Any) -> subprocess.Popen[bytes]:
         """Start a process inside the robots' namespace; `down` stops it if still running."""
-        process = subprocess.Popen(in_netns(self.config.name, argv), **kwargs)
+        process = subprocess.Popen(
+            in_netns(self.config.name, argv), preexec_fn=joiner(self.config.cpu_group), **kwargs
+        )
         self.processes.append(process)
         return process
 
@@ -210,7 +216,10 @@ class RobotNetwork:
         argv += ["--ready", str(ready), "--stats", str(self._workdir / "stats.json")]
         log = (self._workdir / "emulator.log").open("wb")
         self.emulator = subprocess.Popen(
-            in_netns(self.config.name, argv), stdout=log, stderr=subprocess.STDOUT
+            in_netns(self.config.name, argv),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            preexec_fn=joiner(self.config.cpu_group),
         )
         deadline = time.monotonic() + 20.0
         while not ready.exists():

@@ -51,7 +51,15 @@ from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
 from cnmpc_fleet.spec.model import FleetSpec
 from cnmpc_node.calibrate_limits import NodeGroup, QuotaGroup
 from fleet_app.demo.scheduler import ControllerProcess, Handover, LocalScheduler, SchedulerError
-from fleet_app.experiment.checks import checks, failsafe_events, largest_gap, missed_cycles
+from fleet_app.experiment.checks import (
+    checks,
+    command_gaps,
+    failsafe_causes,
+    failsafe_events,
+    ignored_commands,
+    largest_gap,
+    missed_cycles,
+)
 from fleet_app.experiment.figures import write_figures
 from fleet_app.experiment.link import LinkProfile
 from fleet_app.experiment.mission import ExperimentMission
@@ -465,8 +473,10 @@ def _finish(
     progress: Callable[[str], None],
     failure: str | None = None,
     killed: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Assemble the record, draw the figures, run the checks, write the summary."""
+    """Assemble the record, draw the figures, run the checks, write the summary (with
+    ``extra``'s entries)."""
     mission, spec, out = settings.mission, settings.spec, settings.out_dir
     record = recorder.record()
     record.phases = [
@@ -498,6 +508,20 @@ def _finish(
         missed_cycles(arrays["commands"], m.moved, m.time - origin, spec.nmpc.sampling_time)
         for m in record.migrations
     ]
+    columns = [str(c) for c in arrays["command_columns"]]
+    gaps = [
+        command_gaps(
+            arrays["commands"],
+            columns.index("generation"),
+            m.moved,
+            m.time - origin,
+            spec.nmpc.sampling_time,
+        )
+        for m in record.migrations
+    ]
+    causes = failsafe_causes(
+        arrays, [m.time - origin for m in record.migrations], mission.flight_seconds - origin
+    )
     numbers = write_figures(record, out)
     summary = {
         "numbers": numbers,
@@ -505,6 +529,9 @@ def _finish(
         "r_safe": spec.nmpc.r_safe,
         "failsafe_events": failsafe,
         "missed_cycles_at_migrations": misses,
+        "command_gaps_at_migrations": gaps,
+        "failsafe_causes": causes,
+        "ignored_commands": ignored_commands(arrays),
         "failure": failure,
         "killed_driver": None
         if killed is None
@@ -523,6 +550,7 @@ def _finish(
         },
         "settings": record.settings,
         "environment": environment(),
+        **(extra or {}),
     }
     flown = [(h.agents, at) for at, h in handovers]
     verdicts = checks(

@@ -8,8 +8,15 @@ ports (``httpPort + 2k`` and ``+ 2k + 1``, the *slots*), and a new pod template 
 the other slot. Read from the live Deployment:
 
 - its pod template already is the desired one: keep its slot (nothing changes);
-- it differs and the live rollout has *settled* (every pod runs the current template and
-  is ready, no older pod left): the other slot, applied now;
+- it differs and the live rollout has *settled* (every pod runs the current template, no
+  older pod left): the other slot, applied now. Readiness is not part of it: a pod that was
+  rolled out and then lost its readiness (a controller starved of CPU misses its solves) is
+  no rollout under way, and waiting for it would hold the change for good, since such a
+  rollout is never stuck either (the progress deadline only runs during a rollout; seen in
+  the full experiment: the 4 -> 7 change never applied). Applying it is safe: with
+  ``maxUnavailable: 0`` the Deployment controller removes the unready old pod only once
+  the new one is available (its scale-down allowance, all pods - minAvailable - the new
+  set's unavailable pods, is 2 - 1 - 1 = 0 until then);
 - it differs while the live rollout is still under way: wait (the change is applied on
   the Deployment event that ends the rollout, seconds later). Applying now would make a
   third generation of pods whose slot is held by one of the two running ones, and the
@@ -50,14 +57,13 @@ def live_slot(spec: FleetSpec, controller: str, live: Mapping[str, Any]) -> int:
 
 
 def settled(live: Mapping[str, Any]) -> bool:
-    """Every pod runs the current template and is ready; no pod of an older one is left."""
+    """Every pod runs the current template; no pod of an older one is left (ready or not)."""
     status = live.get("status") or {}
     replicas = int(live.get("spec", {}).get("replicas", 1))
     return (
         live.get("metadata", {}).get("generation") == status.get("observedGeneration")
         and int(status.get("updatedReplicas", 0)) == replicas
         and int(status.get("replicas", 0)) == replicas
-        and int(status.get("readyReplicas", 0)) >= replicas
     )
 
 

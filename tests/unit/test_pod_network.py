@@ -109,7 +109,8 @@ def test_port_beyond_the_range_is_a_naming_error() -> None:
 
 
 def live(objects: dict[Any, Any], state: str) -> dict[Any, Any]:
-    """The objects as the apiserver shows them: rollout ``settled``, ``rolling`` or ``stuck``."""
+    """The objects as the apiserver shows them: rollout ``settled``, ``rolling``, ``stuck``
+    or ``unready`` (rolled out, then its one pod lost its readiness)."""
     shown = copy.deepcopy(objects)
     for (kind, _), manifest in shown.items():
         manifest["metadata"]["generation"] = 2
@@ -117,9 +118,9 @@ def live(objects: dict[Any, Any], state: str) -> dict[Any, Any]:
             continue
         manifest["status"] = {
             "observedGeneration": 2,
-            "replicas": 1 if state == "settled" else 2,
+            "replicas": 1 if state in ("settled", "unready") else 2,
             "updatedReplicas": 1,
-            "readyReplicas": 1,
+            "readyReplicas": 0 if state == "unready" else 1,
         }
         if state == "stuck":
             manifest["status"]["conditions"] = [
@@ -143,6 +144,10 @@ def test_a_rollout_moves_to_the_other_port_once_the_last_one_settled() -> None:
     assert rolling.waiting == {"cnmpc-1"}, "a change waits while old and new pods both run"
     stuck = rollouts(FLEET, spec, plan, moved, live(objects_of(spec), "stuck"))
     assert (stuck.slots["cnmpc-1"], stuck.waiting) == (0, frozenset())
+    unready = rollouts(FLEET, spec, plan, moved, live(objects_of(spec), "unready"))
+    assert (unready.slots["cnmpc-1"], unready.waiting) == (1, frozenset()), (
+        "a rolled-out pod that lost its readiness holds no change back (it is never stuck)"
+    )
     on_pods = rollouts(FLEET, spec_with(network="pod"), plan, moved, settled)
     assert (on_pods.slots, on_pods.waiting) == ({}, frozenset())
 
@@ -155,9 +160,10 @@ def test_reconcile_holds_back_a_change_until_the_rollout_settled() -> None:
     shown = live({key_of(o): o for o in first.changes.apply}, "rolling")
     grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
     assert [key_of(o) for o in grown.changes.apply] == []
-    shown = live({key_of(o): o for o in first.changes.apply}, "settled")
-    grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
-    assert ("Deployment", "demo-cnmpc-1") in [key_of(o) for o in grown.changes.apply]
+    for state in ("settled", "unready"):
+        shown = live({key_of(o): o for o in first.changes.apply}, state)
+        grown = reconcile(FLEET, {**raw, "agents": 11}, 2, first.status, ClusterView(shown), "t1")
+        assert ("Deployment", "demo-cnmpc-1") in [key_of(o) for o in grown.changes.apply], state
 
 
 def test_discovery_is_the_service_an_address_or_none() -> None:
