@@ -13,9 +13,14 @@ controllers, make-before-break, every agent served by a Ready pod at every poll.
 removed once the operator has decided.
 
 Adaptive scheduling is switched on only once the hog runs, so that the decision's kind
-follows from the node's room and not from the noise of a shared machine before the hog. The
-reaction time, the p95 before/under the hog and the deadline misses after the re-partition
-are printed, not asserted (tests do not depend on CPU speed).
+follows from the node's room and not from the noise of a shared machine before the hog.
+
+After the re-partition the deadline misses must return to 0: within a generous timeout, every
+new controller solves for 5 s (at least 25 solves) without a new miss. The reaction time and
+the p95 before/under the hog are printed, not asserted (tests do not depend on CPU speed).
+"No agent enters failsafe" cannot be checked here: no robot flies, the odometry comes from the
+test. What stands for it is asserted: make-before-break (the old pod is released only once
+every new controller has a Ready pod). The full experiment checks the failsafe.
 """
 
 from __future__ import annotations
@@ -61,8 +66,12 @@ AGENTS = 4
 SAMPLING_TIME = 0.1
 BASELINE_SECONDS = 12.0
 HOG = "cpu-hog"
-SETTLE_SECONDS = 10.0
-"""after the re-partition, before the deadline misses are counted (the new pods' first solves)"""
+CLEAN_SECONDS = 5.0
+"""Deadline misses are back to 0 once every new controller solved this long without one..."""
+CLEAN_SOLVES = 25
+"""... with at least this many solves in that stretch (half of them at Ts = 0.1 s)."""
+CLEAN_TIMEOUT = 240.0
+"""Generous: the new pods' first solves (and a busy machine) may miss for a while."""
 TAIL_SECONDS = 10.0
 
 
@@ -121,6 +130,33 @@ def _misses_between(samples: list[StatusSample], start: float, end: float) -> in
     """Deadline misses counted by one controller between two moments (its counter grows)."""
     inside = [s for s in samples if start <= s.at <= end]
     return inside[-1].deadline_misses - inside[0].deadline_misses if len(inside) > 1 else None
+
+
+def _clean_stretch(
+    statuses: dict[tuple[str, int], list[StatusSample]],
+    keys: list[tuple[str, int]],
+    since: float,
+) -> float | None:
+    """The moment every controller of ``keys`` has, since ``since``, solved for
+    `CLEAN_SECONDS` (at least `CLEAN_SOLVES` solves) without a new deadline miss; None while
+    one has not."""
+    ends = []
+    for key in keys:
+        samples = [s for s in list(statuses[key]) if s.at >= since]
+        found = None
+        for end in reversed(samples):
+            earlier = [s for s in samples if s.at <= end.at - CLEAN_SECONDS]
+            if not earlier:
+                break
+            first = earlier[-1]
+            solved = end.solves - first.solves
+            if end.deadline_misses == first.deadline_misses and solved >= CLEAN_SOLVES:
+                found = end.at
+                break
+        if found is None:
+            return None
+        ends.append(found)
+    return max(ends)
 
 
 def _node_room(cluster: KubeCluster) -> int:
@@ -333,9 +369,16 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             assert _served(new_pods) == set(range(1, AGENTS + 1))
             assert all(len(pod_agents(p)) < AGENTS for p in new_pods)
 
-            time.sleep(SETTLE_SECONDS + TAIL_SECONDS)
-            tail_from = time.monotonic() - TAIL_SECONDS
             new_keys = [key for key in list(statuses) if key != serving]
+            assert new_keys, "no controller status from the re-partitioned pods"
+            clean = wait_until(
+                lambda: _clean_stretch(statuses, new_keys, done_at),
+                CLEAN_TIMEOUT,
+                f"{CLEAN_SECONDS:.0f} s without a deadline miss on every new controller "
+                f"(last statuses {[statuses[k][-3:] for k in new_keys]})",
+            )
+            time.sleep(TAIL_SECONDS)
+            tail_from = time.monotonic() - TAIL_SECONDS
             misses = {
                 f"{n}@g{g}": _misses_between(statuses[(n, g)], tail_from, math.inf)
                 for n, g in new_keys
@@ -353,8 +396,10 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
                 f"{first['kind']} ({first['message']}) {reaction:.1f} s after the hog ran "
                 f"(window 3 s); re-partitioned into {len(new_pods)} controllers "
                 f"{done_at - hog_from:.1f} s after the hog ran (the hog removed at the decision); "
-                f"{SETTLE_SECONDS:.0f} s later, over {TAIL_SECONDS:.0f} s: deadline misses "
-                f"{misses}, last p95 {last_p95} ms; {len(unready)} polls saw an agent "
+                f"deadline misses back to 0 (a {CLEAN_SECONDS:.0f} s stretch without one on "
+                f"every new controller) {clean - done_at:.1f} s after the re-partition; over "
+                f"the {TAIL_SECONDS:.0f} s after: deadline misses {misses}, last p95 "
+                f"{last_p95} ms; {len(unready)} polls saw an agent "
                 "without a Ready pod (the starved old pod); decisions "
                 f"{[d['kind'] for d in decisions]}"
             )
