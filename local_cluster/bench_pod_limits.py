@@ -418,8 +418,11 @@ def run(
     finally:
         operator.terminate()
         operator.wait(timeout=30)
-        node_discovery.stop(info, namespace)
-        kubectl("delete", "namespace", namespace, "--wait=false")
+        try:
+            node_discovery.stop(info, namespace)
+            kubectl("delete", "namespace", namespace, "--wait=false")
+        except (RuntimeError, subprocess.SubprocessError) as err:  # DiscoveryError too
+            progress(f"[pod-limits] could not clean up namespace {namespace}: {err}")
     cores = os.cpu_count() or 1
     return {
         "bench": "pod-limits",

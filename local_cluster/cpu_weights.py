@@ -23,12 +23,15 @@ So each part gets a cgroup of its own in the ``cpu`` hierarchy, siblings under t
 * ``node``: containerd (and its shims) and the kubelet, the node's own agents (a real node's
   system/kube-reserved), weight :data:`NODE_SHARES`.
 * ``control``: etcd, the apiserver, the controller-manager, the scheduler and kwok, weight
-  :data:`CONTROL_SHARES`: on other machines in reality; here it runs on what the others leave.
+  :data:`CONTROL_SHARES`: on other machines in reality; here it mostly runs on what the
+  others leave, but keeps enough to answer (a change needs it, a control cycle does not).
 
 The weights are scaled by the nice value of the process that makes the cluster
 (:func:`scaled_shares`, the kernel's own nice-to-weight table): a cluster started under
 ``nice -n 19`` (a test run on a shared machine) stays background work as a whole, and one
-started at nice 0 (a heavy measurement) gets the guarantee. CPU time is work-conserving: a
+started at nice 0 (a heavy measurement) gets the guarantee. The pods alone never drop below
+:data:`PODS_FLOOR`, the weight their cgroup had before (so a nice-19 test run's pods are no
+worse off than they were). CPU time is work-conserving: a
 weight only matters while the CPU is contended, and an idle part's share goes to the others.
 
 cgroup v2 (``cpu.weight``, 1-10000) is handled by the same scaling (:func:`v2_weight`) but
@@ -57,10 +60,13 @@ PODS_SHARES = 32768
 plausible number of busy host threads; their CFS quotas still cap each of them."""
 ROBOTS_SHARES = 8192
 """8 nice-0 threads' worth: the simulator's physics and the link emulator keep real time."""
-NODE_SHARES = 1024
-"""One nice-0 thread's worth for containerd and the kubelet together."""
-CONTROL_SHARES = 256
-"""A quarter of one nice-0 thread for the whole control plane while the CPU is contended."""
+NODE_SHARES = 2048
+"""Two nice-0 threads' worth for containerd and the kubelet together."""
+CONTROL_SHARES = 2048
+"""Two nice-0 threads' worth for the whole control plane while the CPU is contended (a
+quarter of one was too little: under ``nice -n 19`` at load 22 the apiserver timed out)."""
+PODS_FLOOR = 1024
+"""The pods never weigh less than the kubelet's root did before (a new cgroup's default)."""
 
 ROLES = {
     "pods": PODS_SHARES,
@@ -106,11 +112,11 @@ def nice_weight(nice: int) -> int:
     return NICE_WEIGHTS[min(max(nice, -20), 19) + 20]
 
 
-def scaled_shares(shares: int, nice: int) -> int:
+def scaled_shares(shares: int, nice: int, floor: int = SHARES_MIN) -> int:
     """``shares`` as meant at nice 0, scaled to ``nice``: the part keeps its caller's priority
-    against the rest of the machine (nice 19: 15/1024 of it)."""
+    against the rest of the machine (nice 19: 15/1024 of it), never below ``floor``."""
     scaled = round(shares * nice_weight(nice) / NICE_0_WEIGHT)
-    return min(max(scaled, SHARES_MIN), SHARES_MAX)
+    return min(max(scaled, floor, SHARES_MIN), SHARES_MAX)
 
 
 def v2_weight(shares: int) -> int:
@@ -128,7 +134,8 @@ def group_name(state_dir: Path, role: str) -> str:
 
 def group(state_dir: Path, role: str, nice: int) -> CpuGroup:
     """The cgroup and weight of ``role`` for a caller at ``nice`` (pure)."""
-    return CpuGroup(role, group_name(state_dir, role), scaled_shares(ROLES[role], nice))
+    floor = PODS_FLOOR if role == "pods" else SHARES_MIN
+    return CpuGroup(role, group_name(state_dir, role), scaled_shares(ROLES[role], nice, floor))
 
 
 def cpu_hierarchy(mount: Path = CGROUP_MOUNT) -> Path | None:
