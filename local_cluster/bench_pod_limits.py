@@ -106,6 +106,12 @@ def add_bench(subparsers: Any) -> None:
         help="the experiment's agentMax, for the cores check (default 7)",
     )
     parser.add_argument(
+        "--image-archive",
+        type=Path,
+        metavar="TAR",
+        help="the image build to run (default: this checkout's, from the image cache)",
+    )
+    parser.add_argument(
         "--out", type=Path, default=Path("results"), metavar="DIR", help="where the JSON goes"
     )
     parser.set_defaults(func=_main)
@@ -145,6 +151,7 @@ def _main(args: argparse.Namespace) -> int:
             host_load=args.host_load,
             unweighted=args.unweighted,
             agent_max=args.agent_max,
+            image_archive=args.image_archive,
             progress=lambda line: print(line, flush=True),
         )
     except (RuntimeError, local.ClusterError) as err:
@@ -382,6 +389,7 @@ def run(
     unweighted: bool,
     agent_max: int,
     progress: Progress,
+    image_archive: Path | None = None,
 ) -> dict[str, Any]:
     """Measure one pod per count; return the JSON result."""
     load_at_start = os.getloadavg()
@@ -389,6 +397,8 @@ def run(
     reference = image.image_reference()
     key = image.build_key()
     archive = image.archive_path(key)
+    if image_archive is not None:
+        archive, key = image_archive, image_archive.stem.removeprefix("cnmpc-fleet-")
     if not archive.exists():
         raise RuntimeError(
             f"no image of this checkout (inputs {key[:16]}): run `fleet image build`"

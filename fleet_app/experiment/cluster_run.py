@@ -313,6 +313,7 @@ def run_cluster_experiment(
     sim: subprocess.Popen[bytes] | None = None
     robots_group: cpu_weights.CpuGroup | None = None
     weights: dict[str, int | None] = {}
+    robots_netns = f"fleet-robots-{uuid.uuid4().hex[:4]}"
     try:
         _image_on_node(cluster, image_archive, progress)
         _install(cluster, fleet_values(settings, resources), out, progress)
@@ -320,7 +321,7 @@ def run_cluster_experiment(
         _link_key(cluster, key_file)
         robots_group = cpu_weights.group(info.state_dir, "robots", os.nice(0))
         net_config = RobotNetConfig(
-            name=f"fleet-robots-{uuid.uuid4().hex[:4]}",
+            name=robots_netns,
             cluster_netns=f"/proc/{info.holder}/ns/net",
             profile=settings.link,
             cpu_group=cpu_weights.apply(robots_group),
@@ -369,7 +370,7 @@ def run_cluster_experiment(
             settings.spec.resources, settings.bench_steps, settings.spec.nmpc.horizon, progress
         )
     load = {"start": list(load_at_start), "end": list(os.getloadavg())}
-    extra = {"load_average": load, "cpu_weights": weights}
+    extra = {"load_average": load, "cpu_weights": weights, "robots_namespace": robots_netns}
     return _finish(settings, recorder, handovers, bench, link_stats, progress, extra=extra)
 
 

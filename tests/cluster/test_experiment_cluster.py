@@ -34,6 +34,7 @@ from fleet_app.experiment.cluster_run import (
 from fleet_app.experiment.link import LinkProfile
 from fleet_app.experiment.mission import ExperimentMission
 from fleet_app.experiment.run import ExperimentSettings
+from local_cluster import cpu_weights
 from local_cluster import node as real_node
 from local_cluster.handle import KubeCluster
 
@@ -130,7 +131,18 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     assert any(p.name.startswith(f"{RELEASE}-operator") for p in (out / "pod-logs").iterdir())
     left = kube_cluster.kubectl("get", "deploy", "-n", NAMESPACE, "-o", "name", check=False)
     assert RELEASE not in left.stdout, "helm uninstall removed the release"
-    assert not _robot_namespaces() - robots_before, "the run removed its robots' namespace"
+    robots_netns = summary["robots_namespace"]
+    assert robots_netns.startswith("fleet-robots-") and robots_netns not in robots_before
+    assert robots_netns not in _robot_namespaces(), "the run removed its robots' namespace"
+    weights = summary["cpu_weights"]  # as the kernel held them during the run
+    assert weights["pods"] >= cpu_weights.PODS_FLOOR, weights
+    assert weights["robots"] is not None and weights["control"] is not None, weights
+    robots = cpu_weights.group(kube_cluster.info.state_dir, "robots", 0)
+    assert cpu_weights.shares_of(robots) is None, "the run removed the robots' cgroup"
+    (gaps,) = summary["command_gaps_at_migrations"]
+    assert set(gaps) == {"handover", "in_generation"}, gaps
+    assert summary["failsafe_causes"] is not None and "stale_answer" in summary["ignored_commands"]
+    assert len(summary["load_average"]["start"]) == 3
 
 
 def test_kill_driver_at_is_refused_with_cluster() -> None:
