@@ -13,7 +13,7 @@ BENCH_MODULES = (
     ("udp_proxy.bench", "proxy", "dev"),
     ("sim.bench", "sim", "sim"),
     ("local_cluster.bench_pods", "pods", "dev"),
-    ("local_cluster.bench_pod_limits", "pod-limits", "dev"),
+    ("fleet_app.experiment.pod_limits", "pod-limits", "dev"),
 )
 """(module providing ``add_bench(subparsers)``, bench name, extra it needs); imported by name.
 A bench whose extra is missing (the container image has no MuJoCo) says so when run."""

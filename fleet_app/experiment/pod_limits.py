@@ -48,7 +48,7 @@ from local_cluster.bench_pods import Kubectl
 
 Progress = Callable[[str], None]
 FLEET = "pod-limits"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LOCAL_VALUES = ROOT / "deploy" / "local-cluster" / "values-local.yaml"
 HTTP_PORT = 18600
 WARM_UP_SECONDS = 5.0

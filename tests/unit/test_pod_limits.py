@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from local_cluster import bench_pod_limits as bench
+from fleet_app.experiment import pod_limits as bench
 
 RESOURCES = {"cpuMin": 0.1, "cpuPerAgent": 0.02, "cpuMax": 0.5, "memMin": 192, "memMax": 512}
 
