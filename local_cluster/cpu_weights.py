@@ -19,7 +19,7 @@ So each part gets a cgroup of its own in the ``cpu`` hierarchy, siblings under t
   pods, weight :data:`PODS_SHARES`. Their CFS quotas (the limits) still cap each pod; inside,
   the kubelet splits the weight by the pods' requests as on any node.
 * ``robots``: the simulator and the link emulator (``fleet experiment --cluster``), weight
-  :data:`ROBOTS_SHARES`: real hardware does not wait for the cloud's CPU.
+  :data:`ROBOTS_SHARES`, the highest: real hardware does not wait for the cloud's CPU.
 * ``node``: containerd (and its shims) and the kubelet, the node's own agents (a real node's
   system/kube-reserved), weight :data:`NODE_SHARES`.
 * ``control``: etcd, the apiserver, the controller-manager, the scheduler and kwok, weight
@@ -58,8 +58,11 @@ SHARES_MIN, SHARES_MAX = 2, 262144
 PODS_SHARES = 32768
 """32 nice-0 threads' worth (16 per CPU on 2 cores): the pods win a contended core against any
 plausible number of busy host threads; their CFS quotas still cap each of them."""
-ROBOTS_SHARES = 8192
-"""8 nice-0 threads' worth: the simulator's physics and the link emulator keep real time."""
+ROBOTS_SHARES = 65536
+"""64 nice-0 threads' worth, above the pods: robots (and the link) are hardware of their own,
+which the cloud's load never slows. Their demand is small and fixed (the sim steps a given
+swarm at a given rate: 0.15 cores measured for 4 agents, sim and emulator), so it costs the
+pods little."""
 NODE_SHARES = 2048
 """Two nice-0 threads' worth for containerd and the kubelet together."""
 CONTROL_SHARES = 2048

@@ -13,9 +13,9 @@ import pytest
 from local_cluster import cpu_weights, node
 
 
-def test_the_pods_outweigh_the_robots_the_node_and_the_control_plane() -> None:
+def test_the_robots_then_the_pods_outweigh_the_node_and_the_control_plane() -> None:
     shares = cpu_weights.ROLES
-    assert shares["pods"] > shares["robots"] > shares["node"] >= shares["control"]
+    assert shares["robots"] > shares["pods"] > shares["node"] >= shares["control"]
     assert shares["pods"] >= 16 * cpu_weights.NICE_0_WEIGHT, "many busy root threads' worth"
     assert set(cpu_weights.COMPONENT_ROLES.values()) == {"node", "control"}
 
