@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -34,3 +35,23 @@ def test_the_cores_check_says_when_a_migration_needs_more_than_the_machine() -> 
     assert "1.36 during the migration from 4" in lines[1] and "fits" in lines[1]
     assert "2.06 during the migration from 7" in lines[2]
     assert "MORE than this machine has" in lines[2]
+
+
+def test_the_resources_come_from_calibrates_fragment_or_values_local(tmp_path: Path) -> None:
+    import yaml
+
+    from cnmpc_fleet.spec.parse import parse_spec
+    from cnmpc_node.calibrate import spec_fragment
+
+    fitted = parse_spec(
+        {"agents": 7, "resources": {**RESOURCES, "cpuPerAgent": 0.0278, "cpuMax": 0.738}}
+    )
+    fragment = tmp_path / "fragment.yaml"
+    fragment.write_text(yaml.safe_dump(spec_fragment(7, fitted.resources)))
+    assert bench._resources(fragment)["cpuMax"] == 0.738
+    assert bench._resources(None) == bench.local_resources()
+    assert bench.local_resources()["cpuMax"] == 0.5, "values-local.yaml's Eq. 1-2 constants"
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("spec: {}\n")
+    with pytest.raises(SystemExit, match="no `resources:` mapping"):
+        bench._resources(empty)
