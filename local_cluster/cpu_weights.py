@@ -63,11 +63,12 @@ ROBOTS_SHARES = 65536
 which the cloud's load never slows. Their demand is small and fixed (the sim steps a given
 swarm at a given rate: 0.15 cores measured for 4 agents, sim and emulator), so it costs the
 pods little."""
-NODE_SHARES = 2048
-"""Two nice-0 threads' worth for containerd and the kubelet together."""
-CONTROL_SHARES = 2048
-"""Two nice-0 threads' worth for the whole control plane while the CPU is contended (a
-quarter of one was too little: under ``nice -n 19`` at load 22 the apiserver timed out)."""
+NODE_SHARES = 4096
+"""Four nice-0 threads' worth for containerd and the kubelet together."""
+CONTROL_SHARES = 4096
+"""Four nice-0 threads' worth for the whole control plane while the CPU is contended: about
+what its busy threads weighed in the root cgroup before, at the same nice value (a quarter
+of one thread, tried first, let the apiserver time out under ``nice -n 19`` at load 22)."""
 PODS_FLOOR = 1024
 """The pods never weigh less than the kubelet's root did before (a new cgroup's default)."""
 

@@ -27,8 +27,8 @@ def test_weights_follow_the_callers_nice_value() -> None:
     assert cpu_weights.nice_weight(40) == 15, "clamped like the kernel's range"
     assert cpu_weights.scaled_shares(32768, 0) == 32768
     assert cpu_weights.scaled_shares(32768, 19) == 480, "a nice-19 cluster stays background"
-    assert cpu_weights.scaled_shares(2048, 19) == 30
-    assert cpu_weights.scaled_shares(2048, 19, floor=1024) == 1024
+    assert cpu_weights.scaled_shares(4096, 19) == 60
+    assert cpu_weights.scaled_shares(4096, 19, floor=1024) == 1024
     assert cpu_weights.scaled_shares(2, 19) == cpu_weights.SHARES_MIN
     assert cpu_weights.scaled_shares(262144, -20) == cpu_weights.SHARES_MAX
     assert cpu_weights.v2_weight(1024) == 100
@@ -41,7 +41,7 @@ def test_each_part_has_its_own_cgroup_beside_the_kubelets_root(tmp_path: Path) -
     pods = cpu_weights.group(state, "pods", 0)
     assert pods.name == node.cgroup_root(state) and pods.shares == cpu_weights.PODS_SHARES
     assert cpu_weights.group(state, "pods", 19).shares == 1024, "never below what it had"
-    assert cpu_weights.group(state, "control", 19).shares == 30
+    assert cpu_weights.group(state, "control", 19).shares == 60
     robots = cpu_weights.group(state, "robots", 10)
     assert robots.name == f"{node.cgroup_root(state)}-robots"
     assert robots.shares == round(cpu_weights.ROBOTS_SHARES * 110 / 1024)
@@ -66,8 +66,8 @@ def test_apply_creates_the_group_and_writes_its_shares(tmp_path: Path) -> None:
     path.mkdir()
     (path / "cpu.shares").write_text("1024\n")  # what the kernel puts in a new cgroup
     assert cpu_weights.apply(group, mount) == path
-    assert (path / "cpu.shares").read_text() == "2048"
-    assert cpu_weights.shares_of(group, mount) == 2048
+    assert (path / "cpu.shares").read_text() == "4096"
+    assert cpu_weights.shares_of(group, mount) == 4096
     absent = cpu_weights.group(tmp_path / "state", "robots", 0)
     assert cpu_weights.shares_of(absent, mount) is None
 
