@@ -79,7 +79,7 @@ class DenseQp:
         solver = ca.conic("corridor_qp", "daqp", structure, {"error_on_fail": False})
         self.rows = rows
         self._f = BufferedFunction(solver)
-        self._upper = np.full(rows, np.inf)
+        self._f.args[4][:] = np.inf
 
     def solve(
         self,
@@ -92,13 +92,21 @@ class DenseQp:
     ) -> FloatArray | None:
         """Solve ``min 1/2 x'Hx + g'x, A x >= lba, lbx <= x <= ubx``; None if DAQP fails.
 
-        ``A`` may have fewer rows than the solver; the rest are padded as ``0 >= -1``.
+        ``A`` may have fewer rows than the solver; the rest are padded as ``0 >= -1``. The
+        data is written straight into the solver's buffers (no padded copies).
         """
-        A_pad = np.zeros((self.rows, H.shape[0]))
-        A_pad[: A.shape[0]] = A
-        lba_pad = np.full(self.rows, -1.0)
-        lba_pad[: A.shape[0]] = lba
-        x = self._f(H.ravel(), g, A_pad.ravel(order="F"), lba_pad, self._upper, lbx, ubx)[0]
+        h_in, g_in, a_in, lba_in, _, lbx_in, ubx_in = self._f.args[:7]
+        m, n = A.shape
+        h_in[:] = H.ravel()
+        g_in[:] = g
+        a_view = a_in.reshape(n, self.rows)
+        a_view[:, :m] = A.T
+        a_view[:, m:] = 0.0
+        lba_in[:m] = lba
+        lba_in[m:] = -1.0
+        lbx_in[:] = lbx
+        ubx_in[:] = ubx
+        x = self._f()[0]
         if not self._f.stats()["success"] or not np.all(np.isfinite(x)):
             return None
         return x.copy()

@@ -84,12 +84,20 @@ TRUST_LIMITS = (1 / 16, 1.0)
 STEP_FRACTIONS = (1.0, 0.5, 0.25)
 """Fractions of the QP step tried, longest first, until the rollout is safe."""
 MIN_ITERATIONS = 2
-"""Iterations every solve makes unless the first already converged (then more only when an
-iterate fails the safety check). Measured on the shipped 7-agent files (lockstep, N = 20):
-with 1 (a real-time iteration) the agents arrived in 2.6-3.7 s, 1.08-1.36x ipopt-warm's
-time; with 2 in 2.5-2.9 s (opposing flows 4.1 s, where ipopt-warm does not arrive), within
-1.25x everywhere; 3-4 or iterating to convergence gained at most 0.2-0.5 s more at several
-times the p95. All 10- and 14-agent files arrived with 2 (1.9-4.7 s), none jammed."""
+"""Iterations a solve makes unless the first already converged (then more only when an
+iterate fails the safety check). From the second on, only the agents whose inputs the first
+moved by at least :data:`REFINE_ABOVE` are solved again. Measured on the shipped 7-agent
+files (lockstep, N = 20): with 1 (a real-time iteration) the agents arrived in 2.6-3.7 s,
+1.08-1.36x ipopt-warm's time; with 2 in 2.5-2.9 s (opposing flows 4.1 s, where ipopt-warm
+does not arrive), within 1.25x everywhere; 3-4 or iterating to convergence gained at most
+0.2-0.5 s more at several times the p95. All 10- and 14-agent files arrived with 2."""
+REFINE_ABOVE = 0.3
+"""Largest change of an agent's inputs (rad of roll or pitch, m/s^2 of thrust, over its
+whole plan) in the first iteration below which that agent's QP is not solved again. Measured
+on the shipped 7-agent files against re-solving every agent (lockstep, N = 20, CPU time):
+the same arrival times (2.5-2.9 s, opposing flows 4.0 against 4.1 s), the second iteration
+on 30-40 % of the solves instead of 90-100 %, and half the CPU time per run; 0.5 and more
+let dense grids arrive 0.1 s later, beyond 1.25x ipopt-warm's time."""
 STEP_TOLERANCE = 1e-3
 """Largest input change below which the iteration has converged."""
 _MAX_REPAIRS = 4
@@ -116,6 +124,7 @@ class CorridorSqp:
         self.trust = np.tile(TRUST_REGION, self.N)
         self.trust_scale = np.ones(agents)
         self.min_iterations = min_iterations
+        self.refine_above = REFINE_ABOVE
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
         self._qp = {rows: DenseQp(NU * self.N + 1, rows) for rows in _row_buckets(most_rows)}
         self.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -152,6 +161,7 @@ class CorridorSqp:
         tie_break = TIE_BREAK_ANGLE
         iterations = 0
         last_duration = 0.0
+        movers = np.ones(self.agents, dtype=bool)
         for iterations in range(1, self.max_iterations + 1):
             started = time.perf_counter()
             if started + last_duration >= deadline:
@@ -169,36 +179,54 @@ class CorridorSqp:
                 radius + PLAN_BAND,
                 tie_break,
                 deadline,
+                movers,
             )
             if stepped is None:
                 status = "deadline" if best is None else status
                 break
-            target, solved = stepped
-            step = self._safe_step(x0, inputs, target, radius)
+            target, target_states, solved = stepped
+            step = self._safe_step(x0, inputs, target, target_states, radius)
             last_duration = time.perf_counter() - started
             if step is None:
                 if tie_break == 0.0:
                     inputs = target
                 tie_break = 0.0
+                movers[:] = True
                 continue
             if not solved:
                 tie_break = 0.0
-            change = float(np.max(np.abs(step.inputs - inputs)))
+            moved = np.max(np.abs(step.inputs - inputs), axis=(0, 2))
+            change = float(np.max(moved))
             inputs, best = step.inputs, step
             status = "converged" if change < STEP_TOLERANCE else "accepted"
             if change < STEP_TOLERANCE or iterations >= self.min_iterations:
+                break
+            movers = moved >= max(self.refine_above, STEP_TOLERANCE)
+            if not np.any(movers):
                 break
         if best is None:
             return BackendResult(None, iterations, f"unsafe:{status}", False)
         return BackendResult(best, iterations, status, True)
 
     def _safe_step(
-        self, x0: FloatArray, inputs: FloatArray, target: FloatArray, radius: FloatArray
+        self,
+        x0: FloatArray,
+        inputs: FloatArray,
+        target: FloatArray,
+        target_states: FloatArray,
+        radius: FloatArray,
     ) -> Plan | None:
-        """Return the longest of the full, half and quarter steps whose rollout is safe."""
+        """Return the longest of the full, half and quarter steps whose rollout is safe.
+
+        ``target_states`` is the rollout of the full step (``target``), already made for
+        the trust-region test.
+        """
         for fraction in STEP_FRACTIONS:
-            candidate = inputs + fraction * (target - inputs)
-            states = self.model.rollout(x0, candidate)
+            if fraction == 1.0:
+                candidate, states = target, target_states
+            else:
+                candidate = inputs + fraction * (target - inputs)
+                states = self.model.rollout(x0, candidate)
             if self.is_safe(states, radius):
                 return Plan(states, candidate)
         return None
@@ -227,13 +255,16 @@ class CorridorSqp:
         radius: FloatArray,
         tie_break: float,
         deadline: float = float("inf"),
-    ) -> tuple[FloatArray, bool] | None:
-        """Solve every agent's corridor QP once; agents whose QP fails keep their inputs.
+        movers: np.ndarray | None = None,
+    ) -> tuple[FloatArray, FloatArray, bool] | None:
+        """Solve the corridor QP of every agent (of the ``movers`` only, when given) once;
+        agents whose QP fails or who are not solved keep their inputs.
 
-        Returns the inputs and whether every QP was solved, or None when the deadline passed
-        between two agents' QPs (a starved process overruns by one QP, not one iteration).
-        The safety check on the combined rollout decides what may be kept: an agent whose
-        QP failed flies its previous plan, which is what the fallback would make it do.
+        Returns the inputs, their rollout and whether every QP was solved, or None when the
+        deadline passed between two agents' QPs (a starved process overruns by one QP, not
+        one iteration). The safety check on the combined rollout decides what may be kept:
+        an agent whose QP failed flies its previous plan, which is what the fallback would
+        make it do. Everything but the QP calls themselves is batched over the agents.
         """
         planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
         rows = corridor_rows(planes, self.pairs, self.slots, radius)
@@ -246,43 +277,67 @@ class CorridorSqp:
                 strict=True,
             )
         )
-        new_inputs = inputs.copy()
-        predicted = np.zeros(self.agents)
-        solved = True
-        for agent in range(self.agents):
+        agents, n = g.shape
+        H_soft = np.zeros((agents, n + 1, n + 1))
+        H_soft[:, :n, :n] = H
+        H_soft[:, n, n] = SOFT_PENALTY[1]
+        g_soft = np.concatenate([g, np.full((agents, 1), SOFT_PENALTY[0])], axis=1)
+        A_soft = np.concatenate([A, (slack < 0.0)[..., None].astype(float)], axis=2)
+        real = np.any(A != 0.0, axis=2) | (lba > 0.0)
+        first = real & (slack < ACTIVE_SLACK)
+        U = inputs.transpose(1, 0, 2).reshape(agents, n)
+        trust = self.trust[None, :] * self.trust_scale[:, None]
+        lbx = np.maximum(self.u_lower[None, :] - U, -trust)
+        ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
+        lbx_soft = np.concatenate([lbx, np.zeros((agents, 1))], axis=1)
+        ubx_soft = np.concatenate([ubx, np.full((agents, 1), np.inf)], axis=1)
+        new_U = U.copy()
+        solved = np.ones(agents, dtype=bool)
+        for agent in range(agents):
+            if movers is not None and not movers[agent]:
+                continue
             if time.perf_counter() > deadline:
                 return None
-            u = inputs[:, agent].ravel()
-            du = self._agent_qp(
-                H[agent],
-                g[agent],
-                A[agent],
+            answer = self._agent_qp(
+                H_soft[agent],
+                g_soft[agent],
+                A_soft[agent],
                 lba[agent],
-                slack[agent],
-                u,
-                self.trust * self.trust_scale[agent],
+                real[agent],
+                first[agent],
+                lbx_soft[agent],
+                ubx_soft[agent],
             )
-            if du is None:
-                solved = False
+            if answer is None:
+                solved[agent] = False
                 continue
-            new_inputs[:, agent] = (u + du).reshape(self.N, NU)
-            predicted[agent] = g[agent] @ du + 0.5 * du @ H[agent] @ du
-        self._adapt_trust(x0, refs, u_prev, inputs, states, new_inputs, predicted)
-        return new_inputs, solved
+            new_U[agent] += answer
+        du_all = np.where(solved[:, None], new_U - U, 0.0)
+        predicted = np.einsum("ai,ai->a", g, du_all) + 0.5 * np.einsum(
+            "ai,aij,aj->a", du_all, H, du_all
+        )
+        new_inputs = new_U.reshape(agents, self.N, NU).transpose(1, 0, 2).copy()
+        new_states = self.model.rollout(x0, new_inputs)
+        self._adapt_trust(states, inputs, new_states, new_inputs, refs, u_prev, predicted)
+        return new_inputs, new_states, bool(np.all(solved))
 
     def _adapt_trust(
         self,
-        x0: FloatArray,
+        states: FloatArray,
+        inputs: FloatArray,
+        new_states: FloatArray,
+        new_inputs: FloatArray,
         refs: FloatArray,
         u_prev: FloatArray,
-        inputs: FloatArray,
-        states: FloatArray,
-        new_inputs: FloatArray,
         predicted: FloatArray,
     ) -> None:
-        """Shrink the trust region of agents whose rollout disagrees with the QP's model."""
+        """Shrink the trust region of agents whose rollout disagrees with the QP's model.
+
+        An agent not solved again (or whose QP failed) predicted no change and got none, so
+        its region grows, as it did when its own small step agreed with its model.
+        """
         before = agent_costs(self.cost, states, inputs, refs, u_prev)
-        after = agent_costs(self.cost, self.model.rollout(x0, new_inputs), new_inputs, refs, u_prev)
+        after = agent_costs(self.cost, new_states, new_inputs, refs, u_prev)
         change = np.abs(predicted) + 1e-6 * (1.0 + before)
         mismatch = np.abs(after - before - predicted)
         factor = np.where(mismatch > 0.5 * change, 0.5, np.where(mismatch < 0.1 * change, 2.0, 1.0))
@@ -294,32 +349,26 @@ class CorridorSqp:
         g: FloatArray,
         A: FloatArray,
         lba: FloatArray,
-        slack: FloatArray,
-        u: FloatArray,
-        trust: FloatArray,
+        real: np.ndarray,
+        active: np.ndarray,
+        lbx: FloatArray,
+        ubx: FloatArray,
     ) -> FloatArray | None:
         """Solve one agent's QP, adding back any left-out row its solution would violate.
 
-        After ``_MAX_REPAIRS`` rounds every row goes in, so leaving rows out never changes
-        the answer, only the time to reach it. Rows already violated at the start point
-        share one slack variable (last column), so the QP stays feasible.
+        ``H``, ``g``, ``A``, ``lbx`` and ``ubx`` already carry the slack variable (last
+        column) that rows violated at the start point share, so the QP stays feasible.
+        ``active`` is the first guess of the rows that matter. After ``_MAX_REPAIRS`` rounds
+        every row goes in, so leaving rows out never changes the answer, only the time to
+        reach it.
         """
-        n = H.shape[0]
-        real = np.any(A != 0.0, axis=1) | (lba > 0.0)
-        active = real & (slack < ACTIVE_SLACK)
-        H_soft = np.zeros((n + 1, n + 1))
-        H_soft[:n, :n] = H
-        H_soft[n, n] = SOFT_PENALTY[1]
-        g_soft = np.append(g, SOFT_PENALTY[0])
-        A_soft = np.column_stack([A, (slack < 0.0).astype(float)])
-        lbx = np.append(np.maximum(self.u_lower - u, -trust), 0.0)
-        ubx = np.append(np.maximum(np.minimum(self.u_upper - u, trust), lbx[:n]), np.inf)
+        n = H.shape[0] - 1
         for repair in range(_MAX_REPAIRS + 1):
-            x = self._dense_qp(H_soft, g_soft, A_soft[active], lba[active], lbx, ubx)
+            x = self._dense_qp(H, g, A[active], lba[active], lbx, ubx)
             if x is None:
                 return None
             du = np.clip(x[:n], lbx[:n], ubx[:n])
-            missed = real & ~active & (A @ du < lba - 1e-9)
+            missed = real & ~active & (A[:, :n] @ du < lba - 1e-9)
             if not np.any(missed):
                 return du
             active = real if repair == _MAX_REPAIRS - 1 else active | missed

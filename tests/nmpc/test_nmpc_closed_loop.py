@@ -141,3 +141,49 @@ def test_goals_safe_in_3d_but_closer_than_rsafe_from_above_are_reached() -> None
     assert horizontal < SPEC.r_safe <= np.linalg.norm(scenario.goals[0] - scenario.goals[2])
     result = simulate(SPEC, scenario, steps=80)
     _assert_safe_and_done(result, SPEC, 6.0)
+
+
+IPOPT_WARM_ARRIVAL = {
+    "circle-swap-7": 2.5,
+    "close-goals-7": 2.5,
+    "dense-grid-7": 2.3,
+    "layered-swap-7": 2.4,
+    "line-swap-7": 2.4,
+    "opposing-flows-7": 4.7,
+    "random-planar-7": 2.3,
+    "stacked-swap-7": 2.6,
+}
+"""Arrival [s] (every agent within 0.2 m) of ``ipopt-warm`` on the shipped 7-agent files, as
+`fleet bench solver --scenario` measured it (lockstep, N = 20; it does not depend on the
+machine's speed when no solve hits its cap)."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(IPOPT_WARM_ARRIVAL))
+def test_every_shipped_seven_agent_family_arrives_safely_within_a_quarter_of_ipopt_warm(
+    name: str,
+) -> None:
+    """The goal of issue 12 on the shipped files: rSafe in 3D at every plant step, no
+    stall, and arrival no later than 1.25x the exact solver's (with the plan handed over
+    from a first solve as `fleet bench solver` does)."""
+    from pathlib import Path
+
+    from cnmpc_node.bench_solver import cold_start
+    from cnmpc_node.scenario_file import load
+
+    spec = dataclasses.replace(NmpcSpec(horizon=20), time_budget=60.0)
+    shipped = Path(__file__).resolve().parents[2] / "cnmpc_node" / "scenarios"
+    scenario = load(shipped / f"{name}.yaml", spec.r_safe).scenario
+    _, plan = cold_start(spec, scenario, "sqp-corridor")
+    limit = 1.25 * IPOPT_WARM_ARRIVAL[name]
+    result = simulate(
+        spec,
+        scenario,
+        steps=round(limit / spec.sampling_time) + 5,
+        reach_tolerance=0.2,
+        handover=plan,
+        stop_after_arrival=0.5,
+    )
+    assert result.min_separation >= spec.r_safe, result.min_separation
+    assert result.stalls == 0
+    assert result.reach_time is not None and result.reach_time <= limit + 1e-9, result.reach_time

@@ -11,6 +11,7 @@ import pytest
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.controller import CnmpcController
 from cnmpc_node.model import NX, ModelParameters, hover_input
+from cnmpc_node.sqp import CorridorSqp
 
 SPEC = NmpcSpec(horizon=12, time_budget=60.0)
 """Behaviour, not speed: a budget no machine misses, so a solve is never a fallback here
@@ -94,15 +95,24 @@ def test_an_impossible_deadline_still_commands_finite_hover_then_the_shifted_pla
 
 def test_a_handed_over_plan_is_the_first_warm_start() -> None:
     first = _controller()
-    for _ in range(10):  # re-solving from the same state converges the plan
-        plan = first.step(0.2).solution
-    assert plan is not None
-    cold, warm = _controller(), _controller()
-    warm.handover(plan.as_plan(), 0.2)
-    for controller in (cold, warm):
-        controller.update_odometry(4, plan.plan[1, 0], 0.3)
-        controller.update_odometry(9, plan.plan[1, 1], 0.3)
-    cold_result, warm_result = cold.step(0.3), warm.step(0.3)
+    backend = first.solver.backend  # cached: the three controllers share it
+    assert isinstance(backend, CorridorSqp)
+    # Every agent re-solved in each solve's second iteration, so that re-solving from the
+    # same state converges the plan (with `sqp.REFINE_ABOVE` each solve stays one small
+    # step from converged, about 0.03 in the inputs, and the gap below measures that step).
+    kept, backend.refine_above = backend.refine_above, 0.0
+    try:
+        for _ in range(10):
+            plan = first.step(0.2).solution
+        assert plan is not None
+        cold, warm = _controller(), _controller()
+        warm.handover(plan.as_plan(), 0.2)
+        for controller in (cold, warm):
+            controller.update_odometry(4, plan.plan[1, 0], 0.3)
+            controller.update_odometry(9, plan.plan[1, 1], 0.3)
+        cold_result, warm_result = cold.step(0.3), warm.step(0.3)
+    finally:
+        backend.refine_above = kept
     assert warm_result.solution is not None and warm_result.solution.success
     assert cold_result.solution is not None
     handed = plan.inputs[1]

@@ -120,3 +120,34 @@ def test_input_bounds_are_the_spec_bounds() -> None:
     first = ocp.lbw[:NU], ocp.ubw[:NU]
     assert np.allclose(first[0], [-b.roll_max, -b.pitch_max, b.thrust_min])
     assert np.allclose(first[1], [b.roll_max, b.pitch_max, b.thrust_max])
+
+
+def test_only_agents_whose_first_step_moved_far_get_a_second_qp() -> None:
+    """The second SQP iteration re-solves only the agents the first one moved by at least
+    `sqp.REFINE_ABOVE`; a solve in which no agent moves that far stops after one."""
+    solver = NmpcSolver(SPEC, 3, "sqp-corridor")
+    backend = solver.backend
+    assert isinstance(backend, CorridorSqp)
+    solved: list[int] = []
+    agent_qp = backend._agent_qp
+
+    def counting(*args: np.ndarray) -> np.ndarray | None:
+        solved.append(len(solved))
+        return agent_qp(*args)
+
+    backend._agent_qp = counting  # type: ignore[method-assign]
+    # Two agents sent through each other, a third far away asked to move 0.3 m (its first
+    # step changes its inputs by about 0.14, measured).
+    x = _hover_at(np.array([[-1.5, 0.0, 1.0], [1.5, 0.02, 1.0], [0.0, 8.0, 1.0]]))
+    refs = _hover_at(np.array([[1.5, 0.0, 1.0], [-1.5, 0.02, 1.0], [0.3, 8.0, 1.0]]))
+    solution = solver.solve(x, refs, np.tile(HOVER, (3, 1)))
+    assert solution.success and solution.iterations == 2
+    assert len(solved) == 3 + 2
+    solved.clear()
+    # All three asked to move 0.1 m: nobody's inputs change that far, one iteration.
+    solver.reset()
+    near = x.copy()
+    near[:, 0] += 0.1
+    solution = solver.solve(x, near, np.tile(HOVER, (3, 1)))
+    assert solution.success and solution.iterations == 1
+    assert len(solved) == 3
