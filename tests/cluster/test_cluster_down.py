@@ -21,7 +21,7 @@ from typing import Any
 
 import pytest
 
-from local_cluster import netns
+from local_cluster import cpu_weights, netns
 from local_cluster import node as real_node
 
 pytestmark = [pytest.mark.cluster, pytest.mark.slow]
@@ -125,6 +125,15 @@ def test_down_after_running_pods_leaves_nothing_behind(short_dir: Path) -> None:
         assert ips["on-bridge"].startswith(real_node.POD_SUBNET.rsplit(".", 2)[0])
         assert len(netns.processes_in(namespaces)) > 5, "the pods and the node's processes run"
         assert Path("/sys/fs/cgroup/cpu", cgroup.lstrip("/")).exists()
+        components = json.loads((cluster_dir / "state.json").read_text())["components"]
+        for name, entry in components.items():  # each in its part's cgroup, with its weight
+            role = cpu_weights.COMPONENT_ROLES[name]
+            group = cpu_weights.group(cluster_dir, role, os.nice(0))
+            assert f"cpu:{group.name}\n" in Path(f"/proc/{entry['pid']}/cgroup").read_text()
+            assert cpu_weights.shares_of(group) == group.shares, name
+        assert cpu_weights.shares_of(cpu_weights.group(cluster_dir, "pods", 0)) == (
+            cpu_weights.group(cluster_dir, "pods", os.nice(0)).shares
+        )
     finally:
         fleet(state, "cluster", "down")
     assert not _alive(holder), "the namespace holder is gone"
@@ -135,6 +144,8 @@ def test_down_after_running_pods_leaves_nothing_behind(short_dir: Path) -> None:
     ]
     assert left_in_namespace == [], "processes left in the cluster's network namespace"
     assert [h for h in Path("/sys/fs/cgroup").iterdir() if (h / cgroup.lstrip("/")).exists()] == []
+    for role in ("node", "control"):
+        assert cpu_weights.shares_of(cpu_weights.group(cluster_dir, role, 0)) is None, role
     assert mounts_under(state) == [], "mounts of the cluster left behind"
     assert not cluster_dir.exists(), "the cluster's state directory is gone"
 
