@@ -17,14 +17,15 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli_support/argtypes.py cnmpc_fleet/cli_support/kubeconfig.py
 
 .PHONY: deploy setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup \
-	build-quickstart-check \
+	build-quickstart-check build-panoc-check \
 	image demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
 # inside a test's timeout; each is a no-op in seconds once built, and each runs under a lock
 # (flock), so two runs at once wait for each other instead of building twice. `make build`
 # runs them all; `make test` runs `make build` first.
-SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image build-quickstart-check
+SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image build-quickstart-check \
+	build-panoc-check
 
 # The venv with the ROS 2 interface package: enough for `make demo` and most tests.
 setup: venv build-ros-msgs
@@ -61,6 +62,11 @@ build-image: venv build-host
 # The checker of deploy/quickstart/kind.yaml against kind's Go types (seconds; a test runs it).
 build-quickstart-check:
 	bash deploy/quickstart/build-check.sh >/dev/null
+
+# The small PANOC problem the suite solves (2 agents, N = 8; cargo with crates from crates.io,
+# about 2 min cold, cached in ~/.cache/cnmpc-fleet/panoc; one line and no build without cargo).
+build-panoc-check: venv
+	$(BIN)/python -m cnmpc_node.panoc_prebuild
 
 # The local cluster's real node needs both (and `make image` is the image alone).
 cluster-setup: build-host build-control-plane

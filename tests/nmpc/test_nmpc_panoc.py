@@ -12,9 +12,10 @@ from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node import panoc
 from cnmpc_node.bench_solver import prepare_panoc
 from cnmpc_node.model import NX, ModelParameters, NumericModel, hover_input
+from cnmpc_node.panoc_prebuild import TEST_AGENTS, TEST_HORIZON
 from cnmpc_node.plan import hover_guess
 
-SMALL = NmpcSpec(horizon=8)
+SMALL = NmpcSpec(horizon=TEST_HORIZON)  # the size `make build` builds (panoc_prebuild)
 
 
 def test_without_cargo_panoc_is_skipped_with_one_line(
@@ -38,7 +39,9 @@ def test_the_cache_key_follows_everything_compiled_in() -> None:
     assert panoc.library_path(SMALL, 2).parent.parent == panoc.CACHE
 
 
-@pytest.mark.skipif(not panoc.is_built(SMALL, 2), reason="panoc for 2 agents, N=8 not built")
+@pytest.mark.skipif(
+    not panoc.is_built(SMALL, TEST_AGENTS), reason="panoc for 2 agents, N=8 not built (make build)"
+)
 def test_a_built_panoc_swaps_two_agents_within_its_penalty() -> None:
     backend = panoc.PanocBackend(SMALL, 2)
     model = NumericModel(ModelParameters.from_spec(SMALL), SMALL.sampling_time)
