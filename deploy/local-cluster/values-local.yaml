@@ -16,7 +16,9 @@ proxy:
   nodeSelector: *real
   tolerations: *tolerate
   resources:
-    requests: {cpu: 100m, memory: 128Mi}
+    # Every command and odometry sample crosses the proxy: its request is its CPU weight among
+    # the node's pods (cpu.shares), so it gets its turn while new CNMPC pods build their solvers.
+    requests: {cpu: 250m, memory: 128Mi}
 discovery:
   # No cluster DNS or kube-proxy here: every ROS pod (and the CNMPC pods of the chart's Fleet)
   # reaches the discovery server on the real node's host network at its IP (local_cluster.node).
