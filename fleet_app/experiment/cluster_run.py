@@ -26,6 +26,7 @@ import base64
 import itertools
 import json
 import logging
+import math
 import os
 import subprocess
 import threading
@@ -40,6 +41,7 @@ import yaml
 from cnmpc_fleet.contracts import (
     DESIRED_AGENTS_TOPIC,
     FLEET_LABEL,
+    MISSION_ANNOTATION,
     MISSION_COMMAND_TOPIC,
 )
 from cnmpc_fleet.ros.msgs import String, UInt32
@@ -149,6 +151,30 @@ def settled(status: dict[str, Any] | None, agents: int) -> bool:
     )
 
 
+def airborne_since(annotations: dict[str, str]) -> float | None:
+    """The planner's take-off time (wall clock [s]) from the Fleet's mission annotation."""
+    text = annotations.get(MISSION_ANNOTATION)
+    try:
+        since = json.loads(text).get("airborneSince") if text else None
+    except (ValueError, AttributeError):
+        return None
+    return float(since) if isinstance(since, int | float) else None
+
+
+def aligned_start(airborne: float, now: float, step: float) -> float:
+    """The first crossing step boundary of the planner at or after ``now`` (wall clock [s]).
+
+    The planner times its crossing from its take-off (a step of ``planner.crossEvery``, the
+    phase / 5), the mission from the moment the first count settled. Starting the mission on
+    a step boundary puts every phase's end on one too: the phase's last second, where the
+    arrival check looks, then lies a whole step after the last change of the references, not
+    in the middle of a swap (1.5 m errors at the phase ends before).
+    """
+    if step <= 0 or now <= airborne:
+        return max(now, airborne)
+    return airborne + math.ceil((now - airborne) / step - 1e-9) * step
+
+
 class _CpuOfPod:
     """A container's CPU seconds so far, read from its cpuacct cgroup on the node."""
 
@@ -171,6 +197,7 @@ class ClusterWatch:
     def __init__(self, cluster: KubeCluster, recorder: ExperimentRecorder) -> None:
         self.cluster, self.recorder = cluster, recorder
         self.status: dict[str, Any] | None = None
+        self.annotations: dict[str, str] = {}
         self.errors = 0
         self._seen: set[str] = set()
         self._cgroups = (
@@ -203,6 +230,7 @@ class ClusterWatch:
             LOG.warning("cannot read the Fleet or its pods", exc_info=True)
             return
         self.status = fleet.get("status") or {}
+        self.annotations = dict(fleet.get("metadata", {}).get("annotations") or {})
         for pod in pods.get("items", []):
             self._watch_pod(pod)
 
@@ -433,8 +461,10 @@ def _fly(
             )
         time.sleep(1.0)
     assert watch.status is not None
-    recorder.start(time.time())
-    handovers = [(0.0, handover_from_status(watch.status, time.monotonic() - asked))]
+    settled_after = time.monotonic() - asked
+    start = _aligned_mission_start(settings, watch, desired, command, progress)
+    recorder.start(start)
+    handovers = [(0.0, handover_from_status(watch.status, settled_after))]
     applied, pending_since = 0, 0.0
     next_progress = next_publish = 0.0
     while (now := recorder.mission_time()) < mission.duration:
@@ -463,6 +493,37 @@ def _fly(
         time.sleep(LOOP_PERIOD)
     _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
     return handovers
+
+
+ANNOTATION_TIMEOUT = 10.0
+"""How long to wait for the planner's take-off time in the Fleet's annotation."""
+
+
+def _aligned_mission_start(
+    settings: ExperimentSettings,
+    watch: ClusterWatch,
+    desired: Publisher[UInt32],
+    command: Publisher[String],
+    progress: Callable[[str], None],
+) -> float:
+    """Wait for the planner's next crossing step boundary (`aligned_start`); return it."""
+    step = round(settings.mission.phase_seconds / 5, 3)  # the chart's planner.crossEvery
+    first = settings.mission.schedule[0]
+    deadline = time.monotonic() + ANNOTATION_TIMEOUT
+    while (airborne := airborne_since(watch.annotations)) is None:
+        if time.monotonic() > deadline:
+            progress("the planner's take-off time is not in the Fleet: the mission starts now")
+            return time.time()
+        desired.publish(UInt32(first))
+        command.publish(String("takeoff"))
+        time.sleep(0.5)
+    start = aligned_start(airborne, time.time(), step)
+    progress(f"mission time 0 at the planner's next crossing step ({start - time.time():.1f} s)")
+    while (left := start - time.time()) > 0:
+        desired.publish(UInt32(first))
+        command.publish(String("takeoff"))
+        time.sleep(min(left, 1.0))
+    return start
 
 
 def _finish_pending(

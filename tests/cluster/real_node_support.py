@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -26,10 +27,24 @@ def real_fleet_spec(agents: int, http_port: int = 18000, network: str = "host") 
     return {"agents": agents, "agentMax": 7, "pods": pods, "resources": SMALL_RESOURCES}
 
 
+IMAGE_ARCHIVE_ENV = "CNMPC_FLEET_IMAGE_ARCHIVE"
+"""An image build to test instead of this checkout's (e.g. one whose pods' code is this
+checkout's while only host-side files changed since): like `fleet experiment --image-archive`."""
+
+
+def image_archive() -> Path | None:
+    """The archive :data:`IMAGE_ARCHIVE_ENV` names, or None (this checkout's build)."""
+    given = os.environ.get(IMAGE_ARCHIVE_ENV)
+    return Path(given) if given else None
+
+
 def put_image_on_node(cluster: KubeCluster) -> str:
-    """Import this checkout's image build into the node; fail clearly when it is not built."""
+    """Import this checkout's image build (or :func:`image_archive`'s) into the node; fail
+    clearly when it is not built."""
     key = image.build_key(ROOT)
     archive = image.archive_path(key)
+    if (given := image_archive()) is not None:
+        archive, key = given, given.stem.removeprefix("cnmpc-fleet-")
     if not archive.exists():
         raise AssertionError(
             f"the image of this checkout (inputs {key[:16]}) is not built: run `make image` "

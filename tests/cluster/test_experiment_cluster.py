@@ -18,12 +18,15 @@ import sys
 from pathlib import Path
 
 import pytest
-from real_node_support import put_image_on_node
+from real_node_support import image_archive, put_image_on_node
 
+from cnmpc_fleet.contracts import MISSION_ANNOTATION
 from cnmpc_fleet.spec.model import FleetSpec
 from fleet_app.experiment.cluster_run import (
     NAMESPACE,
     RELEASE,
+    airborne_since,
+    aligned_start,
     cpu_cores,
     fleet_values,
     handover_from_status,
@@ -90,6 +93,19 @@ def test_a_change_is_settled_only_with_every_controller_ready_for_the_count() ->
     assert handover.agents == 4 and handover.controllers == {"cnmpc-1": ((1, 2, 3, 4), 2)}
 
 
+def test_the_mission_starts_on_the_planners_crossing_step() -> None:
+    """Phase ends then fall on step boundaries: never in the middle of a 1.5 m swap."""
+    assert aligned_start(100.0, 113.5, 6.0) == 118.0
+    assert aligned_start(100.0, 118.0, 6.0) == 118.0, "already on a boundary"
+    assert aligned_start(100.0, 99.0, 6.0) == 100.0, "not airborne yet: its take-off"
+    assert aligned_start(100.0, 113.5, 0.0) == 113.5, "no crossing"
+    state = {MISSION_ANNOTATION: json.dumps({"phase": "airborne", "airborneSince": 100.5})}
+    assert airborne_since(state) == 100.5
+    assert airborne_since({MISSION_ANNOTATION: json.dumps({"phase": "grounded"})}) is None
+    assert airborne_since({MISSION_ANNOTATION: "not json"}) is None
+    assert airborne_since({}) is None
+
+
 @pytest.mark.cluster
 @pytest.mark.slow
 @pytest.mark.dds
@@ -107,6 +123,7 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
             "--schedule", "2,4", "--phase-seconds", "25", "--land-seconds", "5",
             "--bench-steps", "0", "--ready-timeout", "400",
             "--uplink-delay", "15", "--uplink-jitter", "5", "--out", str(out),
+            *(["--image-archive", str(given)] if (given := image_archive()) else []),
         ],
         capture_output=True, text=True, timeout=1400, check=False, cwd=ROOT,
         env={**os.environ, "ROS_DOMAIN_ID": "0"},
