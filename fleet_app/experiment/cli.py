@@ -125,7 +125,8 @@ def add_subcommand(subparsers: Any) -> None:
         type=float,
         metavar="S",
         help="at this mission time SIGKILL the controller instance driving agent 1 "
-        "(needs --replicas 2: the warm instance takes over)",
+        "(needs --replicas 2: the warm instance takes over; with --cluster every process of "
+        "its pod, found from the proxy pod's /metrics)",
     )
     add_spec_arguments(
         parser,
@@ -175,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(error, MissionError | LinkProfileError | SpecError):
             fail(PROG, str(error))
         fail(PROG, f"--schedule: comma-separated integers, got {args.schedule!r}")
-    if args.cluster and args.kill_driver_at is not None:
-        fail(PROG, "--kill-driver-at works with the local scheduler only, not with --cluster")
+    if args.kill_driver_at is not None and spec.replicas < 2:
+        fail(PROG, "--kill-driver-at needs --replicas 2 (a warm instance to take over)")
     if os.geteuid() != 0:
         fail(PROG, "needs root (network namespaces, iptables, cgroups)")
     for tool in ("ip", "nsenter", "unshare"):

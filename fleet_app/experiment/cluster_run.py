@@ -27,9 +27,11 @@ import itertools
 import json
 import logging
 import os
+import signal
 import subprocess
 import threading
 import time
+import urllib.request
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -41,6 +43,7 @@ from cnmpc_fleet.contracts import (
     DESIRED_AGENTS_TOPIC,
     FLEET_LABEL,
     MISSION_COMMAND_TOPIC,
+    instance_id,
 )
 from cnmpc_fleet.ros.msgs import String, UInt32
 from cnmpc_fleet.ros.transport import DEFAULT, Publisher, Transport, open_transport
@@ -49,6 +52,7 @@ from fleet_app.demo.scheduler import Handover
 from fleet_app.experiment.recorder import ExperimentRecorder, Watched
 from fleet_app.experiment.robotnet import RobotNetConfig, RobotNetwork
 from fleet_app.experiment.run import (
+    DRIVER_METRIC,
     ROBOTS_TIMEOUT,
     ExperimentError,
     ExperimentSettings,
@@ -71,6 +75,8 @@ FLEET = "experiment"
 NAMESPACE = "fleets"
 PROXY_PORT = 9000
 """the proxy pod's UDP port on the node (chart: FLEET_PROXY_LISTEN 0.0.0.0:9000)"""
+PROXY_METRICS = f"http://{real_node.NODE_IP}:9100/metrics"
+"""the proxy pod's /metrics on the node's host network (chart: FLEET_PROXY_METRICS)"""
 POLL_PERIOD = 1.0
 LOOP_PERIOD = 0.1
 INSTALL_TIMEOUT = 600.0
@@ -93,6 +99,10 @@ def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None)
     spec = spec_to_dict(settings.spec)
     spec["agents"] = settings.mission.schedule[0]
     spec["pods"] = {**spec.get("pods", {}), **local["pods"]}
+    if settings.spec.replicas > 1:
+        # On the host network every replica of a controller needs the same hostPort, so the
+        # one node fits one; on the node's bridge each replica has its own IP (hot standby).
+        spec["pods"]["network"] = "pod"
     spec["resources"] = resources if resources is not None else dict(local["resources"])
     cross_every = settings.mission.phase_seconds / 5
     return {
@@ -171,9 +181,10 @@ class ClusterWatch:
     def __init__(self, cluster: KubeCluster, recorder: ExperimentRecorder) -> None:
         self.cluster, self.recorder = cluster, recorder
         self.status: dict[str, Any] | None = None
+        self.pods: list[dict[str, Any]] = []
         self.errors = 0
         self._seen: set[str] = set()
-        self._cgroups = (
+        self.cgroups = (
             Path("/sys/fs/cgroup/cpuacct") / real_node.cgroup_root(cluster.info.state_dir)[1:]
         )
         self._stop = threading.Event()
@@ -203,7 +214,8 @@ class ClusterWatch:
             LOG.warning("cannot read the Fleet or its pods", exc_info=True)
             return
         self.status = fleet.get("status") or {}
-        for pod in pods.get("items", []):
+        self.pods = list(pods.get("items", []))
+        for pod in self.pods:
             self._watch_pod(pod)
 
     def _watch_pod(self, pod: dict[str, Any]) -> None:
@@ -220,7 +232,7 @@ class ClusterWatch:
         limit = cpu_cores(container.get("resources", {}).get("limits", {}).get("cpu"))
         container_id = str(statuses[0]["containerID"]).removeprefix("containerd://")
         self.recorder.watch(
-            Watched(controller, generation, agents, _CpuOfPod(self._cgroups, container_id), limit)
+            Watched(controller, generation, agents, _CpuOfPod(self.cgroups, container_id), limit)
         )
 
 
@@ -306,6 +318,7 @@ def run_cluster_experiment(
     info = local.up(state_dir, progress=progress)  # this process joins the cluster's namespace
     cluster = KubeCluster(info)
     handovers: list[tuple[float, Handover]] = []
+    killed: dict[str, Any] | None = None
     recorder: ExperimentRecorder | None = None
     watch: ClusterWatch | None = None
     transport: Transport | None = None
@@ -338,7 +351,7 @@ def run_cluster_experiment(
                 )
                 _wait_for_robots(sim, recorder, out / "sim.log")
                 watch.start()
-                handovers = _fly(settings, transport, recorder, watch, sim, progress)
+                handovers, killed = _fly(settings, transport, recorder, watch, sim, progress)
             finally:
                 if sim is not None:
                     stop_sim(sim)
@@ -359,7 +372,7 @@ def run_cluster_experiment(
         bench = run_bench(
             settings.spec.resources, settings.bench_steps, settings.spec.nmpc.horizon, progress
         )
-    summary = _finish(settings, recorder, handovers, bench, link_stats, progress)
+    summary = _finish(settings, recorder, handovers, bench, link_stats, progress, killed=killed)
     return summary
 
 
@@ -392,8 +405,9 @@ def _fly(
     watch: ClusterWatch,
     sim: subprocess.Popen[bytes],
     progress: Callable[[str], None],
-) -> list[tuple[float, Handover]]:
-    """Drive the planner pod: desired agents per phase, takeoff, land; note each settled change."""
+) -> tuple[list[tuple[float, Handover]], dict[str, Any] | None]:
+    """Drive the planner pod: desired agents per phase, takeoff, land; note each settled change
+    (and SIGKILL the instance driving agent 1 at ``kill_driver_at``, if set)."""
     mission = settings.mission
     desired = transport.publisher(DESIRED_AGENTS_TOPIC, UInt32, DEFAULT)
     command = transport.publisher(MISSION_COMMAND_TOPIC, String, DEFAULT)
@@ -417,6 +431,7 @@ def _fly(
     handovers = [(0.0, handover_from_status(watch.status, time.monotonic() - asked))]
     applied, pending_since = 0, 0.0
     next_progress = next_publish = 0.0
+    killed: dict[str, Any] | None = None
     while (now := recorder.mission_time()) < mission.duration:
         phase = mission.phase(now)
         if phase > applied and applied == len(handovers) - 1:
@@ -439,10 +454,66 @@ def _fly(
             controllers = len((watch.status or {}).get("controllers") or [])
             progress(f"mission t={now:5.1f} s: {controllers} controllers")
             next_progress = now + 5.0
+        kill_at = settings.kill_driver_at
+        if kill_at is not None and killed is None and now >= kill_at:
+            killed = _kill_driver(watch, now, progress)
         _check_sim(sim, log)
         time.sleep(LOOP_PERIOD)
     _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
-    return handovers
+    return handovers, killed
+
+
+def _kill_driver(
+    watch: ClusterWatch, now: float, progress: Callable[[str], None]
+) -> dict[str, Any]:
+    """SIGKILL every process of the CNMPC pod the proxy pod forwards for agent 1.
+
+    The driving instance comes from the proxy's ``/metrics``; its pod is the one whose name
+    ends in that instance id; its processes are its container cgroup's (on the node). The
+    kubelet restarts the container afterwards (the pod stays): meanwhile the warm replica
+    drives.
+    """
+    with urllib.request.urlopen(PROXY_METRICS, timeout=5) as response:
+        drivers = {int(a): i for a, i in DRIVER_METRIC.findall(response.read().decode())}
+    driving = drivers.get(1, "")
+    live = [p for p in watch.pods if not p["metadata"].get("deletionTimestamp")]
+    victims = [p for p in live if driving and instance_id(p["metadata"]["name"]) == driving]
+    if len(victims) != 1:
+        raise ExperimentError(
+            f"--kill-driver-at: no pod of instance {driving!r} driving agent 1 "
+            f"(drivers {drivers}, pods {[p['metadata']['name'] for p in live]})"
+        )
+    victim = victims[0]
+    args = [str(a) for a in victim["spec"]["containers"][0].get("args", [])]
+    parsed = parse_controller_args(args)
+    assert parsed is not None
+    controller, agents, _ = parsed
+    replicas = [
+        p
+        for p in live
+        if parse_controller_args([str(a) for a in p["spec"]["containers"][0].get("args", [])])
+        == parsed
+    ]
+    if len(replicas) < 2:
+        raise ExperimentError(
+            f"--kill-driver-at: {controller} has no standby replica to fail over to "
+            f"({len(replicas)} pod(s)); run with --replicas 2"
+        )
+    statuses = victim.get("status", {}).get("containerStatuses") or []
+    container_id = str(statuses[0]["containerID"]).removeprefix("containerd://")
+    (cgroup,) = list(watch.cgroups.rglob(container_id))
+    pids = [int(pid) for pid in (cgroup / "cgroup.procs").read_text().split()]
+    for pid in pids:
+        os.kill(pid, signal.SIGKILL)
+    name = victim["metadata"]["name"]
+    progress(f"t={now:.1f} s: SIGKILLed pod {name} ({controller}#{driving}, pids {pids})")
+    return {
+        "mission_time": round(now, 3),
+        "controller": controller,
+        "instance": driving,
+        "pod": name,
+        "agents": list(agents),
+    }
 
 
 def _finish_pending(

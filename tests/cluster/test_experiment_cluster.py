@@ -11,6 +11,7 @@ were measured through the proxy pod, and nothing is left.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -133,22 +134,79 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     assert not _robot_namespaces() - robots_before, "the run removed its robots' namespace"
 
 
-def test_kill_driver_at_is_refused_with_cluster() -> None:
+def test_kill_driver_at_is_refused_without_a_standby_replica() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "fleet_app.cli.main", "experiment", "--cluster",
+         "--kill-driver-at", "5"],
+        capture_output=True, text=True, timeout=120, check=False, cwd=ROOT,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "--kill-driver-at needs --replicas 2" in done.stderr
+
+
+def test_replicated_controllers_use_the_nodes_bridge(tmp_path: Path) -> None:
+    """Two replicas of one controller need their own IPs: on the host network both would
+    need the same hostPort, and the one real node takes one."""
+    mission = ExperimentMission(schedule=(4,), phase_seconds=30.0)
+    for replicas, network in ((1, "host"), (2, "pod")):
+        spec = dataclasses.replace(FleetSpec(agents=4), replicas=replicas)
+        settings = ExperimentSettings(spec, mission, LinkProfile(), tmp_path)
+        pods = fleet_values(settings, None)["fleet"]["spec"]["pods"]
+        assert pods.get("network", "host") == network, pods
+
+
+KILL_AT = 15.0
+"""Mission time of the SIGKILL: the pods of both replicas are Ready and the agents airborne."""
+
+
+@pytest.mark.cluster
+@pytest.mark.slow
+@pytest.mark.dds
+@pytest.mark.netns
+@pytest.mark.timeout(1500)
+def test_sigkill_of_the_driving_replica_on_the_real_node_keeps_every_agent_flying(
+    kube_cluster: KubeCluster, tmp_path: Path
+) -> None:
+    """Hot standby on the real node (issue 13, item 8): ``spec.replicas: 2``, two CNMPC pods
+    of one controller on the node's bridge, the proxy pod (the chart's args, its
+    ``--instance-failover``) forwarding one per agent. At ``KILL_AT`` every process of the pod
+    driving agent 1 gets SIGKILL: its agents get the warm replica's commands before they would
+    hold, none holds, and no pair comes closer than rSafe. The gap is measured in the
+    simulator's record and printed against two control periods; the assertions leave room
+    for a busy machine (holdAfter), not for a hold."""
+    put_image_on_node(kube_cluster)
+    out = tmp_path / "experiment"
     done = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "fleet_app.cli.main",
-            "experiment",
-            "--cluster",
-            "--kill-driver-at",
-            "5",
+            sys.executable, "-m", "fleet_app.cli.main", "experiment", "--cluster",
+            "--schedule", "4", "--phase-seconds", "30", "--land-seconds", "5",
+            "--replicas", "2", "--kill-driver-at", str(KILL_AT),
+            "--bench-steps", "0", "--ready-timeout", "400", "--out", str(out),
         ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-        cwd=ROOT,
+        capture_output=True, text=True, timeout=1400, check=False, cwd=ROOT,
+        env={**os.environ, "ROS_DOMAIN_ID": "0"},
+    )  # fmt: skip
+    tail = done.stdout[-3000:] + done.stderr[-3000:]
+    assert done.returncode in (0, 1), tail
+    summary = json.loads((out / "experiment-summary.json").read_text())
+    killed = summary["killed_driver"]
+    assert killed is not None and killed["agents"] == [1, 2, 3, 4], tail
+    sampling = FleetSpec().nmpc.sampling_time
+    gap, missed = killed["largest_command_gap_s"], killed["missed_cycles"]
+    print(
+        f"SIGKILL of {killed['pod']} at t={killed['mission_time']} s: largest command gap "
+        f"{gap} s ({gap / sampling:.2f} control periods), {missed} missed periods over 4 "
+        f"agents; min separation {summary['min_pairwise_distance_m']} m; "
+        f"failsafe events {summary['failsafe_events']}"
     )
-    assert done.returncode == 2, done.stdout + done.stderr
-    assert "--kill-driver-at works with the local scheduler only" in done.stderr
+    hold_after = FleetSpec().failsafe.hold_after
+    assert 0 < gap < hold_after, f"an agent went without commands for {gap} s\n{tail}"
+    assert summary["failsafe_events"] == [], tail
+    assert summary["min_pairwise_distance_m"] >= summary["r_safe"], tail
+    failovers = [
+        line
+        for log in (out / "pod-logs").glob(f"{RELEASE}-proxy-*.log")
+        for line in log.read_text().splitlines()
+        if "instance_failovers" in line or "fails over" in line or "failover" in line
+    ]
+    print("\n".join(failovers[-5:]))
