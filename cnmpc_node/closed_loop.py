@@ -178,6 +178,10 @@ def simulate(
     flown plan continuing at every tick it is not. A solve takes its measured wall time plus
     ``stall(k)`` seconds for the ``k``-th solve (a solver starved or descheduled that long);
     the next solve starts at the first tick after the previous one ended.
+    Without ``late_safe`` but with ``stall``, the shell is the one ``fleet cnmpc`` had before
+    late-safe mode: the solve runs inline at its tick, so the ``k``-th solve's commands act
+    ``stall(k)`` seconds late (the measured solve time is left out: stepped, whatever the
+    machine) and the ticks it overran are skipped, the agents flying its commands meanwhile.
     ``on_loop`` is called once the controller is built, right before the first period.
     ``loss`` drops each agent's odometry on the uplink and each agent's command on the
     downlink with that probability (seeded, so runs repeat); a lost command leaves the agent
@@ -200,6 +204,7 @@ def simulate(
         on_loop()
     started = time.perf_counter()
     worker = _Worker(controller, stall)
+    solves, busy_until, late = 0, -math.inf, 0.0
     for k in range(steps):
         if paced:
             time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
@@ -215,16 +220,21 @@ def simulate(
                 _record_solution(result, answer.solution)
             if not worker.busy(now):
                 worker.start(now)
+        elif now < busy_until - 1e-9:
+            step = None  # the inline solve of an earlier tick still runs
         else:
             step = controller.step(now)
             assert step.solution is not None
             _record_solution(result, step.solution)
-        if step.commands:
+            late = stall(solves) if stall is not None else 0.0
+            solves += 1
+            busy_until = now + max(late, 0.0)
+        if step is not None and step.commands:
             inputs = np.stack([step.commands[a] for a in ids])
             if loss > 0.0:
                 kept = rng.random(len(ids)) >= loss
                 inputs = np.where(kept[:, None], inputs, plant.queued_or_flown())
-            plant.command(now + delay / 2, inputs)
+            plant.command(now + late + delay / 2, inputs)
         result.min_separation = min(result.min_separation, plant.advance(now + dt))
         result.positions.append(plant.x[:, POSITION].copy())
         error = float(np.max(np.linalg.norm(plant.x[:, POSITION] - scenario.goals, axis=1)))

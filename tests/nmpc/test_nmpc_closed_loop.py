@@ -9,6 +9,7 @@ no tolerance is subtracted here.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -59,26 +60,47 @@ def test_a_round_trip_delay_is_compensated_by_the_predictor() -> None:
     _assert_safe_and_done(result, SPEC, 8.0)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("stalls", [False, True])
-def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(stalls: bool) -> None:
-    """F8 (issue 13): 10 % loss of odometry and of commands, 100 ms each way, four agents
-    crossing the centre, on the deployed node's late-safe loop; with ``stalls`` every fifth
-    solve is also 0.25 s late (a starved controller, as on the busy host of the report)."""
-    stall = (lambda k: 0.25 if k % 5 == 4 else 0.0) if stalls else None
-    # The late-safe loop flies on the wall clock, so a starved machine arrives later (more
-    # ticks on the flown plan): safety is the check; arrival only has to happen at all.
-    result = simulate(
+def _starved(k: int) -> float:
+    """Every third solve 0.35 s late: a controller starved of CPU, as on the report's busy
+    host (stepped: the lateness is given, not measured)."""
+    return 0.35 if k % 3 == 2 else 0.0
+
+
+def _f8_loop(late_safe: bool, stall: Callable[[int], float] | None) -> ClosedLoopResult:
+    """F8's conditions (issue 13): 10 % loss of odometry and of commands, 100 ms each way,
+    four agents crossing the centre."""
+    return simulate(
         SPEC,
         circle_swap(4),
         steps=300,
         delay=0.2,
         loss=0.1,
-        late_safe=True,
+        late_safe=late_safe,
         stall=stall,
         stop_after_arrival=1.0,
     )
-    _assert_safe_and_done(result, SPEC, 29.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stall", [None, _starved], ids=["on-time", "starved"])
+def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(
+    stall: Callable[[int], float] | None,
+) -> None:
+    """F8 on the shell `fleet cnmpc` runs (late-safe): rSafe kept, also when starved.
+
+    The late-safe loop flies on the wall clock, so a starved machine arrives later (more
+    ticks on the flown plan): safety is the check; arrival only has to happen at all."""
+    _assert_safe_and_done(_f8_loop(True, stall), SPEC, 29.0)
+
+
+@pytest.mark.slow
+def test_the_shell_before_late_safe_breaks_r_safe_under_the_same_starvation() -> None:
+    """What makes the F8 test above discriminating: the same run on the shell `fleet cnmpc`
+    had when issue 13 was filed (the solve inline at its tick, its commands acting as late as
+    it is, the overrun ticks skipped) breaks rSafe, as the report's busy host did (0.706 m).
+    Deterministic: seeded loss, given lateness, no wall clock."""
+    result = _f8_loop(False, _starved)
+    assert result.min_separation < SPEC.r_safe, result.min_separation
 
 
 @pytest.mark.slow
