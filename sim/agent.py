@@ -67,7 +67,8 @@ class AppliedCommand:
 
 @dataclass
 class AgentStats:
-    """Verified commands the agent still did not fly, by reason."""
+    """Verified commands the agent did not fly (or, ``stale_answer``, did not count as
+    valid), by reason."""
 
     superseded: int = 0
     """Older than the command already flown (UDP reordering)."""
@@ -77,8 +78,9 @@ class AgentStats:
     """Echoing no odometry this agent sent since it joined: a replay from an earlier session,
     which the fresh replay window of a (re)joined agent cannot recognise on its own."""
     stale_answer: int = 0
-    """Answering odometry older than ``max_command_age`` on arrival: computed from a state
-    the vehicle has long left (a dead uplink, a stalled cloud), so not valid."""
+    """Answering odometry older than ``max_command_age`` on arrival (a dead uplink, a stalled
+    cloud): flown in normal flight, since it answers newer odometry than the command it
+    replaces, but not valid, so it does not put off the failsafe."""
 
 
 @dataclass
@@ -210,10 +212,13 @@ class Agent:
         """Handle one datagram that arrived at sim time ``now``.
 
         Returns the command if the agent took it over, and the failsafe transition that
-        caused (back to NOMINAL). Only a verified command that answers odometry of this
-        session, is newer than the one being flown, of no older generation and answers
-        odometry at most ``max_command_age`` old (on this agent's own clock, no sync needed)
-        counts as valid for the failsafe; a failsafe frame replaces the failsafe settings.
+        caused (back to NOMINAL). A verified command that answers odometry of this session,
+        is newer than the one being flown and of no older generation is taken over; it counts
+        as valid for the failsafe only if it answers odometry at most ``max_command_age`` old
+        (on this agent's own clock, no sync needed). A stale one is flown all the same in
+        normal flight (it answers newer odometry than the one it replaces) but puts off no
+        failsafe, so answers to a dead uplink still end in a hold after ``holdAfter``. A
+        failsafe frame replaces the failsafe settings.
         The downlink meter counts every verified command of this session, flown or not,
         since each one crossed the link.
         """
@@ -230,15 +235,16 @@ class Agent:
         self.downlink.on_command(frame.sequence, round_trip, arrival_ns - frame.sent_ns)
         if not self._fresh(frame):
             return None, None
-        if self._answer_age(frame, now, arrival_ns) > self.failsafe.spec.max_command_age:
-            self.stats.stale_answer += 1
-            return None, None
         self.command = frame
-        transition = self.failsafe.on_valid_command(now)
         applied = AppliedCommand(
             now, frame, round_trip * 1e-9, (arrival_ns - frame.odom_sent_ns) * 1e-9
         )
-        return applied, transition
+        if self._answer_age(frame, now, arrival_ns) > self.failsafe.spec.max_command_age:
+            # Flown (it answers newer odometry than the command it replaces), but not valid:
+            # the failsafe clock runs on, so a dead uplink still holds after holdAfter.
+            self.stats.stale_answer += 1
+            return applied, None
+        return applied, self.failsafe.on_valid_command(now)
 
     def _answer_age(self, frame: CommandFrame, now: float, arrival_ns: int) -> float:
         """Seconds from the odometry a command answers to the command's arrival: on the

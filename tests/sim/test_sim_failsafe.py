@@ -151,6 +151,36 @@ def test_commands_answering_old_odometry_trip_the_failsafe_like_silence(key: byt
     assert agent.failsafe.last_valid <= spec.max_command_age
     assert agent.mode is Mode.LAND or agent.mode is Mode.HOLD
     assert agent.stats.stale_answer > 80
+    assert agent.command is not None and agent.command.sequence == 109, "the newest is kept"
+
+
+def test_a_stale_answer_replaces_the_older_command_in_normal_flight(key: bytes) -> None:
+    """F8: an answer a little older than ``max_command_age`` (a 200 ms round trip on a busy
+    host) still answers newer odometry than the command being flown, so the agent flies it
+    rather than the older one; only the failsafe clock ignores it."""
+    clock = {"ns": SESSION_ECHO * 1000}
+    agent = Agent(1, key, clock_ns=lambda: clock["ns"])
+    agent.hello(HelloState.JOIN)
+    start = clock["ns"]
+
+    def answer(sequence: int, roll: float, age: float, now: float) -> bytes:
+        clock["ns"] = start + int(now * 1e9)
+        odometry = clock["ns"] - int(age * 1e9)
+        frame = CommandFrame(
+            1, sequence, clock["ns"], roll, 0.0, 0.0, 9.81, SESSION_ECHO, odometry,
+            odometry, 1, "c",
+        )  # fmt: skip
+        return encode(frame, key)
+
+    fresh, armed = agent.receive(answer(1, 0.1, 0.2, 0.0), now=0.0)
+    assert fresh is not None and armed is not None and agent.mode is Mode.NOMINAL
+    stale, none = agent.receive(answer(2, 0.2, 0.32, 0.1), now=0.1)
+    assert stale is not None and none is None
+    flown = agent.setpoint(AIR, (0.0, 0.0, 0.0), 0.0)
+    assert flown is not None and flown.roll == pytest.approx(0.2), "the newer answer flies"
+    assert agent.update(0.49, AIR) == [] and agent.mode is Mode.NOMINAL
+    agent.update(0.51, AIR)
+    assert agent.mode is Mode.HOLD, "only valid commands put off the failsafe"
 
 
 def test_the_proxy_failsafe_frame_sets_the_agent_failsafe(key: bytes) -> None:
@@ -181,5 +211,7 @@ def test_answers_are_aged_on_the_failsafe_clock_when_the_agent_noted_the_send(ke
         return encode(frame, key)
 
     assert agent.receive(answer(1), now=10.1)[0] is not None, "0.1 s of sim time: fresh"
-    assert agent.receive(answer(2), now=10.5)[0] is None, "0.5 s of sim time: stale"
+    flown, transition = agent.receive(answer(2), now=10.5)
+    assert flown is not None and transition is None, "0.5 s of sim time: stale, flown"
     assert agent.stats.stale_answer == 1
+    assert agent.failsafe.last_valid == pytest.approx(10.1), "a stale answer is not valid"
