@@ -27,6 +27,7 @@ import itertools
 import json
 import logging
 import os
+import re
 import signal
 import subprocess
 import threading
@@ -460,7 +461,21 @@ def _fly(
         _check_sim(sim, log)
         time.sleep(LOOP_PERIOD)
     _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
+    if killed is not None:
+        killed["drivers_after"], killed["proxy_failovers"] = _drivers()
     return handovers, killed
+
+
+FAILOVERS_METRIC = re.compile(r"^fleet_proxy_instance_failovers_total (\d+)", re.MULTILINE)
+
+
+def _drivers() -> tuple[dict[int, str], int]:
+    """The instance the proxy pod forwards for each agent, and its failovers so far."""
+    with urllib.request.urlopen(PROXY_METRICS, timeout=5) as response:
+        text = response.read().decode()
+    found = FAILOVERS_METRIC.search(text)
+    drivers = {int(a): i for a, i in DRIVER_METRIC.findall(text)}
+    return drivers, int(found.group(1)) if found else 0
 
 
 def _kill_driver(
@@ -473,8 +488,7 @@ def _kill_driver(
     kubelet restarts the container afterwards (the pod stays): meanwhile the warm replica
     drives.
     """
-    with urllib.request.urlopen(PROXY_METRICS, timeout=5) as response:
-        drivers = {int(a): i for a, i in DRIVER_METRIC.findall(response.read().decode())}
+    drivers, _ = _drivers()
     driving = drivers.get(1, "")
     live = [p for p in watch.pods if not p["metadata"].get("deletionTimestamp")]
     victims = [p for p in live if driving and instance_id(p["metadata"]["name"]) == driving]

@@ -510,6 +510,7 @@ def _finish(
         if killed is None
         else {
             **killed,
+            "sim_time": round(killed["mission_time"] - origin, 3),
             "missed_cycles": missed_cycles(
                 arrays["commands"],
                 killed["agents"],
