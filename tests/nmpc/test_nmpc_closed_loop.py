@@ -93,14 +93,26 @@ def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(
     _assert_safe_and_done(_f8_loop(True, stall), SPEC, 29.0)
 
 
+def _late_at_every_solve(k: int) -> float:
+    """Every solve 0.25 s late: a controller starved throughout."""
+    return 0.25
+
+
 @pytest.mark.slow
-def test_the_shell_before_late_safe_breaks_r_safe_under_the_same_starvation() -> None:
-    """What makes the F8 test above discriminating: the same run on the shell `fleet cnmpc`
-    had when issue 13 was filed (the solve inline at its tick, its commands acting as late as
-    it is, the overrun ticks skipped) breaks rSafe, as the report's busy host did (0.706 m).
-    Deterministic: seeded loss, given lateness, no wall clock."""
-    result = _f8_loop(False, _starved)
-    assert result.min_separation < SPEC.r_safe, result.min_separation
+def test_f8_late_at_every_solve_only_the_earlier_shell_breaks_r_safe() -> None:
+    """What makes F8 discriminating (issue 13): the shell `fleet cnmpc` had when the issue was
+    filed solved inline at its tick, so a starved controller's commands acted as late as its
+    solves were (the overrun ticks skipped), and under F8's loss and delay that broke rSafe,
+    as on the report's busy host (0.706 m). The late-safe shell never flies an answer late:
+    its agents fly the checked plan and brake, so they stay apart (they do not arrive while
+    every answer is late; safe, not useful). Stepped (the lateness is given, the loss seeded;
+    with the wall time of the solves left out of the earlier shell) and far from the bound on
+    both sides, so a solver change does not flip it: 0.53 m against 2.05 m when written."""
+    earlier = _f8_loop(False, _late_at_every_solve)
+    assert earlier.min_separation < SPEC.r_safe, earlier.min_separation
+    late_safe = _f8_loop(True, _late_at_every_solve)
+    assert late_safe.min_separation >= SPEC.r_safe, late_safe.min_separation
+    assert all(np.all(np.isfinite(p)) for p in late_safe.positions)
 
 
 @pytest.mark.slow
