@@ -384,10 +384,39 @@ KEEP_ARCHIVES = 4
 """Archives kept in the cache (each about 1 GiB): several checkouts share one cache."""
 
 
+BUILD_REPOSITORY = "localhost/cnmpc-fleet-build"
+"""Where each build's image is tagged in buildah's storage (tag: the key's first 16 digits)."""
+
+
 def _keep_newest(cache: Path, count: int) -> None:
     archives = sorted(cache.glob("cnmpc-fleet-*.tar"), key=lambda p: p.stat().st_mtime)
     for stale in archives[:-count]:
         stale.unlink(missing_ok=True)
+
+
+def stale_build_tags(listing: str, kept_archives: list[Path]) -> list[str]:
+    """The build images whose archive is gone, from ``buildah images`` "name tag" lines.
+
+    Each build leaves about 1-2 GB of layers in buildah's storage; without this, a day of
+    rebuilds filled the disk (38 GB) and the kubelet's eviction deleted the node's images.
+    """
+    kept = {path.stem.removeprefix("cnmpc-fleet-") for path in kept_archives}
+    tags = (line.split() for line in listing.splitlines())
+    return [
+        f"{words[0]}:{words[1]}"
+        for words in tags
+        if len(words) == 2 and words[0] == BUILD_REPOSITORY and words[1] not in kept
+    ]
+
+
+def _drop_stale_builds(builder: Builder, cache: Path) -> None:
+    listing = builder.run(
+        builder.buildah("images", "--format", "{{.Name}} {{.Tag}}"), "buildah images"
+    )
+    stale = stale_build_tags(listing, sorted(cache.glob("cnmpc-fleet-*.tar")))
+    if stale:
+        builder.run(builder.buildah("rmi", *stale), "buildah rmi")
+        builder.say(f"removed {len(stale)} superseded build image(s) from buildah's storage")
 
 
 def build(
@@ -410,7 +439,7 @@ def build(
             return BuiltImage(target, reference, key, cached=True)
         builder.say(f"building {reference} (inputs {key[:16]})")
         _import_base(builder, from_image(root / "Dockerfile"))
-        tag = f"localhost/cnmpc-fleet-build:{key[:16]}"
+        tag = f"{BUILD_REPOSITORY}:{key[:16]}"
         _build(builder, root, tag, extras)
         tmp = target.with_suffix(".tmp")
         tmp.unlink(missing_ok=True)
@@ -420,5 +449,6 @@ def build(
         )
         tmp.rename(target)
         _keep_newest(cache, KEEP_ARCHIVES)
+        _drop_stale_builds(builder, cache)
         builder.say(f"built {target} ({target.stat().st_size / 2**20:.0f} MiB)")
         return BuiltImage(target, reference, key, cached=False)
