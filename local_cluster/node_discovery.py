@@ -27,7 +27,13 @@ from typing import Any
 from cnmpc_fleet.contracts import DISCOVERY_PORT, POD_TRANSPORTS, POD_TRANSPORTS_ENV
 from cnmpc_fleet.ros.dds_env import DISCOVERY_SERVER_ENV, USER_CHOICES
 from local_cluster import image, node
-from local_cluster.local import LOCAL_CLUSTER_DIR, REPO_ROOT, ClusterInfo, ensure_image
+from local_cluster.local import (
+    LOCAL_CLUSTER_DIR,
+    REPO_ROOT,
+    ClusterInfo,
+    ensure_image,
+    image_present,
+)
 
 DISCOVERY_SERVER = f"{node.NODE_IP}:{DISCOVERY_PORT}"
 """``ROS_DISCOVERY_SERVER`` of every ROS participant of the local cluster."""
@@ -112,13 +118,17 @@ def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
 
 
 def _put_image_on_node(info: ClusterInfo) -> None:
+    """The image on the node: as it is when the caller already imported one (maybe another
+    build, `--image-archive`), else this checkout's build."""
+    reference = image.image_reference()
+    if image_present(info.state_dir, reference):
+        return
     key = image.build_key()
     archive = image.archive_path(key)
     if not archive.exists():
         raise DiscoveryError(
             f"the image of this checkout (inputs {key[:16]}) is not built: run `fleet image build`"
         )
-    reference = image.image_reference()
     ensure_image(archive, reference, image.marker_reference(reference, key), info.state_dir)
 
 
