@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -40,13 +40,40 @@ def arrivals(record: ExperimentRecord) -> list[dict[str, Any]]:
     return rows
 
 
+SWITCH_SEARCH_S = (10.0, 2.0)
+"""Seconds before and after a migration's recorded time in which an agent's own hand-over is
+looked for: the migration is recorded when the experiment saw the Fleet settled, seconds
+after the proxy switched the agents (a controller that is ready first takes its agents first)."""
+
+
+def switch_anchors(
+    commands: NDArray[Any], generation: int, agents: Sequence[int], around: float
+) -> dict[int, float]:
+    """Each agent's hand-over time nearest sim time ``around``: its first applied command of a
+    new generation (``generation``: that column of ``commands``) within `SWITCH_SEARCH_S`;
+    ``around`` itself for an agent without one there."""
+    before, after = SWITCH_SEARCH_S
+    anchors = {}
+    for agent in agents:
+        rows = _agent_commands(commands, agent, generation)
+        changed = rows[1:, 0][np.diff(rows[:, 1]) != 0] if len(rows) > 1 else rows[:0, 0]
+        near = changed[(changed >= around - before) & (changed <= around + after)]
+        anchors[agent] = float(near[np.argmin(np.abs(near - around))]) if len(near) else around
+    return anchors
+
+
+def _anchor(around: float | Mapping[int, float], agent: int) -> float:
+    return around if isinstance(around, int | float) else around[agent]
+
+
 def missed_cycles(
     commands: NDArray[Any],
     agents: Sequence[int],
-    around: float,
+    around: float | Mapping[int, float],
     sampling_time: float,
 ) -> int:
-    """Return the control periods missed by ``agents`` near sim time ``around``.
+    """Return the control periods missed by ``agents`` near sim time ``around`` (one time for
+    all, or each agent's own, `switch_anchors`).
 
     ``commands`` is the flight record's (time, agent, ...) table of applied commands; a gap of
     more than 1.5 periods between two commands of one agent counts as the periods it skipped.
@@ -54,8 +81,9 @@ def missed_cycles(
     before, after = MIGRATION_WINDOW_S
     missed = 0
     for agent in agents:
+        at = _anchor(around, agent)
         times = np.sort(commands[commands[:, 1] == agent, 0])
-        times = times[(times >= around - before) & (times <= around + after)]
+        times = times[(times >= at - before) & (times <= at + after)]
         gaps = np.diff(times)
         missed += int(sum(round(g / sampling_time) - 1 for g in gaps if g > 1.5 * sampling_time))
     return missed
@@ -135,7 +163,7 @@ def command_gaps(
     commands: NDArray[Any],
     generation: int,
     agents: Sequence[int],
-    around: float,
+    around: float | Mapping[int, float],
     sampling_time: float,
 ) -> dict[str, dict[str, float | int]]:
     """Split the command gaps of ``agents`` near sim time ``around`` by where they came from.
@@ -153,8 +181,9 @@ def command_gaps(
         "in_generation": {"largest_s": 0.0, "missed": 0},
     }
     for agent in agents:
+        at = _anchor(around, agent)
         rows = _agent_commands(commands, agent, generation)
-        rows = rows[(rows[:, 0] >= around - before) & (rows[:, 0] <= around + after)]
+        rows = rows[(rows[:, 0] >= at - before) & (rows[:, 0] <= at + after)]
         for (t0, g0), (t1, g1) in itertools.pairwise(rows.tolist()):
             kind = kinds["handover" if g1 != g0 else "in_generation"]
             gap = t1 - t0

@@ -59,6 +59,7 @@ from fleet_app.experiment.checks import (
     ignored_commands,
     largest_gap,
     missed_cycles,
+    switch_anchors,
 )
 from fleet_app.experiment.figures import write_figures
 from fleet_app.experiment.link import LinkProfile
@@ -504,20 +505,19 @@ def _finish(
     min_distance = float(np.nanmin(distances)) if distances.size else float("nan")
     failsafe = failsafe_events(arrays)
     origin = (recorder.first_odometry_stamp or 0.0) - (recorder.mission_start or 0.0)
-    misses = [
-        missed_cycles(arrays["commands"], m.moved, m.time - origin, spec.nmpc.sampling_time)
+    columns = [str(c) for c in arrays["command_columns"]]
+    generation = columns.index("generation")
+    anchors = [  # each moved agent's own hand-over, not the time the Fleet was seen settled
+        switch_anchors(arrays["commands"], generation, m.moved, m.time - origin)
         for m in record.migrations
     ]
-    columns = [str(c) for c in arrays["command_columns"]]
+    misses = [
+        missed_cycles(arrays["commands"], m.moved, at, spec.nmpc.sampling_time)
+        for m, at in zip(record.migrations, anchors, strict=True)
+    ]
     gaps = [
-        command_gaps(
-            arrays["commands"],
-            columns.index("generation"),
-            m.moved,
-            m.time - origin,
-            spec.nmpc.sampling_time,
-        )
-        for m in record.migrations
+        command_gaps(arrays["commands"], generation, m.moved, at, spec.nmpc.sampling_time)
+        for m, at in zip(record.migrations, anchors, strict=True)
     ]
     causes = failsafe_causes(
         arrays, [m.time - origin for m in record.migrations], mission.flight_seconds - origin
@@ -529,6 +529,8 @@ def _finish(
         "r_safe": spec.nmpc.r_safe,
         "failsafe_events": failsafe,
         "missed_cycles_at_migrations": misses,
+        "mission_start_sim_s": round(-origin, 3),
+        "handovers_sim_s": [sorted({round(t, 3) for t in at.values()}) for at in anchors],
         "command_gaps_at_migrations": gaps,
         "failsafe_causes": causes,
         "ignored_commands": ignored_commands(arrays),

@@ -128,3 +128,20 @@ def test_failsafe_causes_say_when_and_after_which_gap() -> None:
         "elsewhere": {"in_generation": 1, "no_command_after": 1},
         "landing": {"in_generation": 1},
     }
+
+
+def test_missed_cycles_are_counted_around_each_agents_own_hand_over() -> None:
+    """The Fleet is seen settled at t = 6 s, but agent 1 was handed over at t = 3 s, after a
+    0.3 s pause at t = 1.5 s: only the window anchored at its switch sees the pause."""
+    import numpy as np
+
+    from fleet_app.experiment.checks import missed_cycles, switch_anchors
+
+    times = [0.1 * k for k in range(15)] + [1.7 + 0.1 * k for k in range(80)]
+    rows = [(round(t, 3), 1, 1 if t < 3.0 - 1e-9 else 2) for t in times]
+    rows += [(round(0.1 * k, 3), 2, 1) for k in range(100)]  # agent 2 never switches
+    commands = np.array([[t, a, 0.0, g] for t, a, g in rows])
+    anchors = switch_anchors(commands, 3, [1, 2], 6.0)
+    assert anchors == {1: pytest.approx(3.0), 2: 6.0}
+    assert missed_cycles(commands, [1], 6.0, 0.1) == 0, "the settle time's window misses it"
+    assert missed_cycles(commands, [1, 2], anchors, 0.1) == 2
