@@ -26,10 +26,14 @@ import base64
 import itertools
 import json
 import logging
+import math
 import os
+import re
+import signal
 import subprocess
 import threading
 import time
+import urllib.request
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -40,7 +44,9 @@ import yaml
 from cnmpc_fleet.contracts import (
     DESIRED_AGENTS_TOPIC,
     FLEET_LABEL,
+    MISSION_ANNOTATION,
     MISSION_COMMAND_TOPIC,
+    instance_id,
 )
 from cnmpc_fleet.ros.msgs import String, UInt32
 from cnmpc_fleet.ros.transport import DEFAULT, Publisher, Transport, open_transport
@@ -49,6 +55,7 @@ from fleet_app.demo.scheduler import Handover
 from fleet_app.experiment.recorder import ExperimentRecorder, Watched
 from fleet_app.experiment.robotnet import RobotNetConfig, RobotNetwork
 from fleet_app.experiment.run import (
+    DRIVER_METRIC,
     ROBOTS_TIMEOUT,
     ExperimentError,
     ExperimentSettings,
@@ -58,7 +65,7 @@ from fleet_app.experiment.run import (
     stop_sim,
 )
 from fleet_app.experiment.scheduling_bench import run_bench
-from local_cluster import image, local, node_discovery
+from local_cluster import cpu_weights, image, local, node_discovery
 from local_cluster import node as real_node
 from local_cluster.handle import KubeCluster
 
@@ -71,6 +78,8 @@ FLEET = "experiment"
 NAMESPACE = "fleets"
 PROXY_PORT = 9000
 """the proxy pod's UDP port on the node (chart: FLEET_PROXY_LISTEN 0.0.0.0:9000)"""
+PROXY_METRICS = f"http://{real_node.NODE_IP}:9100/metrics"
+"""the proxy pod's /metrics on the node's host network (chart: FLEET_PROXY_METRICS)"""
 POLL_PERIOD = 1.0
 LOOP_PERIOD = 0.1
 INSTALL_TIMEOUT = 600.0
@@ -93,6 +102,10 @@ def fleet_values(settings: ExperimentSettings, resources: dict[str, Any] | None)
     spec = spec_to_dict(settings.spec)
     spec["agents"] = settings.mission.schedule[0]
     spec["pods"] = {**spec.get("pods", {}), **local["pods"]}
+    if settings.spec.replicas > 1:
+        # On the host network every replica of a controller needs the same hostPort, so the
+        # one node fits one; on the node's bridge each replica has its own IP (hot standby).
+        spec["pods"]["network"] = "pod"
     spec["resources"] = resources if resources is not None else dict(local["resources"])
     cross_every = settings.mission.phase_seconds / 5
     return {
@@ -149,6 +162,30 @@ def settled(status: dict[str, Any] | None, agents: int) -> bool:
     )
 
 
+def airborne_since(annotations: dict[str, str]) -> float | None:
+    """The planner's take-off time (wall clock [s]) from the Fleet's mission annotation."""
+    text = annotations.get(MISSION_ANNOTATION)
+    try:
+        since = json.loads(text).get("airborneSince") if text else None
+    except (ValueError, AttributeError):
+        return None
+    return float(since) if isinstance(since, int | float) else None
+
+
+def aligned_start(airborne: float, now: float, step: float) -> float:
+    """The first crossing step boundary of the planner at or after ``now`` (wall clock [s]).
+
+    The planner times its crossing from its take-off (a step of ``planner.crossEvery``, the
+    phase / 5), the mission from the moment the first count settled. Starting the mission on
+    a step boundary puts every phase's end on one too: the phase's last second, where the
+    arrival check looks, then lies a whole step after the last change of the references, not
+    in the middle of a swap (1.5 m errors at the phase ends before).
+    """
+    if step <= 0 or now <= airborne:
+        return max(now, airborne)
+    return airborne + math.ceil((now - airborne) / step - 1e-9) * step
+
+
 class _CpuOfPod:
     """A container's CPU seconds so far, read from its cpuacct cgroup on the node."""
 
@@ -171,9 +208,11 @@ class ClusterWatch:
     def __init__(self, cluster: KubeCluster, recorder: ExperimentRecorder) -> None:
         self.cluster, self.recorder = cluster, recorder
         self.status: dict[str, Any] | None = None
+        self.annotations: dict[str, str] = {}
+        self.pods: list[dict[str, Any]] = []
         self.errors = 0
         self._seen: set[str] = set()
-        self._cgroups = (
+        self.cgroups = (
             Path("/sys/fs/cgroup/cpuacct") / real_node.cgroup_root(cluster.info.state_dir)[1:]
         )
         self._stop = threading.Event()
@@ -203,7 +242,9 @@ class ClusterWatch:
             LOG.warning("cannot read the Fleet or its pods", exc_info=True)
             return
         self.status = fleet.get("status") or {}
-        for pod in pods.get("items", []):
+        self.annotations = dict(fleet.get("metadata", {}).get("annotations") or {})
+        self.pods = list(pods.get("items", []))
+        for pod in self.pods:
             self._watch_pod(pod)
 
     def _watch_pod(self, pod: dict[str, Any]) -> None:
@@ -220,7 +261,7 @@ class ClusterWatch:
         limit = cpu_cores(container.get("resources", {}).get("limits", {}).get("cpu"))
         container_id = str(statuses[0]["containerID"]).removeprefix("containerd://")
         self.recorder.watch(
-            Watched(controller, generation, agents, _CpuOfPod(self._cgroups, container_id), limit)
+            Watched(controller, generation, agents, _CpuOfPod(self.cgroups, container_id), limit)
         )
 
 
@@ -303,23 +344,32 @@ def run_cluster_experiment(
     settings.link.validate()
     out = settings.out_dir
     out.mkdir(parents=True, exist_ok=True)
+    load_at_start = os.getloadavg()
     info = local.up(state_dir, progress=progress)  # this process joins the cluster's namespace
     cluster = KubeCluster(info)
     handovers: list[tuple[float, Handover]] = []
+    killed: dict[str, Any] | None = None
     recorder: ExperimentRecorder | None = None
     watch: ClusterWatch | None = None
     transport: Transport | None = None
     sim: subprocess.Popen[bytes] | None = None
+    robots_group: cpu_weights.CpuGroup | None = None
+    weights: dict[str, int | None] = {}
+    robots_netns = f"fleet-robots-{uuid.uuid4().hex[:4]}"
     try:
         _image_on_node(cluster, image_archive, progress)
         _install(cluster, fleet_values(settings, resources), out, progress)
         key_file = out / "link.key"
         _link_key(cluster, key_file)
+        robots_group = cpu_weights.group(info.state_dir, "robots", os.nice(0))
         net_config = RobotNetConfig(
-            name=f"fleet-robots-{uuid.uuid4().hex[:4]}",
+            name=robots_netns,
             cluster_netns=f"/proc/{info.holder}/ns/net",
             profile=settings.link,
+            cpu_group=cpu_weights.apply(robots_group),
         )
+        weights = _weights(info.state_dir)
+        progress(f"CPU weights (cpu.shares): {json.dumps(weights)}")
         with node_discovery.client_environment():  # where the pods meet: the node's server
             transport = open_transport("experiment_mission")
         recorder = ExperimentRecorder(transport, mission, follow_references=True)
@@ -338,7 +388,7 @@ def run_cluster_experiment(
                 )
                 _wait_for_robots(sim, recorder, out / "sim.log")
                 watch.start()
-                handovers = _fly(settings, transport, recorder, watch, sim, progress)
+                handovers, killed = _fly(settings, transport, recorder, watch, sim, progress)
             finally:
                 if sim is not None:
                     stop_sim(sim)
@@ -346,6 +396,8 @@ def run_cluster_experiment(
                 recorder.close()
         link_stats = net.link_stats
     finally:
+        if robots_group is not None:
+            cpu_weights.remove(robots_group)
         if transport is not None:
             transport.close()
         _collect_logs(cluster, out)
@@ -359,8 +411,20 @@ def run_cluster_experiment(
         bench = run_bench(
             settings.spec.resources, settings.bench_steps, settings.spec.nmpc.horizon, progress
         )
-    summary = _finish(settings, recorder, handovers, bench, link_stats, progress)
-    return summary
+    load = {"start": list(load_at_start), "end": list(os.getloadavg())}
+    extra = {"load_average": load, "cpu_weights": weights, "robots_namespace": robots_netns}
+    return _finish(
+        settings, recorder, handovers, bench, link_stats, progress, killed=killed, extra=extra
+    )
+
+
+def _weights(state_dir: Path) -> dict[str, int | None]:
+    """Each part's ``cpu.shares`` as the kernel holds it now (None: no such cgroup)."""
+    nice = os.nice(0)
+    return {
+        role: cpu_weights.shares_of(cpu_weights.group(state_dir, role, nice))
+        for role in cpu_weights.ROLES
+    }
 
 
 def _collect_logs(cluster: KubeCluster, out: Path) -> None:
@@ -392,8 +456,9 @@ def _fly(
     watch: ClusterWatch,
     sim: subprocess.Popen[bytes],
     progress: Callable[[str], None],
-) -> list[tuple[float, Handover]]:
-    """Drive the planner pod: desired agents per phase, takeoff, land; note each settled change."""
+) -> tuple[list[tuple[float, Handover]], dict[str, Any] | None]:
+    """Drive the planner pod: desired agents per phase, takeoff, land; note each settled change
+    (and SIGKILL the instance driving agent 1 at ``kill_driver_at``, if set)."""
     mission = settings.mission
     desired = transport.publisher(DESIRED_AGENTS_TOPIC, UInt32, DEFAULT)
     command = transport.publisher(MISSION_COMMAND_TOPIC, String, DEFAULT)
@@ -413,10 +478,13 @@ def _fly(
             )
         time.sleep(1.0)
     assert watch.status is not None
-    recorder.start(time.time())
-    handovers = [(0.0, handover_from_status(watch.status, time.monotonic() - asked))]
+    settled_after = time.monotonic() - asked
+    start = _aligned_mission_start(settings, watch, desired, command, progress)
+    recorder.start(start)
+    handovers = [(0.0, handover_from_status(watch.status, settled_after))]
     applied, pending_since = 0, 0.0
     next_progress = next_publish = 0.0
+    killed: dict[str, Any] | None = None
     while (now := recorder.mission_time()) < mission.duration:
         phase = mission.phase(now)
         if phase > applied and applied == len(handovers) - 1:
@@ -439,10 +507,110 @@ def _fly(
             controllers = len((watch.status or {}).get("controllers") or [])
             progress(f"mission t={now:5.1f} s: {controllers} controllers")
             next_progress = now + 5.0
+        kill_at = settings.kill_driver_at
+        if kill_at is not None and killed is None and now >= kill_at:
+            killed = _kill_driver(watch, now, progress)
         _check_sim(sim, log)
         time.sleep(LOOP_PERIOD)
     _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
-    return handovers
+    if killed is not None:
+        killed["drivers_after"], killed["proxy_failovers"] = _drivers()
+    return handovers, killed
+
+
+FAILOVERS_METRIC = re.compile(r"^fleet_proxy_instance_failovers_total (\d+)", re.MULTILINE)
+
+
+def _drivers() -> tuple[dict[int, str], int]:
+    """The instance the proxy pod forwards for each agent, and its failovers so far."""
+    with urllib.request.urlopen(PROXY_METRICS, timeout=5) as response:
+        text = response.read().decode()
+    found = FAILOVERS_METRIC.search(text)
+    drivers = {int(a): i for a, i in DRIVER_METRIC.findall(text)}
+    return drivers, int(found.group(1)) if found else 0
+
+
+def _kill_driver(
+    watch: ClusterWatch, now: float, progress: Callable[[str], None]
+) -> dict[str, Any]:
+    """SIGKILL every process of the CNMPC pod the proxy pod forwards for agent 1.
+
+    The driving instance comes from the proxy's ``/metrics``; its pod is the one whose name
+    ends in that instance id; its processes are its container cgroup's (on the node). The
+    kubelet restarts the container afterwards (the pod stays): meanwhile the warm replica
+    drives.
+    """
+    drivers, _ = _drivers()
+    driving = drivers.get(1, "")
+    live = [p for p in watch.pods if not p["metadata"].get("deletionTimestamp")]
+    victims = [p for p in live if driving and instance_id(p["metadata"]["name"]) == driving]
+    if len(victims) != 1:
+        raise ExperimentError(
+            f"--kill-driver-at: no pod of instance {driving!r} driving agent 1 "
+            f"(drivers {drivers}, pods {[p['metadata']['name'] for p in live]})"
+        )
+    victim = victims[0]
+    args = [str(a) for a in victim["spec"]["containers"][0].get("args", [])]
+    parsed = parse_controller_args(args)
+    assert parsed is not None
+    controller, agents, _ = parsed
+    replicas = [
+        p
+        for p in live
+        if parse_controller_args([str(a) for a in p["spec"]["containers"][0].get("args", [])])
+        == parsed
+    ]
+    if len(replicas) < 2:
+        raise ExperimentError(
+            f"--kill-driver-at: {controller} has no standby replica to fail over to "
+            f"({len(replicas)} pod(s)); run with --replicas 2"
+        )
+    statuses = victim.get("status", {}).get("containerStatuses") or []
+    container_id = str(statuses[0]["containerID"]).removeprefix("containerd://")
+    (cgroup,) = list(watch.cgroups.rglob(container_id))
+    pids = [int(pid) for pid in (cgroup / "cgroup.procs").read_text().split()]
+    for pid in pids:
+        os.kill(pid, signal.SIGKILL)
+    name = victim["metadata"]["name"]
+    progress(f"t={now:.1f} s: SIGKILLed pod {name} ({controller}#{driving}, pids {pids})")
+    return {
+        "mission_time": round(now, 3),
+        "controller": controller,
+        "instance": driving,
+        "pod": name,
+        "agents": list(agents),
+    }
+
+
+ANNOTATION_TIMEOUT = 10.0
+"""How long to wait for the planner's take-off time in the Fleet's annotation."""
+
+
+def _aligned_mission_start(
+    settings: ExperimentSettings,
+    watch: ClusterWatch,
+    desired: Publisher[UInt32],
+    command: Publisher[String],
+    progress: Callable[[str], None],
+) -> float:
+    """Wait for the planner's next crossing step boundary (`aligned_start`); return it."""
+    step = round(settings.mission.phase_seconds / 5, 3)  # the chart's planner.crossEvery
+    first = settings.mission.schedule[0]
+    deadline = time.monotonic() + ANNOTATION_TIMEOUT
+    while (airborne := airborne_since(watch.annotations)) is None:
+        if time.monotonic() > deadline:
+            progress("the planner's take-off time is not in the Fleet: the mission starts now")
+            return time.time()
+        desired.publish(UInt32(first))
+        command.publish(String("takeoff"))
+        time.sleep(0.5)
+    start = aligned_start(airborne, time.time(), step)
+    progress(f"mission time 0 at the planner's next crossing step ({start - time.time():.1f} s)")
+    while (left := start - time.time()) > 0:
+        desired.publish(UInt32(first))
+        command.publish(String("takeoff"))
+        time.sleep(min(left, 1.0))
+    return start
 
 
 def _finish_pending(

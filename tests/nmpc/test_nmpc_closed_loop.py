@@ -9,6 +9,7 @@ no tolerance is subtracted here.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -59,26 +60,59 @@ def test_a_round_trip_delay_is_compensated_by_the_predictor() -> None:
     _assert_safe_and_done(result, SPEC, 8.0)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("stalls", [False, True])
-def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(stalls: bool) -> None:
-    """F8 (issue 13): 10 % loss of odometry and of commands, 100 ms each way, four agents
-    crossing the centre, on the deployed node's late-safe loop; with ``stalls`` every fifth
-    solve is also 0.25 s late (a starved controller, as on the busy host of the report)."""
-    stall = (lambda k: 0.25 if k % 5 == 4 else 0.0) if stalls else None
-    # The late-safe loop flies on the wall clock, so a starved machine arrives later (more
-    # ticks on the flown plan): safety is the check; arrival only has to happen at all.
-    result = simulate(
+def _starved(k: int) -> float:
+    """Every third solve 0.35 s late: a controller starved of CPU, as on the report's busy
+    host (stepped: the lateness is given, not measured)."""
+    return 0.35 if k % 3 == 2 else 0.0
+
+
+def _f8_loop(late_safe: bool, stall: Callable[[int], float] | None) -> ClosedLoopResult:
+    """F8's conditions (issue 13): 10 % loss of odometry and of commands, 100 ms each way,
+    four agents crossing the centre."""
+    return simulate(
         SPEC,
         circle_swap(4),
         steps=300,
         delay=0.2,
         loss=0.1,
-        late_safe=True,
+        late_safe=late_safe,
         stall=stall,
         stop_after_arrival=1.0,
     )
-    _assert_safe_and_done(result, SPEC, 29.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stall", [None, _starved], ids=["on-time", "starved"])
+def test_ten_percent_loss_and_100_ms_each_way_keep_r_safe(
+    stall: Callable[[int], float] | None,
+) -> None:
+    """F8 on the shell `fleet cnmpc` runs (late-safe): rSafe kept, also when starved.
+
+    The late-safe loop flies on the wall clock, so a starved machine arrives later (more
+    ticks on the flown plan): safety is the check; arrival only has to happen at all."""
+    _assert_safe_and_done(_f8_loop(True, stall), SPEC, 29.0)
+
+
+def _late_at_every_solve(k: int) -> float:
+    """Every solve 0.25 s late: a controller starved throughout."""
+    return 0.25
+
+
+@pytest.mark.slow
+def test_f8_late_at_every_solve_only_the_earlier_shell_breaks_r_safe() -> None:
+    """What makes F8 discriminating (issue 13): the shell `fleet cnmpc` had when the issue was
+    filed solved inline at its tick, so a starved controller's commands acted as late as its
+    solves were (the overrun ticks skipped), and under F8's loss and delay that broke rSafe,
+    as on the report's busy host (0.706 m). The late-safe shell never flies an answer late:
+    its agents fly the checked plan and brake, so they stay apart (they do not arrive while
+    every answer is late; safe, not useful). Stepped (the lateness is given, the loss seeded;
+    with the wall time of the solves left out of the earlier shell) and far from the bound on
+    both sides, so a solver change does not flip it: 0.53 m against 2.05 m when written."""
+    earlier = _f8_loop(False, _late_at_every_solve)
+    assert earlier.min_separation < SPEC.r_safe, earlier.min_separation
+    late_safe = _f8_loop(True, _late_at_every_solve)
+    assert late_safe.min_separation >= SPEC.r_safe, late_safe.min_separation
+    assert all(np.all(np.isfinite(p)) for p in late_safe.positions)
 
 
 @pytest.mark.slow
