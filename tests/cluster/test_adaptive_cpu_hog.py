@@ -66,6 +66,12 @@ AGENTS = 4
 SAMPLING_TIME = 0.1
 BASELINE_SECONDS = 12.0
 HOG = "cpu-hog"
+HOG_TEST_RESOURCES = {**SMALL_RESOURCES, "cpuMin": 0.02, "cpuPerAgent": 0.0}
+"""A 20m request whatever the count: the controller's guaranteed share (its cpu.shares among the
+node's pods) is then too small for its solves beside the hog's 1400m, a real overload. With
+the SMALL_RESOURCES' 220m the kubelet's weights gave it about 0.27 cores beside the hog, more
+than its 4 agents need (the pods are no longer starved by the host: local_cluster/cpu_weights),
+and no decision came in 300 s (06:02 UTC)."""
 CLEAN_SECONDS = 5.0
 """Deadline misses are back to 0 once every new controller solved this long without one..."""
 CLEAN_SOLVES = 25
@@ -177,7 +183,7 @@ def _node_room(cluster: KubeCluster) -> int:
 
 
 def _request_millicores(agents: int) -> int:
-    model = parse_spec({"agents": agents, "resources": SMALL_RESOURCES}).resources
+    model = parse_spec({"agents": agents, "resources": HOG_TEST_RESOURCES}).resources
     return controller_resources(agents, model).requests.millicores
 
 
@@ -263,7 +269,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
         "agents": AGENTS,
         "agentMax": AGENTS,
         "pods": {**REAL_PODS, "httpPort": 18500},
-        "resources": SMALL_RESOURCES,
+        "resources": HOG_TEST_RESOURCES,
         "adaptive": {"enabled": False},
     }
     apply_fleet(cluster, namespace, FLEET, spec)
