@@ -214,6 +214,7 @@ def test_sigkill_of_the_driving_replica_on_the_real_node_keeps_every_agent_flyin
             "--schedule", "4", "--phase-seconds", "30", "--land-seconds", "5",
             "--replicas", "2", "--kill-driver-at", str(KILL_AT),
             "--bench-steps", "0", "--ready-timeout", "400", "--out", str(out),
+            *(["--image-archive", str(given)] if (given := image_archive()) else []),
         ],
         capture_output=True, text=True, timeout=1400, check=False, cwd=ROOT,
         env={**os.environ, "ROS_DOMAIN_ID": "0"},
