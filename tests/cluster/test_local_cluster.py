@@ -279,11 +279,18 @@ def _listening_sockets() -> dict[str, tuple[str, int]]:
 def test_every_component_listens_only_inside_the_private_loopback_namespace(
     kube_cluster: KubeCluster,
 ) -> None:
-    """Each component is in the cluster's network namespace, which has nothing but ``lo``."""
+    """Each component is in the cluster's network namespace, which has ``lo`` and, once a
+    pod ran on the pod network (``pods.network: pod``, e.g. the real-node hot-standby test),
+    the node's CNI bridge and its pods' veths: nothing that leads out of the namespace."""
     namespaces = kube_cluster.info.namespaces
     net_inode = namespaces.net_inode()
-    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True, check=True)
-    assert [line.split(":")[1].strip() for line in links.stdout.splitlines()] == ["lo"]
+    links = subprocess.run(["ip", "-j", "link"], capture_output=True, text=True, check=True)
+    outside = [
+        link["ifname"]
+        for link in json.loads(links.stdout)
+        if link["ifname"] not in ("lo", real_node.BRIDGE) and link.get("master") != real_node.BRIDGE
+    ]
+    assert outside == [], f"links other than lo and the pod bridge: {outside}"
     assert netns.in_network(namespaces)
     on_lo = {"127.0.0.1", real_node.NODE_IP, local.SERVICE_IP, "0.0.0.0", "::", "::1"}
     listening = _listening_sockets()
