@@ -123,22 +123,25 @@ def fleet_manifest(namespace: str, agents: int) -> str:
     )
 
 
-def _cnmpc_pods(kubectl: Kubectl, namespace: str) -> list[dict[str, Any]]:
-    items = kubectl.json("-n", namespace, "get", "pods", "-l", f"cnmpc.io/fleet={FLEET}")
+def fleet_pods(kubectl: Kubectl, namespace: str, fleet: str) -> list[dict[str, Any]]:
+    """The pods of one Fleet's controllers that are not being deleted."""
+    items = kubectl.json("-n", namespace, "get", "pods", "-l", f"cnmpc.io/fleet={fleet}")
     return [p for p in items["items"] if not p["metadata"].get("deletionTimestamp")]
 
 
-def _ready(pod: dict[str, Any]) -> bool:
+def is_ready(pod: dict[str, Any]) -> bool:
     conditions = pod.get("status", {}).get("conditions") or []
     return any(c["type"] == "Ready" and c["status"] == "True" for c in conditions)
 
 
-def _wait(probe: Callable[[], bool], timeout: float, what: str) -> None:
+def wait_for(probe: Callable[[], Any], timeout: float, what: str, poll: float = 0.2) -> Any:
+    """Poll ``probe`` until it returns something truthy, and return that."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if probe():
-            return
-        time.sleep(0.2)
+        found = probe()
+        if found:
+            return found
+        time.sleep(poll)
     raise RuntimeError(f"timed out after {timeout:.0f}s waiting for {what}")
 
 
@@ -152,23 +155,23 @@ def _one_run(
     def all_running() -> bool:
         status = kubectl.json("-n", namespace, "get", "fleet", FLEET).get("status", {})
         expected[:] = [status.get("controllerCount", 0)]
-        pods = _cnmpc_pods(kubectl, namespace)
+        pods = fleet_pods(kubectl, namespace, FLEET)
         running = [p for p in pods if p.get("status", {}).get("phase") == "Running"]
         return bool(expected[0]) and len(running) == expected[0] == len(pods)
 
-    _wait(all_running, 600, "every CNMPC pod Running")
+    wait_for(all_running, 600, "every CNMPC pod Running")
     running = time.monotonic() - started
     progress(f"[bench pods] {expected[0]} CNMPC pods Running after {running:.1f}s")
     with node_discovery.odometry_feed(range(1, agents + 1)):
-        _wait(
-            lambda: all(_ready(p) for p in _cnmpc_pods(kubectl, namespace)),
+        wait_for(
+            lambda: all(is_ready(p) for p in fleet_pods(kubectl, namespace, FLEET)),
             600,
             "every CNMPC pod Ready",
         )
         ready = time.monotonic() - started
     progress(f"[bench pods] ... and Ready after {ready:.1f}s (odometry from {running:.1f}s)")
     kubectl("-n", namespace, "delete", "fleet", FLEET, "--wait=true")
-    _wait(lambda: not _cnmpc_pods(kubectl, namespace), 300, "the pods gone")
+    wait_for(lambda: not fleet_pods(kubectl, namespace, FLEET), 300, "the pods gone")
     return running, ready, expected[0]
 
 

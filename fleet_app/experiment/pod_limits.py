@@ -44,7 +44,7 @@ from fleet_operator.partition import controller_count, even_sizes
 from fleet_operator.resources import controller_resources
 from local_cluster import cpu_weights, image, local, node_discovery
 from local_cluster import node as real_node
-from local_cluster.bench_pods import Kubectl
+from local_cluster.bench_pods import Kubectl, fleet_pods, is_ready, wait_for
 
 Progress = Callable[[str], None]
 FLEET = "pod-limits"
@@ -299,26 +299,6 @@ def _container_cgroup(state_dir: Path, hierarchy: str, container_id: str) -> Pat
     return found[0]
 
 
-def _pods(kubectl: Kubectl, namespace: str) -> list[dict[str, Any]]:
-    items = kubectl.json("-n", namespace, "get", "pods", "-l", f"cnmpc.io/fleet={FLEET}")
-    return [p for p in items["items"] if not p["metadata"].get("deletionTimestamp")]
-
-
-def _ready(pod: dict[str, Any]) -> bool:
-    conditions = pod.get("status", {}).get("conditions") or []
-    return any(c["type"] == "Ready" and c["status"] == "True" for c in conditions)
-
-
-def _wait(probe: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        found = probe()
-        if found:
-            return found
-        time.sleep(0.5)
-    raise RuntimeError(f"timed out after {timeout:.0f} s waiting for {what}")
-
-
 def _measure(
     kubectl: Kubectl,
     info: local.ClusterInfo,
@@ -332,10 +312,11 @@ def _measure(
 ) -> dict[str, Any]:
     kubectl("apply", "-f", "-", input=fleet_manifest(namespace, agents, resources))
     with node_discovery.odometry_feed(range(1, agents + 1)), statuses() as seen:
-        (pod,) = _wait(
-            lambda: [p for p in _pods(kubectl, namespace) if _ready(p)] or None,
+        (pod,) = wait_for(
+            lambda: [p for p in fleet_pods(kubectl, namespace, FLEET) if is_ready(p)] or None,
             600,
             f"the {agents}-agent CNMPC pod Ready",
+            poll=0.5,
         )
         container = pod["spec"]["containers"][0]
         request = container["resources"]["requests"]["cpu"]
@@ -356,7 +337,7 @@ def _measure(
         if len(inside) < 2:
             raise RuntimeError(f"fewer than two controller statuses from the pod in {seconds} s")
     kubectl("-n", namespace, "delete", "fleet", FLEET, "--wait=true")
-    _wait(lambda: not _pods(kubectl, namespace), 300, "the pod gone")
+    wait_for(lambda: not fleet_pods(kubectl, namespace, FLEET), 300, "the pod gone", poll=0.5)
     first, last = inside[0], inside[-1]
     sampling_time = parse_spec({"agents": agents}).nmpc.sampling_time
     row = {
