@@ -12,10 +12,26 @@ client, and a session whose first participant was such a client breaks its later
 from __future__ import annotations
 
 import json
+import os
 import signal
+import subprocess
 import sys
 import threading
 from typing import Any
+
+
+def spawn() -> subprocess.Popen[str]:
+    """Start this listener as a child process, a client of the node's discovery server; its
+    stdout carries one JSON line per status."""
+    from local_cluster import node_discovery
+
+    return subprocess.Popen(
+        [sys.executable, "-m", "local_cluster.status_listen"],
+        env=node_discovery.client_env(os.environ),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
 
 
 def main() -> int:

@@ -42,7 +42,7 @@ from cnmpc_fleet.cli_support.argtypes import bounded_int
 from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.partition import controller_count, even_sizes
 from fleet_operator.resources import controller_resources
-from local_cluster import cpu_weights, image, local, node_discovery
+from local_cluster import cpu_weights, image, local, node_discovery, status_listen
 from local_cluster import node as real_node
 from local_cluster.bench_pods import Kubectl, fleet_pods, is_ready, wait_for
 
@@ -237,13 +237,7 @@ def statuses() -> Iterator[list[dict[str, Any]]]:
     """Every ``/fleet/controller_status`` (with the monotonic time it came) while the block
     runs, from `local_cluster.status_listen` in a child process (a discovery-server client)."""
     seen: list[dict[str, Any]] = []
-    listener = subprocess.Popen(
-        [sys.executable, "-m", "local_cluster.status_listen"],
-        env=node_discovery.client_env(os.environ),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    listener = status_listen.spawn()
 
     def read() -> None:
         assert listener.stdout is not None

@@ -27,9 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 import threading
 import time
 from collections import defaultdict
@@ -56,7 +53,7 @@ from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.adaptive_views import millicores
 from fleet_operator.resources import controller_resources
 from local_cluster import node as real_node
-from local_cluster import node_discovery
+from local_cluster import node_discovery, status_listen
 from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
@@ -97,13 +94,7 @@ def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]
     Keyed by (controller, generation): a re-partition may keep a controller's name.
     """
     samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
-    listener = subprocess.Popen(
-        [sys.executable, "-m", "local_cluster.status_listen"],
-        env=node_discovery.client_env(os.environ),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
+    listener = status_listen.spawn()
 
     def read() -> None:
         assert listener.stdout is not None
