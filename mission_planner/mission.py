@@ -106,6 +106,22 @@ class Mission:
         self.positions.pop(agent_id, None)
         self.anchors.pop(agent_id, None)
 
+    def needs_position(self, agent_id: int) -> bool:
+        """Say whether the targets depend on where the agent is now.
+
+        Grounded, the next take-off anchors every agent where it stands; landing, the mission
+        grounds once every agent is down; airborne, only an agent without an anchor yet (one
+        that joined) needs its position once. An anchored agent's targets while airborne are
+        its anchor (and the crossing's swaps), whatever its odometry says.
+        """
+        return self.phase is not Phase.AIRBORNE or agent_id not in self.anchors
+
+    def drop_position(self, agent_id: int) -> None:
+        """Forget where the agent was last seen (its anchor stays): a position no longer
+        followed must not stand for a current one later, e.g. a take-off's ground position
+        taken for a touchdown when landing starts."""
+        self.positions.pop(agent_id, None)
+
     def targets(
         self,
         agents: Iterable[int],

@@ -9,6 +9,13 @@ Topics (docs/architecture.md): in `/fleet/mission/desired_agents` (std_msgs/UInt
 `/fleet/mission/command` (std_msgs/String: takeoff, land), `/uav<i>/odometry`; out
 `/uav<i>/reference`, `/fleet/assignment` (latched), `/fleet/mission/state` (latched
 std_msgs/String: grounded, airborne, landing).
+
+An agent's odometry (50 Hz on the proxy's side) is subscribed only while the mission needs its
+position (`Mission.needs_position`: grounded, landing, or airborne without an anchor yet).
+Every message taken costs this Python process a few tenths of a millisecond in rclpy's
+executor and the proxy one more DDS write: measured in `fleet experiment --cluster`, the
+planner used 0.17-0.21 cores following 10 agents it had anchored long before, on a 2-core
+machine where the CNMPC pods and the proxy share what is left.
 """
 
 from __future__ import annotations
@@ -139,6 +146,7 @@ class PlannerNode:
         now = self.clock_ns()
         targets = self.mission.targets(range(1, self.agents + 1), now / 1e9, self._together)
         self.targets = targets
+        self._follow_positions()
         for agent_id, target in targets.items():
             self._references[agent_id].publish(reference_message(agent_id, target, now))
         if self.mission.phase.value != self._published_phase:
@@ -178,6 +186,8 @@ class PlannerNode:
         while self._inbox:
             kind, agent_id, msg = self._inbox.popleft()
             if kind == "odometry":
+                if agent_id not in self._odometry:
+                    continue  # queued before its subscription closed: not a current position
                 position = msg.pose.pose.position
                 self.mission.observe(agent_id, (position.x, position.y, position.z))
                 continue
@@ -210,24 +220,49 @@ class PlannerNode:
             self.counters.assignments += 1
             LOG.info("assignment generation %d published", assignment.generation)
 
+    def _follow_positions(self) -> None:
+        """Subscribe to the odometry of the agents whose position the mission needs, and
+        close the others' (their last position forgotten with it)."""
+        for agent_id in range(1, self.agents + 1):
+            needed = self.mission.needs_position(agent_id)
+            if needed and agent_id not in self._odometry:
+                self._listen(agent_id)
+            elif not needed and agent_id in self._odometry:
+                self._unlisten(agent_id)
+                self.mission.drop_position(agent_id)
+
+    def _listen(self, agent_id: int) -> None:
+        self._odometry[agent_id] = self.transport.subscribe(
+            agent_topic(agent_id, "odometry"),
+            Odometry,
+            self._queue("odometry", agent_id),
+            topics.STREAM_SUBSCRIBER,
+        )
+
+    def _unlisten(self, agent_id: int) -> None:
+        subscription = self._odometry.pop(agent_id, None)
+        if subscription is not None:
+            subscription.close()
+
+    @property
+    def followed(self) -> list[int]:
+        """The agents whose odometry is subscribed now."""
+        return sorted(self._odometry)
+
     def _together(self, first: int, second: int) -> bool:
         """Say whether one controller flies both agents (only such pairs may cross)."""
         owner = self._owners.get(first)
         return owner is not None and owner == self._owners.get(second)
 
     def _track(self, agents: int) -> None:
-        """Follow agents 1..agents: their odometry in, their references out."""
+        """Follow agents 1..agents: their references out, their odometry in while needed."""
         for agent_id in range(self.agents + 1, agents + 1):
             self._references[agent_id] = self.transport.publisher(
                 agent_topic(agent_id, "reference"), MultiDOFJointTrajectory, topics.REFERENCE_QOS
             )
-            self._odometry[agent_id] = self.transport.subscribe(
-                agent_topic(agent_id, "odometry"),
-                Odometry,
-                self._queue("odometry", agent_id),
-                topics.STREAM_SUBSCRIBER,
-            )
+            if self.mission.needs_position(agent_id):
+                self._listen(agent_id)
         for agent_id in range(agents + 1, self.agents + 1):
-            self._odometry.pop(agent_id).close()
+            self._unlisten(agent_id)
             self.mission.forget(agent_id)
         self.agents = agents
