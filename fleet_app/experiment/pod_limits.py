@@ -40,8 +40,7 @@ import yaml
 from cnmpc_fleet.bench.report import print_table, write_json
 from cnmpc_fleet.cli_support.argtypes import bounded_int
 from cnmpc_fleet.spec.parse import parse_spec
-from fleet_operator.partition import controller_count, even_sizes
-from fleet_operator.resources import controller_resources
+from fleet_app.experiment.cores import cores_lines, fleet_limit_cores, migration_cores
 from local_cluster import cpu_weights, image, local, node_discovery, status_listen
 from local_cluster import node as real_node
 from local_cluster.bench_pods import Kubectl, fleet_pods, is_ready, wait_for
@@ -208,28 +207,15 @@ def fleet_manifest(namespace: str, agents: int, resources: dict[str, Any]) -> st
 def limits_of_fleet(agents: int, agent_max: int, resources: dict[str, Any]) -> float:
     """The sum of the CPU limits [cores] of a Fleet of ``agents`` at ``agent_max`` (pure)."""
     model = parse_spec({"agents": agents, "resources": resources}).resources
-    sizes = even_sizes(agents, controller_count(agents, agent_max))
-    millicores = sum(controller_resources(size, model).limits.millicores for size in sizes)
-    return float(millicores) / 1000
+    return fleet_limit_cores(agents, agent_max, model)
 
 
 def cores_check(
     counts: Sequence[int], agent_max: int, resources: dict[str, Any], cores: int
 ) -> list[str]:
     """Plain lines: the limits each count's Fleet needs, and during a migration (pure)."""
-    lines = []
-    previous: int | None = None
-    for count in sorted(counts):
-        need = limits_of_fleet(count, agent_max, resources)
-        during = need + (limits_of_fleet(previous, agent_max, resources) if previous else 0.0)
-        verdict = "fits" if during <= cores else "MORE than this machine has"
-        lines.append(
-            f"{count} agents at agentMax {agent_max}: limits {need:.2f} cores"
-            + (f", {during:.2f} during the migration from {previous}" if previous else "")
-            + f" ({cores} cores here: {verdict})"
-        )
-        previous = count
-    return lines
+    model = parse_spec({"agents": max(counts), "resources": resources}).resources
+    return cores_lines(migration_cores(sorted(counts), agent_max, model, cores), agent_max)
 
 
 @contextlib.contextmanager

@@ -61,6 +61,7 @@ from fleet_app.experiment.checks import (
     missed_cycles,
     switch_anchors,
 )
+from fleet_app.experiment.cores import cores_lines, migration_cores
 from fleet_app.experiment.figures import write_figures
 from fleet_app.experiment.link import LinkProfile
 from fleet_app.experiment.mission import ExperimentMission
@@ -523,6 +524,7 @@ def _finish(
         arrays, [m.time - origin for m in record.migrations], mission.flight_seconds - origin
     )
     numbers = write_figures(record, out)
+    cores = migration_cores(mission.schedule, spec.agent_max, spec.resources, os.cpu_count() or 1)
     summary = {
         "numbers": numbers,
         "min_pairwise_distance_m": round(min_distance, 4),
@@ -552,6 +554,7 @@ def _finish(
             ),
         },
         "settings": record.settings,
+        "cores_check": {**cores, "lines": cores_lines(cores, spec.agent_max)},
         "environment": environment(),
         **(extra or {}),
     }
@@ -562,5 +565,7 @@ def _finish(
     verdicts["mission_completed"] = failure is None
     summary["checks"] = verdicts
     (out / "experiment-summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    for line in summary["cores_check"]["lines"]:
+        progress(f"CPU limits: {line}")
     progress(f"checks: {summary['checks']}")
     return summary

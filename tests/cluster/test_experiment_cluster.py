@@ -162,6 +162,9 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     assert set(gaps) == {"handover", "in_generation"}, gaps
     assert summary["failsafe_causes"] is not None and "stale_answer" in summary["ignored_commands"]
     assert len(summary["load_average"]["start"]) == 3
+    cores = summary["cores_check"]  # 2 -> 4 at agentMax 2: the limits against this machine
+    assert [p["agents"] for p in cores["phases"]] == [2, 4] and cores["cores"] == os.cpu_count()
+    assert len(cores["lines"]) == 2 and "during the migration from 2" in cores["lines"][1]
 
 
 def test_kill_driver_at_is_refused_without_a_standby_replica() -> None:
