@@ -20,7 +20,8 @@ from fleet_operator.resources import controller_resources
 def fleet_limit_cores(agents: int, agent_max: int, model: ResourceModel) -> float:
     """The sum of the CPU limits [cores] of a Fleet of ``agents`` at ``agent_max`` (Eq. 1b)."""
     sizes = even_sizes(agents, controller_count(agents, agent_max))
-    return sum(controller_resources(size, model).limits.millicores for size in sizes) / 1000
+    millicores: int = sum(controller_resources(size, model).limits.millicores for size in sizes)
+    return millicores / 1000
 
 
 def migration_cores(
