@@ -39,13 +39,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import urllib3
 import yaml
+from kubernetes import client as kube_client
+from kubernetes import config as kube_config
+from kubernetes.client.exceptions import ApiException
 
 from cnmpc_fleet.contracts import (
+    API_GROUP,
+    API_VERSION,
     DESIRED_AGENTS_TOPIC,
     FLEET_LABEL,
     MISSION_ANNOTATION,
     MISSION_COMMAND_TOPIC,
+    PLURAL,
     instance_id,
 )
 from cnmpc_fleet.ros.msgs import String, UInt32
@@ -203,10 +210,16 @@ class _CpuOfPod:
 
 
 class ClusterWatch:
-    """Polls the Fleet and its CNMPC pods once a second; feeds the recorder new pods."""
+    """Polls the Fleet and its CNMPC pods once a second; feeds the recorder new pods.
+
+    Through one kept-alive API client, not ``kubectl``: two kubectl processes a second (a Go
+    binary started, the kubeconfig read, a TLS handshake each) cost the host about 40-80 ms of
+    CPU apiece, a tenth of a core on the 2-core machine the pods fly on."""
 
     def __init__(self, cluster: KubeCluster, recorder: ExperimentRecorder) -> None:
         self.cluster, self.recorder = cluster, recorder
+        new_client: Any = kube_config.new_client_from_config
+        self._api: Any = new_client(config_file=str(cluster.kubeconfig))
         self.status: dict[str, Any] | None = None
         self.annotations: dict[str, str] = {}
         self.pods: list[dict[str, Any]] = []
@@ -226,6 +239,7 @@ class ClusterWatch:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=10)
+        self._api.close()
 
     def _loop(self) -> None:
         while not self._stop.wait(POLL_PERIOD):
@@ -233,11 +247,14 @@ class ClusterWatch:
 
     def poll(self) -> None:
         try:
-            fleet = self.cluster.kubectl_json("get", "fleet", FLEET, "-n", NAMESPACE)
-            pods = self.cluster.kubectl_json(
-                "get", "pods", "-n", NAMESPACE, "-l", f"{FLEET_LABEL}={FLEET}"
+            fleet: Any = kube_client.CustomObjectsApi(self._api).get_namespaced_custom_object(
+                API_GROUP, API_VERSION, NAMESPACE, PLURAL, FLEET
             )
-        except (subprocess.SubprocessError, json.JSONDecodeError, OSError):
+            response: Any = kube_client.CoreV1Api(self._api).list_namespaced_pod(
+                NAMESPACE, label_selector=f"{FLEET_LABEL}={FLEET}", _preload_content=False
+            )
+            pods = json.loads(response.data)  # the API's own JSON, as kubectl prints it
+        except (ApiException, urllib3.exceptions.HTTPError, json.JSONDecodeError, OSError):
             self.errors += 1
             LOG.warning("cannot read the Fleet or its pods", exc_info=True)
             return
