@@ -100,6 +100,12 @@ on 30-40 % of the solves instead of 90-100 %, and half the CPU time per run; 0.5
 let dense grids arrive 0.1 s later, beyond 1.25x ipopt-warm's time."""
 STEP_TOLERANCE = 1e-3
 """Largest input change below which the iteration has converged."""
+SOFT_BELOW = 1e-9
+"""Slack [m, or m/s and rad for the terminal rows] below which a row counts as violated at
+the start point and shares the QP's slack. Rows kept exactly, within rounding (terminal rest
+rows are linear in the inputs, so a step leaves them exactly tight), stay hard: with a zero
+threshold, a rounding error of 1e-17 decided whether such a row was loosened by the slack
+of the rows that really were violated, and the step changed by up to 0.25."""
 _MAX_REPAIRS = 4
 
 
@@ -282,7 +288,7 @@ class CorridorSqp:
         H_soft[:, :n, :n] = H
         H_soft[:, n, n] = SOFT_PENALTY[1]
         g_soft = np.concatenate([g, np.full((agents, 1), SOFT_PENALTY[0])], axis=1)
-        A_soft = np.concatenate([A, (slack < 0.0)[..., None].astype(float)], axis=2)
+        A_soft = np.concatenate([A, (slack < -SOFT_BELOW)[..., None].astype(float)], axis=2)
         real = np.any(A != 0.0, axis=2) | (lba > 0.0)
         first = real & (slack < ACTIVE_SLACK)
         U = inputs.transpose(1, 0, 2).reshape(agents, n)
