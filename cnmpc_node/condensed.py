@@ -12,6 +12,7 @@ its Gauss-Newton Hessian is exact for the linearised states.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -56,30 +57,62 @@ class Rollout:
 
         ``x0`` is (agents, 8) and ``inputs`` (N, agents, 3).
         """
-        agents, N = x0.shape[0], self.N
+        Xs, G = self._evaluate(x0, inputs)
+        agents = x0.shape[0]
+        states = np.concatenate([x0[None], Xs.reshape(agents, self.N, NX).transpose(1, 0, 2)])
+        return states, G
+
+    def sensitivities(self, x0: FloatArray, inputs: FloatArray) -> FloatArray:
+        """Return only ``G`` (agents, 8N, 3N), for a solver that has the states already."""
+        return self._evaluate(x0, inputs)[1]
+
+    def prepare(self, agents: int) -> None:
+        """Build the evaluation for ``agents`` agents now rather than at its first use."""
         if agents not in self._mapped:
             self._mapped[agents] = BufferedFunction(self._f.map(agents))
+
+    def _evaluate(self, x0: FloatArray, inputs: FloatArray) -> tuple[FloatArray, FloatArray]:
+        agents, N = x0.shape[0], self.N
+        self.prepare(agents)
         Xs, As, Bs = self._mapped[agents](x0.ravel(), inputs.transpose(1, 0, 2).ravel())
-        states = np.concatenate([x0[None], Xs.reshape(agents, N, NX).transpose(1, 0, 2)])
         A = As.reshape(agents, N, NX, NX).transpose(0, 1, 3, 2)
         B = Bs.reshape(agents, N, NU, NX).transpose(0, 1, 3, 2)
         G = np.zeros((agents, N, NX, N * NU))
         G[:, 0, :, :NU] = B[:, 0]
         for k in range(1, N):
-            G[:, k, :, : k * NU] = A[:, k] @ G[:, k - 1, :, : k * NU]
+            np.matmul(A[:, k], G[:, k - 1, :, : k * NU], out=G[:, k, :, : k * NU])
             G[:, k, :, k * NU : (k + 1) * NU] = B[:, k]
-        return states, G.reshape(agents, N * NX, N * NU)
+        return Xs, G.reshape(agents, N * NX, N * NU)
 
 
 class DenseQp:
-    """A DAQP solver for dense QPs with a fixed number of rows, evaluated on buffers."""
+    """A DAQP solver for dense QPs with a fixed number of rows, evaluated on buffers.
 
-    def __init__(self, n: int, rows: int) -> None:
-        structure = {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(rows, n)}
-        solver = ca.conic("corridor_qp", "daqp", structure, {"error_on_fail": False})
+    With ``slack_cost`` (linear, quadratic) the QP gets one more variable, a slack ``s >= 0``
+    with that cost, which the rows marked ``soft`` share (``A x + s >= lba``). Its parts of
+    the data are written once, here, not on every solve.
+    """
+
+    def __init__(self, n: int, rows: int, slack_cost: tuple[float, float] | None = None) -> None:
+        self.n = n
         self.rows = rows
+        self.soft = slack_cost is not None
+        size = n + 1 if self.soft else n
+        structure = {"h": ca.Sparsity.dense(size, size), "a": ca.Sparsity.dense(rows, size)}
+        solver = ca.conic("corridor_qp", "daqp", structure, {"error_on_fail": False})
         self._f = BufferedFunction(solver)
-        self._f.args[4][:] = np.inf
+        h_in, g_in, a_in, lba_in, uba_in, lbx_in, ubx_in = self._f.args[:7]
+        self._h = h_in.reshape(size, size)
+        self._a = a_in.reshape(size, rows)
+        lba_in[:] = -1.0
+        uba_in[:] = np.inf
+        if slack_cost is not None:
+            g_in[n] = slack_cost[0]
+            self._h[n, n] = slack_cost[1]
+            lbx_in[n] = 0.0
+            ubx_in[n] = np.inf
+        self._used = 0
+        """Rows written by the last solve; the rest already read ``0 >= -1``."""
 
     def solve(
         self,
@@ -89,27 +122,33 @@ class DenseQp:
         lba: FloatArray,
         lbx: FloatArray,
         ubx: FloatArray,
+        soft: FloatArray | None = None,
     ) -> FloatArray | None:
         """Solve ``min 1/2 x'Hx + g'x, A x >= lba, lbx <= x <= ubx``; None if DAQP fails.
 
         ``A`` may have fewer rows than the solver; the rest are padded as ``0 >= -1``. The
-        data is written straight into the solver's buffers (no padded copies).
+        data is written straight into the solver's buffers (no padded copies). With a slack,
+        ``soft`` (rows,) is the slack's coefficient in each row and the answer is ``x``
+        without it.
         """
-        h_in, g_in, a_in, lba_in, _, lbx_in, ubx_in = self._f.args[:7]
-        m, n = A.shape
-        h_in[:] = H.ravel()
-        g_in[:] = g
-        a_view = a_in.reshape(n, self.rows)
-        a_view[:, :m] = A.T
-        a_view[:, m:] = 0.0
+        _, g_in, _, lba_in, _, lbx_in, ubx_in = self._f.args[:7]
+        m, n = A.shape[0], self.n
+        self._h[:n, :n] = H
+        g_in[:n] = g
+        self._a[:n, :m] = A.T
+        if self.soft:
+            self._a[n, :m] = 0.0 if soft is None else soft
         lba_in[:m] = lba
-        lba_in[m:] = -1.0
-        lbx_in[:] = lbx
-        ubx_in[:] = ubx
+        if self._used > m:
+            self._a[:, m : self._used] = 0.0
+            lba_in[m : self._used] = -1.0
+        self._used = m
+        lbx_in[:n] = lbx
+        ubx_in[:n] = ubx
         x = self._f()[0]
         if not self._f.stats()["success"] or not np.all(np.isfinite(x)):
             return None
-        return x.copy()
+        return x[:n].copy()
 
 
 @dataclass(frozen=True)
@@ -126,7 +165,7 @@ class CostMatrices:
     D: FloatArray
     u_hover: FloatArray
 
-    @property
+    @cached_property
     def constant_hessian(self) -> FloatArray:
         """Return the input part of the QP Hessian, which does not change between solves."""
         return 2.0 * (self.rate + np.diag(self.hover)) + REGULARISATION * np.eye(len(self.hover))
@@ -186,8 +225,10 @@ def gauss_newton_qp(
     e = (states[1:] - refs).transpose(1, 0, 2).reshape(agents, -1)
     step = U @ cost.D.T
     step[:, :NU] -= u_prev
-    Gt = np.ascontiguousarray(G.transpose(0, 2, 1))
-    H = 2.0 * (Gt @ (G * cost.q_state[None, :, None])) + cost.constant_hessian
+    H = _state_hessian(G, cost.q_state)
+    H *= 2.0
+    H += cost.constant_hessian
+    Gt = G.transpose(0, 2, 1)
     g = 2.0 * (
         (Gt @ (cost.q_state * e)[..., None])[..., 0]
         + (step * cost.q_rate) @ cost.D
@@ -196,13 +237,46 @@ def gauss_newton_qp(
     return H, g
 
 
-def linearised_rows(
-    rows: FloatArray, states: FloatArray, G: FloatArray, buffer: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Linearise every agent's corridor rows ``a . p_k >= b`` around its rollout.
+HESSIAN_BLOCKS = 3
+"""Stage blocks of :func:`_state_hessian`: the product skips the blocks that are zero."""
 
-    Returns per agent the row matrix (agents, rows, 3N), the lower bounds of ``A dU`` and the
-    slack of each row at the rollout (agents, rows). The target of each row is
+
+def _state_hessian(G: FloatArray, q: FloatArray) -> FloatArray:
+    """Return ``G' diag(q) G`` per agent, using that ``G`` is block lower triangular.
+
+    The inputs of stages ``j..`` move only the states after them, so the block of the
+    Hessian between input blocks ``i >= j`` sums over the state rows from block ``i`` on:
+    about half the work of the dense product.
+    """
+    agents, rows, n = G.shape
+    N = n // NU
+    W = G * q[:, None]
+    H = np.empty((agents, n, n))
+    edges = [round(b * N / HESSIAN_BLOCKS) for b in range(HESSIAN_BLOCKS + 1)]
+    for i in range(HESSIAN_BLOCKS):
+        ci = slice(edges[i] * NU, edges[i + 1] * NU)
+        later = slice(edges[i] * (rows // N), None)
+        Gi = G[:, later, ci].transpose(0, 2, 1)
+        for j in range(i + 1):
+            cj = slice(edges[j] * NU, edges[j + 1] * NU)
+            np.matmul(Gi, W[:, later, cj], out=H[:, ci, cj])
+            if i != j:
+                H[:, cj, ci] = H[:, ci, cj].transpose(0, 2, 1)
+    return H
+
+
+def linearised_rows(
+    rows: FloatArray, states: FloatArray, G: FloatArray, buffer: float, tolerance: float
+) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+    """Linearise every agent's corridor rows ``a . p_k >= b`` and terminal rows around its
+    rollout, in one row matrix per agent.
+
+    ``rows`` (N, agents, R, 4) are the corridor rows (:func:`cnmpc_node.separation.
+    corridor_rows`) of the agents whose rollout ``states`` (N+1, agents, 8) and ``G`` are
+    given. Returns per agent the row matrix (agents, N R + 10, 3N), the lower bounds of
+    ``A dU``, the slack of each row at the rollout (agents, N R + 10), and which rows exist
+    (the others read ``0 >= -1``). The corridor rows come first, then the ten rows of
+    :func:`terminal_rows`. The target of each corridor row is
 
     * ``buffer`` [m] when the rollout has that much slack, so that the exact rollout of the
       step, which differs from the linearisation by second-order terms, still keeps it;
@@ -210,15 +284,26 @@ def linearised_rows(
       always feasible when the rollout keeps its corridors;
     * zero for a violated row (the QP softens those, see :mod:`cnmpc_node.sqp`).
     """
-    N, agents = rows.shape[:2]
+    N, agents, R = rows.shape[:3]
+    n = G.shape[-1]
     a = rows[..., :3].transpose(1, 0, 2, 3)
     b = rows[..., 3].transpose(1, 0, 2)
     p = states[1:, :, :3].transpose(1, 0, 2)
-    Gp = G.reshape(agents, N, NX, -1)[:, :, :3, :]
+    Gp = G.reshape(agents, N, NX, n)[:, :, :3, :]
+    corridor = N * R
+    A = np.empty((agents, corridor + 2 * (NX - 3), n))
+    np.matmul(a, Gp, out=A[:, :corridor].reshape(agents, N, R, n))
+    end_A, end_lba, end_slack = terminal_rows(states, G, tolerance)
+    A[:, corridor:] = end_A
     slack = np.einsum("akrj,akj->akr", a, p) - b
-    A = (a @ Gp).reshape(agents, -1, Gp.shape[-1])
-    target = np.clip(slack, 0.0, buffer)
-    return A, (target - slack).reshape(agents, -1), slack.reshape(agents, -1)
+    lba = np.clip(slack, 0.0, buffer) - slack
+    exists = np.any(a != 0.0, axis=-1)
+    return (
+        A,
+        np.concatenate([lba.reshape(agents, -1), end_lba], axis=1),
+        np.concatenate([slack.reshape(agents, -1), end_slack], axis=1),
+        np.concatenate([exists.reshape(agents, -1), np.ones(end_lba.shape, dtype=bool)], axis=1),
+    )
 
 
 def terminal_rows(

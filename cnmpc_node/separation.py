@@ -85,10 +85,11 @@ def relative_positions(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray])
 def closest_points(a: FloatArray, b: FloatArray) -> FloatArray:
     """Return the point of each segment ``a -> b`` closest to the origin (rows of 3)."""
     ab = b - a
-    length2 = np.einsum("...k,...k->...", ab, ab)
-    s = -np.einsum("...k,...k->...", a, ab) / np.maximum(length2, _EPS)
+    s = -_dot(a, ab) / np.maximum(_dot(ab, ab), _EPS)
     s = np.clip(s, 0.0, 1.0)
-    return np.asarray(a + s[..., None] * ab)
+    ab *= s[..., None]
+    ab += a
+    return ab
 
 
 def _perpendicular(ab: FloatArray) -> FloatArray:
@@ -126,7 +127,7 @@ def _turn(n: FloatArray, angle: FloatArray) -> FloatArray:
 def stagewise_clearance(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray]) -> FloatArray:
     """Return each pair's smallest distance [m] along each chord between samples (N, pairs)."""
     d = relative_positions(states, pairs)
-    return np.asarray(np.linalg.norm(closest_points(d[:-1], d[1:]), axis=-1))
+    return _length(closest_points(d[:-1], d[1:]))
 
 
 def chord_clearance(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray]) -> float:
@@ -201,14 +202,26 @@ def split_planes(
     pi, pl = p[:, pairs[0]], p[:, pairs[1]]
     d = pi - pl
     closest = closest_points(d[:-1], d[1:])
-    norm = np.linalg.norm(closest, axis=-1, keepdims=True)
-    n = np.where(norm > 1e-6, closest / np.maximum(norm, _EPS), _perpendicular(d[1:] - d[:-1]))
-    n = _turn(n, _tie_break_turn(n, d_goal, norm[..., 0], radius, tie_break))
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    middle = 0.5 * (pi + pl)
+    norm = _length(closest)
+    flat = norm <= 1e-6
+    n = closest / np.maximum(norm, _EPS)[..., None]
+    if np.any(flat):
+        n[flat] = _perpendicular((d[1:] - d[:-1])[flat])
+    turn = _tie_break_turn(n, d_goal, norm, radius, tie_break)
+    turned = turn != 0.0
+    if np.any(turned):
+        m = _turn(n[turned], turn[turned])
+        n[turned] = m / _length(m)[..., None]
+    middle = pi + pl
+    middle *= 0.5
     return np.concatenate(
         [n, _dot(n, middle[:-1])[..., None], _dot(n, middle[1:])[..., None]], axis=-1
     )
+
+
+def _length(v: FloatArray) -> FloatArray:
+    """Return the Euclidean length of each vector (last axis of 3)."""
+    return np.asarray(np.sqrt(_dot(v, v)))
 
 
 def _tie_break_turn(
@@ -237,29 +250,34 @@ def corridor_rows(
     pairs: tuple[np.ndarray, np.ndarray],
     slots: np.ndarray,
     radius: FloatArray | float,
+    agent_ids: np.ndarray | None = None,
 ) -> FloatArray:
     """Turn pair planes into each agent's own half-space rows ``a . p_k >= b`` per stage.
 
     ``planes`` (intervals, pairs, 5) come from :func:`split_planes`; ``slots`` (agents, K)
-    lists the pair indices each agent honours (-1 for an empty slot). Stage ``k`` (1..N)
-    carries the right end of interval ``k-1`` and the left end of interval ``k``; rows that
-    do not exist (empty slots, the missing interval after stage N) become ``0 >= -1``.
-    Returns (N, agents, 2K, 4) rows ``(ax, ay, az, b)``.
+    lists the pair indices each agent honours (-1 for an empty slot), for the agents
+    ``agent_ids`` (all of them, in order, when None). Stage ``k`` (1..N) carries the right
+    end of interval ``k-1`` and the left end of interval ``k``; rows that do not exist
+    (empty slots, the missing interval after stage N) become ``0 >= -1``. Returns
+    (N, agents, 2K, 4) rows ``(ax, ay, az, b)``.
     """
     N = planes.shape[0]
     agents, K = slots.shape
-    rows = np.zeros((N + 1, agents, 2 * K, 4))
+    ids = np.arange(agents) if agent_ids is None else agent_ids
+    rows = np.zeros((N, agents, 2 * K, 4))
     rows[..., 3] = -1.0
-    valid = (slots >= 0)[None, ..., None]
-    pair = np.where(slots >= 0, slots, 0)
-    sign = np.where(pairs[0][pair] == np.arange(agents)[:, None], 1.0, -1.0)[None]
+    valid = slots >= 0
+    pair = np.where(valid, slots, 0)
+    sign = np.where(pairs[0][pair] == ids[:, None], 1.0, -1.0)
     half = np.broadcast_to(np.asarray(radius, dtype=float), planes.shape[:2])[:, pair] / 2
-    n = planes[:, pair, :3] * sign[..., None]
-    left = np.concatenate([n, (planes[:, pair, 3] * sign + half)[..., None]], axis=-1)
-    right = np.concatenate([n, (planes[:, pair, 4] * sign + half)[..., None]], axis=-1)
-    rows[1:, :, :K] = np.where(valid, right, rows[1:, :, :K])
-    rows[1:N, :, K:] = np.where(valid, left[1:], rows[1:N, :, K:])
-    return rows[1:]
+    chosen = planes[:, pair] * sign[None, ..., None]
+    where = np.broadcast_to(valid, (N, agents, K))
+    right, left = rows[:, :, :K], rows[: N - 1, :, K:]
+    np.copyto(right[..., :3], chosen[..., :3], where=where[..., None])
+    np.copyto(right[..., 3], chosen[..., 4] + half, where=where)
+    np.copyto(left[..., :3], chosen[1:, ..., :3], where=where[1:, ..., None])
+    np.copyto(left[..., 3], chosen[1:, ..., 3] + half[1:], where=where[1:])
+    return rows
 
 
 def all_pair_slots(agents: int) -> np.ndarray:

@@ -37,7 +37,6 @@ from cnmpc_node.condensed import (
     agent_costs,
     gauss_newton_qp,
     linearised_rows,
-    terminal_rows,
 )
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel
 from cnmpc_node.ocp import input_bounds
@@ -132,8 +131,11 @@ class CorridorSqp:
         self.min_iterations = min_iterations
         self.refine_above = REFINE_ABOVE
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
-        self._qp = {rows: DenseQp(NU * self.N + 1, rows) for rows in _row_buckets(most_rows)}
-        self.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
+        self._qp = {
+            rows: DenseQp(NU * self.N, rows, SOFT_PENALTY) for rows in _row_buckets(most_rows)
+        }
+        for movers in range(1, agents + 1):
+            self.rollout.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
 
     def forget(self) -> None:
@@ -173,7 +175,8 @@ class CorridorSqp:
             if started + last_duration >= deadline:
                 status = "deadline" if best is None else status
                 break
-            states, G = self.rollout(x0, inputs)
+            ids = np.flatnonzero(movers)
+            G = self.rollout.sensitivities(x0[ids], inputs[:, ids])
             stepped = self._step(
                 x0,
                 refs,
@@ -185,7 +188,7 @@ class CorridorSqp:
                 radius + PLAN_BAND,
                 tie_break,
                 deadline,
-                movers,
+                ids,
             )
             if stepped is None:
                 status = "deadline" if best is None else status
@@ -195,7 +198,7 @@ class CorridorSqp:
             last_duration = time.perf_counter() - started
             if step is None:
                 if tie_break == 0.0:
-                    inputs = target
+                    inputs, states = target, target_states
                 tie_break = 0.0
                 movers[:] = True
                 continue
@@ -203,7 +206,7 @@ class CorridorSqp:
                 tie_break = 0.0
             moved = np.max(np.abs(step.inputs - inputs), axis=(0, 2))
             change = float(np.max(moved))
-            inputs, best = step.inputs, step
+            inputs, states, best = step.inputs, step.states, step
             status = "converged" if change < STEP_TOLERANCE else "accepted"
             if change < STEP_TOLERANCE or iterations >= self.min_iterations:
                 break
@@ -261,71 +264,51 @@ class CorridorSqp:
         radius: FloatArray,
         tie_break: float,
         deadline: float = float("inf"),
-        movers: np.ndarray | None = None,
+        ids: np.ndarray | None = None,
     ) -> tuple[FloatArray, FloatArray, bool] | None:
-        """Solve the corridor QP of every agent (of the ``movers`` only, when given) once;
-        agents whose QP fails or who are not solved keep their inputs.
+        """Solve the corridor QP of the agents ``ids`` (every agent when None) once; agents
+        whose QP fails or who are not solved keep their inputs.
 
-        Returns the inputs, their rollout and whether every QP was solved, or None when the
-        deadline passed between two agents' QPs (a starved process overruns by one QP, not
-        one iteration). The safety check on the combined rollout decides what may be kept:
-        an agent whose QP failed flies its previous plan, which is what the fallback would
-        make it do. Everything but the QP calls themselves is batched over the agents.
+        ``states`` is the rollout of ``inputs`` and ``G`` the sensitivities of the agents
+        ``ids`` only. Returns the inputs, their rollout and whether every QP was solved, or
+        None when the deadline passed between two agents' QPs (a starved process overruns by
+        one QP, not one iteration). The safety check on the combined rollout decides what
+        may be kept: an agent whose QP failed flies its previous plan, which is what the
+        fallback would make it do. Everything but the QP calls themselves is batched over
+        the agents, and only the agents solved are linearised.
         """
+        ids = np.arange(self.agents) if ids is None else ids
         planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
-        rows = corridor_rows(planes, self.pairs, self.slots, radius)
-        H, g = gauss_newton_qp(self.cost, states, G, inputs, refs, u_prev)
-        A, lba, slack = (
-            np.concatenate(parts, axis=1)
-            for parts in zip(
-                linearised_rows(rows, states, G, ROW_BUFFER),
-                terminal_rows(states, G, TERMINAL_TOLERANCE),
-                strict=True,
-            )
-        )
-        agents, n = g.shape
-        H_soft = np.zeros((agents, n + 1, n + 1))
-        H_soft[:, :n, :n] = H
-        H_soft[:, n, n] = SOFT_PENALTY[1]
-        g_soft = np.concatenate([g, np.full((agents, 1), SOFT_PENALTY[0])], axis=1)
-        A_soft = np.concatenate([A, (slack < -SOFT_BELOW)[..., None].astype(float)], axis=2)
-        real = np.any(A != 0.0, axis=2) | (lba > 0.0)
+        rows = corridor_rows(planes, self.pairs, self.slots[ids], radius, ids)
+        own_states, own_inputs = states[:, ids], inputs[:, ids]
+        H, g = gauss_newton_qp(self.cost, own_states, G, own_inputs, refs[:, ids], u_prev[ids])
+        A, lba, slack, real = linearised_rows(rows, own_states, G, ROW_BUFFER, TERMINAL_TOLERANCE)
+        soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)
-        U = inputs.transpose(1, 0, 2).reshape(agents, n)
-        trust = self.trust[None, :] * self.trust_scale[:, None]
+        movers, n = g.shape
+        U = own_inputs.transpose(1, 0, 2).reshape(movers, n)
+        trust = self.trust[None, :] * self.trust_scale[ids, None]
         lbx = np.maximum(self.u_lower[None, :] - U, -trust)
         ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
-        lbx_soft = np.concatenate([lbx, np.zeros((agents, 1))], axis=1)
-        ubx_soft = np.concatenate([ubx, np.full((agents, 1), np.inf)], axis=1)
-        new_U = U.copy()
-        solved = np.ones(agents, dtype=bool)
-        for agent in range(agents):
-            if movers is not None and not movers[agent]:
-                continue
+        du_all = np.zeros((movers, n))
+        solved = True
+        for j in range(movers):
             if time.perf_counter() > deadline:
                 return None
             answer = self._agent_qp(
-                H_soft[agent],
-                g_soft[agent],
-                A_soft[agent],
-                lba[agent],
-                real[agent],
-                first[agent],
-                lbx_soft[agent],
-                ubx_soft[agent],
+                H[j], g[j], A[j], soft[j], lba[j], real[j], first[j], lbx[j], ubx[j]
             )
             if answer is None:
-                solved[agent] = False
+                solved = False
                 continue
-            new_U[agent] += answer
-        du_all = np.where(solved[:, None], new_U - U, 0.0)
-        predicted = np.einsum("ai,ai->a", g, du_all) + 0.5 * np.einsum(
-            "ai,aij,aj->a", du_all, H, du_all
-        )
-        new_inputs = new_U.reshape(agents, self.N, NU).transpose(1, 0, 2).copy()
+            du_all[j] = answer
+        predicted = np.zeros(self.agents)
+        predicted[ids] = np.einsum("ai,ai->a", du_all, g + 0.5 * (H @ du_all[..., None])[..., 0])
+        new_inputs = inputs.copy()
+        new_inputs[:, ids] = (U + du_all).reshape(movers, self.N, NU).transpose(1, 0, 2)
         new_states = self.model.rollout(x0, new_inputs)
         self._adapt_trust(states, inputs, new_states, new_inputs, refs, u_prev, predicted)
-        return new_inputs, new_states, bool(np.all(solved))
+        return new_inputs, new_states, solved
 
     def _adapt_trust(
         self,
@@ -354,6 +337,7 @@ class CorridorSqp:
         H: FloatArray,
         g: FloatArray,
         A: FloatArray,
+        soft: FloatArray,
         lba: FloatArray,
         real: np.ndarray,
         active: np.ndarray,
@@ -362,19 +346,17 @@ class CorridorSqp:
     ) -> FloatArray | None:
         """Solve one agent's QP, adding back any left-out row its solution would violate.
 
-        ``H``, ``g``, ``A``, ``lbx`` and ``ubx`` already carry the slack variable (last
-        column) that rows violated at the start point share, so the QP stays feasible.
-        ``active`` is the first guess of the rows that matter. After ``_MAX_REPAIRS`` rounds
-        every row goes in, so leaving rows out never changes the answer, only the time to
-        reach it.
+        The rows marked ``soft`` (violated at the start point) share one slack variable
+        (:data:`SOFT_PENALTY`), so the QP stays feasible. ``active`` is the first guess of
+        the rows that matter. After ``_MAX_REPAIRS`` rounds every row goes in, so leaving
+        rows out never changes the answer, only the time to reach it.
         """
-        n = H.shape[0] - 1
         for repair in range(_MAX_REPAIRS + 1):
-            x = self._dense_qp(H, g, A[active], lba[active], lbx, ubx)
+            x = self._dense_qp(H, g, A[active], soft[active], lba[active], lbx, ubx)
             if x is None:
                 return None
-            du = np.clip(x[:n], lbx[:n], ubx[:n])
-            missed = real & ~active & (A[:, :n] @ du < lba - 1e-9)
+            du = np.clip(x, lbx, ubx)
+            missed = real & ~active & (A @ du < lba - 1e-9)
             if not np.any(missed):
                 return du
             active = real if repair == _MAX_REPAIRS - 1 else active | missed
@@ -385,18 +367,23 @@ class CorridorSqp:
         H: FloatArray,
         g: FloatArray,
         A: FloatArray,
+        soft: FloatArray,
         lba: FloatArray,
         lbx: FloatArray,
         ubx: FloatArray,
     ) -> FloatArray | None:
-        """Solve a dense QP, padding the rows to the next prebuilt size."""
+        """Solve a dense QP with the soft slack, on the next prebuilt row count."""
         rows = next(size for size in self._qp if size >= A.shape[0])
-        return self._qp[rows].solve(H, g, A, lba, lbx, ubx)
+        return self._qp[rows].solve(H, g, A, lba, lbx, ubx, soft)
 
 
 def _row_buckets(most: int) -> list[int]:
-    """Return the row counts of the prebuilt QP solvers: powers of two from 8 up to ``most``."""
+    """Return the row counts of the prebuilt QP solvers, from 8 up to ``most``.
+
+    Each is at most an eighth (and 8 rows) above the one before: DAQP spends about 0.5-1 us
+    on every padding row, and with powers of two a QP of 130 rows paid for 126 of them.
+    """
     sizes = [8]
     while sizes[-1] < most:
-        sizes.append(sizes[-1] * 2)
+        sizes.append(sizes[-1] + max(8, sizes[-1] // 64 * 8))
     return sizes
