@@ -17,7 +17,7 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli_support/argtypes.py cnmpc_fleet/cli_support/kubeconfig.py
 
 .PHONY: deploy setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup \
-	build-quickstart-check build-panoc-check \
+	build-quickstart-check build-panoc-check build-native \
 	image demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
@@ -25,10 +25,11 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 # (flock), so two runs at once wait for each other instead of building twice. `make build`
 # runs them all; `make test` runs `make build` first.
 SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image build-quickstart-check \
-	build-panoc-check
+	build-panoc-check build-native
 
-# The venv with the ROS 2 interface package: enough for `make demo` and most tests.
-setup: venv build-ros-msgs
+# The venv with the ROS 2 interface package and the compiled solver rollouts: enough for
+# `make demo` and most tests.
+setup: venv build-ros-msgs build-native
 
 # The venv (pip, re-run when pyproject.toml changes).
 venv: $(STAMP)
@@ -67,6 +68,11 @@ build-quickstart-check:
 # about 2 min cold, cached in ~/.cache/cnmpc-fleet/panoc; one line and no build without cargo).
 build-panoc-check: venv
 	$(BIN)/python -m cnmpc_node.panoc_prebuild
+
+# sqp-corridor's rollouts as C compiled by gcc (cnmpc_node/native.py; about 15 s cold, cached in
+# ~/.cache/cnmpc-fleet/native; without gcc one line, and the solver runs them in CasADi's VM).
+build-native: venv
+	$(BIN)/python -m cnmpc_node.native
 
 # The local cluster's real node needs both (and `make image` is the image alone).
 cluster-setup: build-host build-control-plane

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import native
 from cnmpc_node.casadi_buffer import BufferedFunction
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, hover_input, rk4_step
 
@@ -30,7 +31,8 @@ class Rollout:
 
     CasADi returns the per-step Jacobians ``A_k = dF/dx``, ``B_k = dF/du`` along the rollout
     and numpy chains them (``G_{k+1} = A_k G_k + [.. B_k ..]``) batched over agents, which is
-    several times cheaper than differentiating the whole rollout symbolically.
+    several times cheaper than differentiating the whole rollout symbolically. The CasADi
+    part runs compiled when ``make build-native`` built it (:mod:`cnmpc_node.native`).
     """
 
     def __init__(self, params: ModelParameters, dt: float, N: int) -> None:
@@ -49,7 +51,9 @@ class Rollout:
             B.append(ca.densify(Bk))
         outputs = [ca.horzcat(*X[1:]), ca.horzcat(*A), ca.horzcat(*B)]
         self.N = N
-        self._f = ca.Function("rollout", [x0, U], outputs)
+        self.per_agent = ca.Function(f"rollout_jacobians_{N}", [x0, U], outputs)
+        """One agent's rollout and step Jacobians, as CasADi built it."""
+        self._f = native.load(self.per_agent)
         self._mapped: dict[int, BufferedFunction] = {}
 
     def __call__(self, x0: FloatArray, inputs: FloatArray) -> tuple[FloatArray, FloatArray]:

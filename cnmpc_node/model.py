@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cnmpc_fleet.spec.model import GRAVITY, NmpcSpec
+from cnmpc_node import native
 from cnmpc_node.casadi_buffer import BufferedFunction
 
 NX = 8
@@ -138,6 +139,14 @@ class NumericModel:
             x = np.asarray(self._mapped_variable[agents](x.T, u.T, h), dtype=float).T
         return x.reshape(agents, NX)
 
+    def horizon_rollout(self, steps: int) -> ca.Function:
+        """Return one agent's ``steps``-step rollout ``(x0, U) -> X`` (8 x steps), which
+        :meth:`rollout` evaluates compiled when ``make build-native`` built it
+        (:mod:`cnmpc_node.native`)."""
+        accumulated = self._step.mapaccum(steps)
+        x0, U = accumulated.mx_in(0), accumulated.mx_in(1)
+        return ca.Function(f"rollout_{steps}", [x0, U], accumulated.call([x0, U]))
+
     def rollout(self, x0: FloatArray, inputs: FloatArray) -> FloatArray:
         """Return the states (steps+1, agents, 8) reached from ``x0`` under ``inputs``.
 
@@ -145,7 +154,7 @@ class NumericModel:
         """
         steps, agents = inputs.shape[0], x0.shape[0]
         if (steps, agents) not in self._rollouts:
-            accumulated = self._step.mapaccum(steps).map(agents)
+            accumulated = native.load(self.horizon_rollout(steps)).map(agents)
             self._rollouts[(steps, agents)] = BufferedFunction(accumulated)
         (X,) = self._rollouts[(steps, agents)](x0.ravel(), inputs.transpose(1, 0, 2).ravel())
         states = X.reshape(agents, steps, NX).transpose(1, 0, 2)

@@ -1,0 +1,119 @@
+"""Compiled C versions of the solver's hot CasADi functions, built as a setup step.
+
+``sqp-corridor`` rolls every agent out through the RK4 model several times per iteration,
+once with the step Jacobians. CasADi's virtual machine evaluates those expression graphs in
+about 0.24 ms (Jacobians) and 0.11 ms (plain rollout) at 7 agents; the same graphs as C
+compiled by gcc take 0.036 and 0.023 ms, with bit-identical results (no ``-march`` or fast-math
+flags, so gcc emits the same IEEE operations in the same order).
+
+Compiling takes seconds, so it never happens while a controller runs or inside a test: ``make
+build-native`` (part of ``make setup``) runs :func:`main`, which builds the functions of the
+default model at the shipped horizons into :data:`CACHE`. At run time :func:`load` only looks
+for a library whose key matches the function (a hash of its serialised expression graph, the
+CasADi version and the compiler flags) and falls back to the virtual machine when there is
+none: a changed model or horizon, or a machine without gcc, is slower but not wrong.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+CACHE = Path(os.environ.get("CNMPC_FLEET_NATIVE_CACHE", Path.home() / ".cache/cnmpc-fleet/native"))
+"""Where the compiled libraries live, one per function and key."""
+COMPILER = "gcc"
+FLAGS = ("-O2", "-shared", "-fPIC")
+BUILD_HORIZONS = (20, 40)
+"""Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
+
+
+def library_path(f: ca.Function) -> Path:
+    """Return where the compiled ``f`` lives: its name and a key of everything it depends on."""
+    key = hashlib.sha256()
+    for part in (f.serialize(), ca.CasadiMeta.version(), COMPILER, *FLAGS):
+        key.update(part.encode())
+    return CACHE / f"{f.name()}-{key.hexdigest()[:16]}.so"
+
+
+def load(f: ca.Function) -> ca.Function:
+    """Return the compiled ``f`` when it was built, else ``f`` itself (the virtual machine)."""
+    path = library_path(f)
+    if not path.exists():
+        return f
+    return ca.external(f.name(), str(path))
+
+
+def is_built(f: ca.Function) -> bool:
+    """Tell whether :func:`load` would return the compiled ``f``."""
+    return library_path(f).exists()
+
+
+def build(f: ca.Function) -> Path:
+    """Generate C for ``f``, compile it, and move the library into the cache atomically."""
+    path = library_path(f)
+    if path.exists():
+        return path
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="cnmpc-native-") as work:
+        source = Path(work) / f"{f.name()}.c"
+        library = Path(work) / path.name
+        generator = ca.CodeGenerator(source.name, {"with_header": False})
+        generator.add(f)
+        generator.generate(f"{work}/")
+        subprocess.run(
+            [COMPILER, *FLAGS, str(source), "-o", str(library), "-lm"],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        staged = path.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(library, staged)
+        staged.replace(path)
+    return path
+
+
+def solver_functions(horizon: int) -> list[ca.Function]:
+    """Return the functions ``sqp-corridor`` evaluates most, for the default model."""
+    from cnmpc_fleet.spec.model import NmpcSpec
+    from cnmpc_node.condensed import Rollout
+    from cnmpc_node.model import ModelParameters, NumericModel
+
+    spec = NmpcSpec(horizon=horizon)
+    params = ModelParameters.from_spec(spec)
+    model = NumericModel(params, spec.sampling_time)
+    return [
+        Rollout(params, spec.sampling_time, horizon).per_agent,
+        model.horizon_rollout(horizon),
+    ]
+
+
+def main() -> int:
+    """Build the solver's functions at :data:`BUILD_HORIZONS`, under a lock in the cache."""
+    if shutil.which(COMPILER) is None:
+        print(f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM, slower")
+        return 0
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with open(CACHE / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        functions = [f for horizon in BUILD_HORIZONS for f in solver_functions(horizon)]
+        missing = [f for f in functions if not is_built(f)]
+        for f in missing:
+            print(f"[native] compiling {f.name()} with {COMPILER}")
+            try:
+                build(f)
+            except subprocess.CalledProcessError as error:
+                print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
+                return 0
+    print(f"[native] {len(functions)} solver functions compiled in {CACHE}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

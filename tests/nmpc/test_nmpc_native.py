@@ -1,0 +1,55 @@
+"""The compiled rollouts: found by key, identical to CasADi's VM, and optional."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import native
+from cnmpc_node.casadi_buffer import BufferedFunction
+from cnmpc_node.condensed import Rollout
+from cnmpc_node.model import NU, NX, ModelParameters, hover_input
+
+SPEC = NmpcSpec(horizon=native.BUILD_HORIZONS[0])
+PARAMS = ModelParameters.from_spec(SPEC)
+
+
+def test_without_a_built_library_the_solver_functions_run_in_casadi(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setattr(native, "CACHE", tmp_path)
+    for f in native.solver_functions(SPEC.horizon):
+        assert not native.is_built(f)
+        assert native.load(f) is f
+
+
+def test_the_key_changes_with_the_model_and_the_horizon() -> None:
+    base = Rollout(PARAMS, SPEC.sampling_time, SPEC.horizon).per_agent
+    slower = dataclasses.replace(PARAMS, roll_time_constant=2 * PARAMS.roll_time_constant)
+    other_model = Rollout(slower, SPEC.sampling_time, SPEC.horizon).per_agent
+    other_horizon = Rollout(PARAMS, SPEC.sampling_time, SPEC.horizon + 1).per_agent
+    paths = {native.library_path(f) for f in (base, other_model, other_horizon)}
+    assert len(paths) == 3
+    assert native.library_path(base) == native.library_path(
+        Rollout(PARAMS, SPEC.sampling_time, SPEC.horizon).per_agent
+    )
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_a_built_library_gives_the_same_bits_as_casadi(which: int) -> None:
+    f = native.solver_functions(SPEC.horizon)[which]
+    if not native.is_built(f):
+        pytest.skip(f"{f.name()} is not built (make build-native builds it, seconds)")
+    agents = 3
+    rng = np.random.default_rng(2)
+    x0 = rng.uniform(-1.0, 1.0, (agents, NX))
+    inputs = hover_input(PARAMS) + rng.uniform(-0.3, 0.3, (SPEC.horizon, agents, NU))
+    arguments = (x0.ravel(), inputs.transpose(1, 0, 2).ravel())
+    compiled = BufferedFunction(native.load(f).map(agents))
+    casadi = BufferedFunction(f.map(agents))
+    for got, expected in zip(compiled(*arguments), casadi(*arguments), strict=True):
+        assert np.array_equal(got, expected)
