@@ -69,8 +69,11 @@ class OperatorProcess:
         return self.log_path.read_text(errors="replace")[-6000:]
 
 
-def wait_until(probe: Callable[[], T | None], timeout: float = 60.0, what: str = "") -> T:
-    """Poll ``probe`` until it returns a truthy value; fail with ``what`` after ``timeout``."""
+def wait_until(
+    probe: Callable[[], T | None], timeout: float = 60.0, what: str | Callable[[], str] = ""
+) -> T:
+    """Poll ``probe`` until it returns a truthy value; fail with ``what`` after ``timeout``
+    (a callable is called then, so that a log in the message is the log at the failure)."""
     deadline = time.monotonic() + timeout
     last: T | None = None
     while time.monotonic() < deadline:
@@ -78,7 +81,8 @@ def wait_until(probe: Callable[[], T | None], timeout: float = 60.0, what: str =
         if last:
             return last
         time.sleep(0.2)
-    raise AssertionError(f"timed out after {timeout}s waiting for {what}; last={last!r}")
+    said = what() if callable(what) else what
+    raise AssertionError(f"timed out after {timeout}s waiting for {said}; last={last!r}")
 
 
 def new_namespace(cluster: KubeCluster) -> str:

@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from cnmpc_fleet.contracts import FLEET_LABEL
-from local_cluster import image, local, node_discovery
+from local_cluster import image, local, node_discovery, status_listen
 from local_cluster import node as real_node
 from local_cluster.bench_pods import RESOURCES as SMALL_RESOURCES
 from local_cluster.handle import KubeCluster
@@ -105,3 +112,73 @@ def container_cgroup(hierarchy: str, pod: dict[str, Any], cluster: KubeCluster) 
     found = list(root.rglob(container_id(pod)))
     assert len(found) == 1, f"cgroup of {pod['metadata']['name']} in {root}: {found}"
     return found[0]
+
+
+HOG_LOOP = (
+    "import os, sys\nos.setpriority(os.PRIO_PROCESS, 0, int(sys.argv[1]))\nwhile True:\n    pass\n"
+)
+"""A busy loop at the nice level given, so that its weight inside the cgroup equals the
+container's own processes' whatever nice the test (and the node it started) runs at."""
+
+
+@contextmanager
+def busy_loop_in(cgroup: Path, loops: int = 3) -> Iterator[list[int]]:
+    """``loops`` busy loops (children of the test) moved into a container's cgroup v1 ``cpu``
+    directory, at its first process's nice: they share that container's CFS quota with the
+    container's own processes, which are throttled as by a CPU-hungry sidecar. Killed on exit,
+    before the pod may go."""
+    first = int((cgroup / "cgroup.procs").read_text().split()[0])
+    nice = os.getpriority(os.PRIO_PROCESS, first)
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", HOG_LOOP, str(nice)], stdin=subprocess.DEVNULL)
+        for _ in range(loops)
+    ]
+    try:
+        for hog in hogs:
+            (cgroup / "cgroup.procs").write_text(str(hog.pid))
+        yield [hog.pid for hog in hogs]
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait(timeout=30)
+
+
+@dataclass(frozen=True)
+class StatusSample:
+    at: float
+    generation: int
+    p95: float
+    deadline_misses: int
+    solves: int
+
+
+@contextmanager
+def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]:
+    """Collect every ``/fleet/controller_status`` of the pods' ROS domain.
+
+    Keyed by (controller, generation): a re-partition may keep a controller's name.
+    """
+    samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
+    listener = status_listen.spawn()
+
+    def read() -> None:
+        assert listener.stdout is not None
+        for line in listener.stdout:
+            status = json.loads(line)
+            sample = StatusSample(
+                time.monotonic(),
+                status["generation"],
+                status["p95"],
+                status["deadline_misses"],
+                status["solves"],
+            )
+            samples[(status["controller"], sample.generation)].append(sample)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        yield samples
+    finally:
+        listener.terminate()
+        listener.wait(timeout=30)
+        reader.join(timeout=5)

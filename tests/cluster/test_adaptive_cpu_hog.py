@@ -25,14 +25,9 @@ every new controller has a Ready pod). The full experiment checks the failsafe.
 
 from __future__ import annotations
 
-import json
 import math
-import threading
 import time
-from collections import defaultdict
 from collections.abc import Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +37,8 @@ from operator_support import OperatorProcess, apply_fleet, fleet_status, new_nam
 from real_node_support import (
     REAL_PODS,
     SMALL_RESOURCES,
+    StatusSample,
+    controller_statuses,
     fleet_pods,
     is_ready,
     odometry_flowing,
@@ -53,7 +50,7 @@ from cnmpc_fleet.spec.parse import parse_spec
 from fleet_operator.adaptive_views import millicores
 from fleet_operator.resources import controller_resources
 from local_cluster import node as real_node
-from local_cluster import node_discovery, status_listen
+from local_cluster import node_discovery
 from local_cluster.handle import KubeCluster
 
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
@@ -76,47 +73,6 @@ CLEAN_SOLVES = 25
 CLEAN_TIMEOUT = 240.0
 """Generous: the new pods' first solves (and a busy machine) may miss for a while."""
 TAIL_SECONDS = 10.0
-
-
-@dataclass(frozen=True)
-class StatusSample:
-    at: float
-    generation: int
-    p95: float
-    deadline_misses: int
-    solves: int
-
-
-@contextmanager
-def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]:
-    """Collect every ``/fleet/controller_status`` of the pods' ROS domain.
-
-    Keyed by (controller, generation): a re-partition may keep a controller's name.
-    """
-    samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
-    listener = status_listen.spawn()
-
-    def read() -> None:
-        assert listener.stdout is not None
-        for line in listener.stdout:
-            status = json.loads(line)
-            sample = StatusSample(
-                time.monotonic(),
-                status["generation"],
-                status["p95"],
-                status["deadline_misses"],
-                status["solves"],
-            )
-            samples[(status["controller"], sample.generation)].append(sample)
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
-        yield samples
-    finally:
-        listener.terminate()
-        listener.wait(timeout=30)
-        reader.join(timeout=5)
 
 
 def _p95s(samples: list[StatusSample], since: float) -> list[float]:
@@ -273,7 +229,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
             (old_pod,) = wait_until(
                 lambda: [p for p in fleet_pods(cluster, namespace, FLEET) if is_ready(p)] or None,
                 420,
-                f"the {AGENTS}-agent CNMPC pod Ready on the real node\n{operator.log()}",
+                lambda: f"the {AGENTS}-agent CNMPC pod Ready on the real node\n{operator.log()}",
             )
             baseline_from = time.monotonic()
             time.sleep(BASELINE_SECONDS)
@@ -316,7 +272,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
                     else None
                 ),
                 300,
-                f"an adaptive decision under the hog\n{operator.log()}",
+                lambda: f"an adaptive decision under the hog\n{operator.log()}",
             )
             reaction = time.monotonic() - hog_from
             first = status["decisions"][0]
@@ -359,7 +315,7 @@ def test_a_cpu_hog_on_the_node_makes_the_operator_repartition(
                 labels = {p["metadata"]["labels"].get("cnmpc.io/controller") for p in new}
                 return ready if labels == names and len(new) == len(names) else None
 
-            new_pods = wait_until(repartitioned, 480, f"the re-partition\n{operator.log()}")
+            new_pods = wait_until(repartitioned, 480, lambda: f"the re-partition\n{operator.log()}")
             done_at = time.monotonic()
             assert released_before_ready == ["-"], (
                 f"the old pod was released before {released_before_ready} had a Ready pod"

@@ -112,7 +112,7 @@ def test_an_overloaded_controller_gets_more_cpu_reported_in_status_condition_and
                     else None
                 ),
                 60,
-                f"a CPU raise\n{operator.log()}",
+                lambda: f"a CPU raise\n{operator.log()}",
             )
             reaction = time.monotonic() - started
         print(f"adaptive reaction: CPU raised {reaction:.1f} s after the overload began")
@@ -162,7 +162,7 @@ def test_with_no_room_on_any_node_agent_max_is_lowered_and_the_fleet_re_partitio
             wait_until(
                 lambda: fleet_status(cluster, namespace, FLEET).get("adaptive", {}).get("agentMax"),
                 60,
-                f"agentMax lowered\n{operator.log()}",
+                lambda: f"agentMax lowered\n{operator.log()}",
             )
         status = fleet_status(cluster, namespace, FLEET)
         assert status["adaptive"]["agentMax"] == 4

@@ -1,11 +1,18 @@
 """Adaptive scheduling's in-place resize against the real kubelet (the local cluster's node).
 
 A real CNMPC pod on the real node solves for two agents whose odometry the test publishes;
-its `/fleet/controller_status` (real solve times) reaches the real operator over DDS. The
-Fleet's threshold is the lowest allowed (5 % of the period), so the measured p95 stays over it
-whatever the machine: the operator raises the controller's CPU through the pod's ``resize``
-subresource, and the kubelet applies it to the running container's cgroup in place (same pod,
-no restart, the CFS quota the new limit). The reaction time is printed, not asserted.
+its `/fleet/controller_status` (real solve times) reaches the real operator over DDS. Once the
+pod is Ready, a busy loop joins its container's CPU cgroup, as a CPU-hungry sidecar would: the
+container's CFS quota is spent by the loop, the controller is throttled and its solve-time
+p95 rises over the Fleet's threshold (0.2 x the period). The operator raises the controller's
+CPU through the pod's ``resize`` subresource, and the kubelet applies it to the running
+container's cgroup in place (same pod, no restart, the CFS quota the new limit). The loop
+stops once the raise is decided. The reaction time and the p95s heard are printed, not
+asserted.
+
+Without the loop this test relied on the machine being slow: since the cluster's pods get
+their CPU weight (local_cluster/cpu_weights), a 2-agent solve's p95 (about 3.4 ms) stayed
+under even the lowest threshold (5 ms) and no raise came in 2 of 3 runs (07:02 UTC CI run).
 """
 
 from __future__ import annotations
@@ -18,7 +25,10 @@ from typing import Any
 import pytest
 from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
 from real_node_support import (
+    StatusSample,
+    busy_loop_in,
     container_cgroup,
+    controller_statuses,
     fleet_pods,
     is_ready,
     odometry_flowing,
@@ -32,6 +42,12 @@ from local_cluster.handle import KubeCluster
 pytestmark = [pytest.mark.cluster, pytest.mark.dds, pytest.mark.slow]
 ROOT = Path(__file__).resolve().parents[2]
 FLEET = "adaptive-real"
+THRESHOLD = 0.2
+"""x samplingTime (20 ms): far over an idle 2-agent p95, far under a throttled one."""
+WINDOW_S = 5
+"""Seconds over the threshold before a raise, and between raises: the p95 (over the last 300
+solves) stays high for about 30 s after the loop stops, and the raises it keeps deciding
+meanwhile must fit the node's room, or the operator would lower agentMax instead."""
 
 
 @pytest.fixture
@@ -59,6 +75,17 @@ def _millicores(quantity: str) -> int:
     return int(quantity[:-1]) if quantity.endswith("m") else int(float(quantity) * 1000)
 
 
+def _heard(statuses: dict[tuple[str, int], list[StatusSample]]) -> str:
+    """The last p95s [ms] of every controller heard, for the failure message and the print."""
+    return (
+        ", ".join(
+            f"{name}/{generation}: " + " ".join(f"{s.p95 * 1e3:.1f}" for s in samples[-12:])
+            for (name, generation), samples in sorted(statuses.items())
+        )
+        or "none"
+    )
+
+
 @pytest.mark.timeout(900)
 def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
     kube_cluster: KubeCluster, namespace: str, tmp_path: Path
@@ -68,9 +95,9 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
     spec = real_fleet_spec(2, http_port=18400)
     spec["adaptive"] = {
         "enabled": True,
-        "threshold": 0.05,
+        "threshold": THRESHOLD,
         "release": 0.0,
-        "window": 2,
+        "window": WINDOW_S,
         "releaseWindow": 3600,
         "cpuStep": 0.1,
     }
@@ -80,25 +107,27 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
             cluster.kubeconfig, namespace, tmp_path / "operator.log", extra=("--adaptive",)
         ).start()
     try:
-        with odometry_flowing(range(1, 3)):
+        with odometry_flowing(range(1, 3)), controller_statuses() as statuses:
             (pod,) = wait_until(
                 lambda: [p for p in fleet_pods(cluster, namespace, FLEET) if is_ready(p)] or None,
                 420,
-                f"the CNMPC pod Ready on the real node\n{operator.log()}",
+                lambda: f"the CNMPC pod Ready on the real node\n{operator.log()}",
             )
             ready_at = time.monotonic()
             before = _cpu_limit(pod)
-            status = wait_until(
-                lambda: (
-                    s
-                    if (s := fleet_status(cluster, namespace, FLEET))
-                    .get("adaptive", {})
-                    .get("cpuBoostMillicores")
-                    else None
-                ),
-                180,
-                f"a CPU raise\n{operator.log()}",
-            )
+            with busy_loop_in(container_cgroup("cpu", pod, cluster)):
+                status = wait_until(
+                    lambda: (
+                        s
+                        if (s := fleet_status(cluster, namespace, FLEET))
+                        .get("adaptive", {})
+                        .get("cpuBoostMillicores")
+                        else None
+                    ),
+                    180,
+                    lambda: f"a CPU raise; p95s heard {_heard(statuses)}\n{operator.log()}",
+                )
+            raised_at = time.monotonic()
             assert status["adaptive"]["mode"] == "resize", status["adaptive"]
             uid = pod["metadata"]["uid"]
 
@@ -112,11 +141,14 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
                     return None
                 return now
 
-            resized = wait_until(applied_in_place, 180, f"the raise in place\n{operator.log()}")
-            reaction = time.monotonic() - ready_at
+            resized = wait_until(
+                applied_in_place, 180, lambda: f"the raise in place\n{operator.log()}"
+            )
             print(
-                f"adaptive on the real node: {before} -> {_cpu_limit(resized)} in place, "
-                f"quota applied {reaction:.1f} s after the pod was Ready (window 2 s)"
+                f"adaptive on the real node: {before} -> {_cpu_limit(resized)} in place; raise "
+                f"decided {raised_at - ready_at:.1f} s after the loop started (window "
+                f"{WINDOW_S} s), quota applied {time.monotonic() - raised_at:.1f} s later; "
+                f"p95s heard {_heard(statuses)}"
             )
             assert resized["status"]["containerStatuses"][0]["restartCount"] == 0
             assert len(fleet_pods(cluster, namespace, FLEET)) == 1, (

@@ -102,7 +102,7 @@ def test_scaling_follows_fleet_plan(
         wait_until(
             lambda plan=plan: converged(cluster, namespace, plan),
             90,
-            f"{agents} agents to converge\n{operator.log()}",
+            lambda agents=agents: f"{agents} agents to converge\n{operator.log()}",
         )
         live = {
             d["metadata"]["labels"]["cnmpc.io/controller"]: d
@@ -239,7 +239,7 @@ def test_killed_mid_scale_converges_without_duplicates(
         wait_until(
             lambda: converged(cluster, namespace, plan),
             120,
-            f"convergence after restart\n{again.log()}",
+            lambda: f"convergence after restart\n{again.log()}",
         )
         names = [d["metadata"]["name"] for d in deployments(cluster, namespace)]
         assert len(names) == len(set(names)) == 10
@@ -380,7 +380,7 @@ def test_kubectl_scale_sets_spec_agents_and_events_and_metrics_tell_the_story(
         wait_until(
             lambda: fleet_status(cluster, namespace, "fleet").get("agents") == 7,
             90,
-            f"7 agents planned\n{operator.log()}",
+            lambda: f"7 agents planned\n{operator.log()}",
         )
         cluster.kubectl("-n", namespace, "scale", "fleet", "fleet", "--replicas", "10")
         fleet = cluster.kubectl_json("-n", namespace, "get", "fleet", "fleet")
@@ -388,7 +388,7 @@ def test_kubectl_scale_sets_spec_agents_and_events_and_metrics_tell_the_story(
         wait_until(
             lambda: fleet_status(cluster, namespace, "fleet").get("agents") == 10,
             90,
-            f"10 agents planned\n{operator.log()}",
+            lambda: f"10 agents planned\n{operator.log()}",
         )
         scale = json.loads(
             cluster.kubectl(

@@ -108,7 +108,7 @@ def test_operator_uses_exactly_the_granted_verbs(kube_cluster: KubeCluster, tmp_
         wait_until(
             lambda: len(deployments(cluster, namespace)) == 2,
             60,
-            f"two controllers\n{operator.log()}",
+            lambda: f"two controllers\n{operator.log()}",
         )
         cluster.kubectl("-n", namespace, "delete", "deployment", "fleet-cnmpc-2")
         wait_until(lambda: len(deployments(cluster, namespace)) == 2, 30, "drift repaired")
