@@ -131,9 +131,10 @@ class CorridorSqp:
         self.min_iterations = min_iterations
         self.refine_above = REFINE_ABOVE
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
-        self._qp = {
-            rows: DenseQp(NU * self.N, rows, SOFT_PENALTY) for rows in _row_buckets(most_rows)
-        }
+        buckets = _row_buckets(most_rows)
+        solvers = [DenseQp(NU * self.N, rows, SOFT_PENALTY) for rows in buckets]
+        self._qp = [next(qp for qp in solvers if qp.rows >= m) for m in range(buckets[-1] + 1)]
+        """The prebuilt QP solver for each row count: the smallest with at least that many."""
         for movers in range(1, agents + 1):
             self.rollout.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -373,8 +374,7 @@ class CorridorSqp:
         ubx: FloatArray,
     ) -> FloatArray | None:
         """Solve a dense QP with the soft slack, on the next prebuilt row count."""
-        rows = next(size for size in self._qp if size >= A.shape[0])
-        return self._qp[rows].solve(H, g, A, lba, lbx, ubx, soft)
+        return self._qp[A.shape[0]].solve(H, g, A, lba, lbx, ubx, soft)
 
 
 def _row_buckets(most: int) -> list[int]:
