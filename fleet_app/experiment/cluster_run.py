@@ -82,6 +82,9 @@ PROXY_METRICS = f"http://{real_node.NODE_IP}:9100/metrics"
 """the proxy pod's /metrics on the node's host network (chart: FLEET_PROXY_METRICS)"""
 POLL_PERIOD = 1.0
 LOOP_PERIOD = 0.1
+DRIVERS_AFTER_KILL_S = 1.0
+"""When the drivers are read after ``--kill-driver-at``: long after the proxy's instance
+failover (0.15 s), long before the killed container is restarted and solving again."""
 INSTALL_TIMEOUT = 600.0
 
 
@@ -510,12 +513,22 @@ def _fly(
         kill_at = settings.kill_driver_at
         if kill_at is not None and killed is None and now >= kill_at:
             killed = _kill_driver(watch, now, progress)
+        if killed is not None:
+            _note_drivers_after_kill(killed, now)
         _check_sim(sim, log)
         time.sleep(LOOP_PERIOD)
     _finish_pending(settings, recorder, watch, desired, handovers, applied, pending_since, progress)
     if killed is not None:
-        killed["drivers_after"], killed["proxy_failovers"] = _drivers()
+        killed["drivers_at_end"], killed["proxy_failovers"] = _drivers()
+        killed.setdefault("drivers_after_kill", killed["drivers_at_end"])
     return handovers, killed
+
+
+def _note_drivers_after_kill(killed: dict[str, Any], now: float) -> None:
+    """Note once, `DRIVERS_AFTER_KILL_S` after the kill, which instance drives each agent."""
+    due = now >= killed["mission_time"] + DRIVERS_AFTER_KILL_S
+    if due and "drivers_after_kill" not in killed:
+        killed["drivers_after_kill"] = _drivers()[0]
 
 
 FAILOVERS_METRIC = re.compile(r"^fleet_proxy_instance_failovers_total (\d+)", re.MULTILINE)

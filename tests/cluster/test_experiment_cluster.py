@@ -244,6 +244,8 @@ def test_sigkill_of_the_driving_replica_on_the_real_node_keeps_every_agent_flyin
     closest = float(np.nanmin(record["min_distance"][window]))
     print(f"closest pair within {AFTER_KILL} s after the kill: {closest:.3f} m")
     assert closest >= summary["r_safe"], tail
-    survivor = set(killed["drivers_after"].values())
+    # One second after the kill the warm replica drives; later the proxy may fail back to the
+    # restarted container (it does when the new driver is once 0.15 s late): both are healthy.
+    survivor = set(killed["drivers_after_kill"].values())
     assert killed["instance"] not in survivor, killed
     assert killed["proxy_failovers"] >= 1, killed
