@@ -216,9 +216,11 @@ def run_experiment(settings: ExperimentSettings, progress: Callable[[str], None]
         progress("Fig. 5 bench: 3 x 7 against 1 x 21, each controller in its cgroup")
         bench = run_bench(spec.resources, settings.bench_steps, spec.nmpc.horizon, progress)
     assert cloud.recorder is not None
+    made = {"robots_namespace": net_config.name, "node_cgroup": cloud.node.name}
     return _finish(
-        settings, cloud.recorder, handovers, bench, link_stats, progress, failure, cloud.killed
-    )
+        settings, cloud.recorder, handovers, bench, link_stats, progress, failure, cloud.killed,
+        made,
+    )  # fmt: skip
 
 
 def _free_tcp_port() -> int:

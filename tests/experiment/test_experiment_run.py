@@ -37,21 +37,17 @@ def test_handed_over_counts_a_new_generation_and_a_new_controller_not_newcomers(
     os.geteuid() != 0 or not (shutil.which("iptables-legacy") or shutil.which("iptables")),
     reason="needs root and iptables",
 )
-def _ours_left(before: set[str]) -> list[str]:
-    """Robots' namespaces and node cgroups there now that were not before this run.
+def _still_there(names: list[str]) -> list[str]:
+    """Those of the run's robots' namespace and node cgroup (named in its summary) that exist.
 
-    Names that existed before belong to other runs on this shared machine, not to this one.
+    Only the run's own names: other runs on a shared machine make and remove theirs meanwhile.
     """
-    now = {p.name for p in Path("/run/netns").iterdir() if p.name.startswith("fleet-robots-")}
-    cgroups = Path("/sys/fs/cgroup/cpu")
-    if cgroups.exists():
-        now |= {p.name for p in cgroups.iterdir() if p.name.startswith("fleet-kubepods-")}
-    return sorted(now - before)
+    places = [Path("/run/netns"), Path("/sys/fs/cgroup/cpu"), Path("/sys/fs/cgroup")]
+    return sorted(name for name in names if any((place / name).exists() for place in places))
 
 
 def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: Path) -> None:
     out = tmp_path / "experiment"
-    before = set(_ours_left(set()))
     done = subprocess.run(
         [
             sys.executable,
@@ -94,4 +90,6 @@ def test_a_short_experiment_runs_through_measures_and_leaves_nothing(tmp_path: P
     (migration,) = numbers["migrations"]
     assert migration["agents"] == 4 and migration["moved"] == [1, 2]
     assert summary["settings"]["link_emulator"]["uplink"]["admitted"] > 0
-    assert not _ours_left(before), "the run removed its robots' namespace and node cgroup"
+    made = [summary["robots_namespace"], summary["node_cgroup"]]
+    assert made[0].startswith("fleet-robots-") and made[1].startswith("fleet-kubepods-"), made
+    assert not _still_there(made), "the run removed its robots' namespace and node cgroup"
