@@ -57,7 +57,7 @@ from cnmpc_fleet.contracts import (
 )
 from cnmpc_fleet.ros.msgs import String, UInt32
 from cnmpc_fleet.ros.transport import DEFAULT, Publisher, Transport, open_transport
-from cnmpc_fleet.spec.parse import spec_to_dict
+from cnmpc_fleet.spec.parse import parse_spec, spec_to_dict
 from fleet_app.demo.scheduler import Handover
 from fleet_app.experiment.recorder import ExperimentRecorder, Watched
 from fleet_app.experiment.robotnet import RobotNetConfig, RobotNetwork
@@ -376,9 +376,11 @@ def run_cluster_experiment(
     robots_group: cpu_weights.CpuGroup | None = None
     weights: dict[str, int | None] = {}
     robots_netns = f"fleet-robots-{uuid.uuid4().hex[:4]}"
+    values = fleet_values(settings, resources)
+    fleet_resources = parse_spec(values["fleet"]["spec"]).resources  # the limits the pods get
     try:
         _image_on_node(cluster, image_archive, progress)
-        _install(cluster, fleet_values(settings, resources), out, progress)
+        _install(cluster, values, out, progress)
         key_file = out / "link.key"
         _link_key(cluster, key_file)
         robots_group = cpu_weights.group(info.state_dir, "robots", os.nice(0))
@@ -434,7 +436,15 @@ def run_cluster_experiment(
     load = {"start": list(load_at_start), "end": list(os.getloadavg())}
     extra = {"load_average": load, "cpu_weights": weights, "robots_namespace": robots_netns}
     return _finish(
-        settings, recorder, handovers, bench, link_stats, progress, killed=killed, extra=extra
+        settings,
+        recorder,
+        handovers,
+        bench,
+        link_stats,
+        progress,
+        killed=killed,
+        extra=extra,
+        limits=fleet_resources,
     )
 
 

@@ -48,7 +48,7 @@ from cnmpc_fleet.bench.report import environment
 from cnmpc_fleet.contracts import agent_topic
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory
 from cnmpc_fleet.ros.transport import Publisher, Transport, open_transport
-from cnmpc_fleet.spec.model import FleetSpec
+from cnmpc_fleet.spec.model import FleetSpec, ResourceModel
 from cnmpc_node.calibrate_limits import NodeGroup, QuotaGroup
 from fleet_app.demo.scheduler import ControllerProcess, Handover, LocalScheduler, SchedulerError
 from fleet_app.experiment.checks import (
@@ -478,9 +478,11 @@ def _finish(
     failure: str | None = None,
     killed: dict[str, Any] | None = None,
     extra: dict[str, Any] | None = None,
+    limits: ResourceModel | None = None,
 ) -> dict[str, Any]:
     """Assemble the record, draw the figures, run the checks, write the summary (with
-    ``extra``'s entries)."""
+    ``extra``'s entries). ``limits``: the Eq. 1-2 constants the controllers' CPU limits came
+    from, for the cores check (default: the spec's; the cluster's Fleet has values-local's)."""
     mission, spec, out = settings.mission, settings.spec, settings.out_dir
     record = recorder.record()
     record.phases = [
@@ -526,7 +528,8 @@ def _finish(
         arrays, [m.time - origin for m in record.migrations], mission.flight_seconds - origin
     )
     numbers = write_figures(record, out)
-    cores = migration_cores(mission.schedule, spec.agent_max, spec.resources, os.cpu_count() or 1)
+    model = limits if limits is not None else spec.resources
+    cores = migration_cores(mission.schedule, spec.agent_max, model, os.cpu_count() or 1)
     summary = {
         "numbers": numbers,
         "min_pairwise_distance_m": round(min_distance, 4),

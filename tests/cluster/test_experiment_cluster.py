@@ -165,6 +165,11 @@ def test_a_short_cluster_experiment_flies_with_the_operators_pods(
     cores = summary["cores_check"]  # 2 -> 4 at agentMax 2: the limits against this machine
     assert [p["agents"] for p in cores["phases"]] == [2, 4] and cores["cores"] == os.cpu_count()
     assert len(cores["lines"]) == 2 and "during the migration from 2" in cores["lines"][1]
+    last = [c for c in numbers["controllers"].values() if sorted(c["agents"]) != [1, 2]]
+    # the check uses the Fleet's own constants (values-local's): its limits are the pods' quotas
+    assert cores["phases"][1]["limit_cores"] == pytest.approx(
+        sum(c["cpu_limit_cores"] for c in last), abs=0.011
+    ), (cores, numbers["controllers"])
 
 
 def test_kill_driver_at_is_refused_without_a_standby_replica() -> None:
