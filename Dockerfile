@@ -44,6 +44,14 @@ COPY mission_planner/ mission_planner/
 COPY sim/ sim/
 RUN /opt/venv/bin/pip install --no-compile --no-deps . \
     && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib/python3.11/site-packages > /dev/null
+# sqp-corridor's rollouts as C compiled by gcc (cnmpc_node/native.py), into the venv the final
+# stage copies, so that every CNMPC pod runs them compiled (its start-up log line "rollouts:"
+# and its cnmpc_compiled_rollouts metric say so). Built from this image's own sources, never
+# copied from the host; each library's name holds a hash of the function it implements, so a
+# Fleet with another model or horizon falls back to CasADi's VM instead of loading it.
+ENV CNMPC_FLEET_NATIVE_CACHE=/opt/venv/share/cnmpc-fleet/native
+RUN cd / && /opt/venv/bin/python -m cnmpc_node.native --require \
+    && rm -f "${CNMPC_FLEET_NATIVE_CACHE}/.build.lock"
 
 FROM base
 COPY --from=builder /opt/venv /opt/venv
@@ -54,6 +62,7 @@ ENV PATH=/opt/venv/bin:/usr/sbin:/usr/bin:/sbin:/bin \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     OMP_NUM_THREADS=1 \
+    CNMPC_FLEET_NATIVE_CACHE=/opt/venv/share/cnmpc-fleet/native \
     HOME=/tmp \
     ROS_HOME=/tmp/ros \
     ROS_LOG_DIR=/tmp/ros/log \

@@ -159,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the controller (solver built and warmed up once), then control until SIGTERM."""
     from cnmpc_fleet.http.probes import ProbeServer
     from cnmpc_fleet.ros import open_transport
+    from cnmpc_node import native
     from cnmpc_node.controller import CnmpcController
     from cnmpc_node.node import CnmpcNode, NodeIdentity
 
@@ -183,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
         late_safe=True,
         wall_budget=not settings.use_sim_time,
     )
+    LOG.info("rollouts: %s", native.summary(native.loaded(), native.CACHE))
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation, settings.instance),
         transport,

@@ -12,16 +12,23 @@ default model at the shipped horizons into :data:`CACHE`. At run time :func:`loa
 for a library whose key matches the function (a hash of its serialised expression graph, the
 CasADi version and the compiler flags) and falls back to the virtual machine when there is
 none: a changed model or horizon, or a machine without gcc, is slower but not wrong.
+
+The container image builds them the same way in its builder stage (``--require``: an image
+without them fails to build) into :data:`IMAGE_CACHE`, which its ``CNMPC_FLEET_NATIVE_CACHE``
+names, so every CNMPC pod evaluates them compiled. A controller tells which path it took
+(:func:`summary`) in its start-up log and in its ``cnmpc_compiled_rollouts`` metric.
 """
 
 from __future__ import annotations
 
+import argparse
 import fcntl
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -32,6 +39,11 @@ COMPILER = "gcc"
 FLAGS = ("-O2", "-shared", "-fPIC")
 BUILD_HORIZONS = (20, 40)
 """Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
+IMAGE_CACHE = "/opt/venv/share/cnmpc-fleet/native"
+"""Where the Dockerfile builds them (inside the venv it copies into the final image)."""
+
+_loaded: dict[str, bool] = {}
+"""Every function :func:`load` was asked for in this process: name -> compiled."""
 
 
 def library_path(f: ca.Function) -> Path:
@@ -45,9 +57,38 @@ def library_path(f: ca.Function) -> Path:
 def load(f: ca.Function) -> ca.Function:
     """Return the compiled ``f`` when it was built, else ``f`` itself (the virtual machine)."""
     path = library_path(f)
-    if not path.exists():
+    compiled = path.exists()
+    _loaded[f.name()] = compiled
+    if not compiled:
         return f
     return ca.external(f.name(), str(path))
+
+
+def loaded() -> dict[str, bool]:
+    """What :func:`load` returned so far in this process: function name -> compiled."""
+    return dict(_loaded)
+
+
+def path_taken(functions: Mapping[str, bool]) -> str:
+    """``compiled`` when every function loaded was compiled, ``fallback`` when none was,
+    ``mixed`` in between, ``none`` before any was loaded."""
+    if not functions:
+        return "none"
+    if all(functions.values()):
+        return "compiled"
+    return "mixed" if any(functions.values()) else "fallback"
+
+
+def summary(functions: Mapping[str, bool], cache: Path) -> str:
+    """One log line: the path taken, and which functions ran where."""
+    compiled = sorted(name for name, built in functions.items() if built)
+    fallback = sorted(name for name, built in functions.items() if not built)
+    parts = [path_taken(functions)]
+    if compiled:
+        parts.append(f"compiled from {cache}: {', '.join(compiled)}")
+    if fallback:
+        parts.append(f"in CasADi's VM (no matching library in {cache}): {', '.join(fallback)}")
+    return "; ".join(parts)
 
 
 def is_built(f: ca.Function) -> bool:
@@ -94,11 +135,21 @@ def solver_functions(horizon: int) -> list[ca.Function]:
     ]
 
 
-def main() -> int:
-    """Build the solver's functions at :data:`BUILD_HORIZONS`, under a lock in the cache."""
+def main(argv: Sequence[str] | None = None) -> int:
+    """Build the solver's functions at :data:`BUILD_HORIZONS`, under a lock in the cache.
+
+    Without a compiler, or when it fails, this says so and succeeds (the solver falls back),
+    unless ``--require`` is given (the image build: a pod image must not fall back).
+    """
+    parser = argparse.ArgumentParser(prog="python -m cnmpc_node.native")
+    parser.add_argument(
+        "--require", action="store_true", help="fail (exit 1) when the functions cannot be built"
+    )
+    args = parser.parse_args(argv)
+    failed = 1 if args.require else 0
     if shutil.which(COMPILER) is None:
         print(f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM, slower")
-        return 0
+        return failed
     CACHE.mkdir(parents=True, exist_ok=True)
     with open(CACHE / ".build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -110,7 +161,7 @@ def main() -> int:
                 build(f)
             except subprocess.CalledProcessError as error:
                 print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
-                return 0
+                return failed
     print(f"[native] {len(functions)} solver functions compiled in {CACHE}")
     return 0
 

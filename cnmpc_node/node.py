@@ -26,6 +26,7 @@ from cnmpc_fleet.http.probes import histogram_lines, metric_lines
 from cnmpc_fleet.ros import Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
+from cnmpc_node import native
 from cnmpc_node.controller import Answer, CnmpcController, StepResult
 from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import (
@@ -446,6 +447,13 @@ class CnmpcNode:
                 "Times the controller became stalled",
                 "counter",
                 {label: progress.stalls},
+            ),
+            *metric_lines(
+                "cnmpc_compiled_rollouts",
+                "1 when every rollout the solver loaded runs compiled (make build-native), "
+                "0 when some run in CasADi's VM",
+                "gauge",
+                {label: int(native.path_taken(native.loaded()) == "compiled")},
             ),
             *metric_lines(
                 "cnmpc_compensated_delay_seconds",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import re
 import signal
 import threading
 import time
@@ -153,6 +154,31 @@ def test_probes_bind_the_pod_ip_and_ready_waits_for_odometry(
             "the Fleet to count its controller ready",
         )
         assert condition(status, "Ready")["status"] == "True"
+
+
+def test_the_image_s_controller_runs_its_rollouts_compiled(
+    cluster: KubeCluster, two_agents: tuple[str, dict[str, Any]]
+) -> None:
+    """The image compiles sqp-corridor's rollouts at build time (Dockerfile, `cnmpc_node.native`):
+    its pod says so in its start-up log and in ``/metrics``, not ``fallback`` (CasADi's VM)."""
+    namespace, pod = two_agents
+    ip, port = pod["status"]["podIP"], pod_port(pod)
+
+    def metrics() -> str | None:
+        try:
+            with urllib.request.urlopen(f"http://{ip}:{port}/metrics", timeout=3) as response:
+                return str(response.read().decode())
+        except OSError:
+            return None
+
+    text = wait_until(metrics, START_SECONDS, "the pod's /metrics")
+    gauge = re.search(r'^cnmpc_compiled_rollouts\{controller="[^"]+"\} (\d+)$', text, re.M)
+    assert gauge is not None, text
+    logs = cluster.kubectl("-n", namespace, "logs", pod["metadata"]["name"]).stdout
+    (line,) = [line for line in logs.splitlines() if "cnmpc_node: rollouts: " in line]
+    assert "rollouts: compiled; compiled from /opt/venv/share/cnmpc-fleet/native: " in line, line
+    assert "rollout_jacobians_20" in line and "rollout_20" in line, line
+    assert gauge.group(1) == "1", line
 
 
 def test_the_discovery_server_is_a_pod_on_the_nodes_host_network(cluster: KubeCluster) -> None:

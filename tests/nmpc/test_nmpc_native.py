@@ -53,3 +53,56 @@ def test_a_built_library_gives_the_same_bits_as_casadi(which: int) -> None:
     casadi = BufferedFunction(f.map(agents))
     for got, expected in zip(compiled(*arguments), casadi(*arguments), strict=True):
         assert np.array_equal(got, expected)
+
+
+def test_load_records_which_path_each_function_took(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setattr(native, "CACHE", tmp_path)
+    f = native.solver_functions(SPEC.horizon)[1]  # (building the Rollout loads the other)
+    monkeypatch.setattr(native, "_loaded", {})
+    assert native.path_taken(native.loaded()) == "none"
+    native.load(f)
+    assert native.loaded() == {f.name(): False}
+    assert native.path_taken(native.loaded()) == "fallback"
+
+
+def test_the_path_taken_and_its_log_line() -> None:
+    cache = Path("/opt/lib")
+    assert native.path_taken({"a": True, "b": True}) == "compiled"
+    assert native.path_taken({"a": True, "b": False}) == "mixed"
+    assert native.path_taken({"a": False}) == "fallback"
+    line = native.summary({"rollout_20": True, "rollout_jacobians_20": False}, cache)
+    assert line.startswith("mixed; compiled from /opt/lib: rollout_20; in CasADi's VM")
+    assert line.endswith(": rollout_jacobians_20")
+    assert (
+        native.summary({"rollout_20": True}, cache)
+        == "compiled; compiled from /opt/lib: rollout_20"
+    )
+
+
+def test_without_a_compiler_the_build_succeeds_unless_required(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(native, "CACHE", tmp_path)
+    monkeypatch.setattr(native, "COMPILER", "no-such-cc-cnmpc")
+    assert native.main([]) == 0
+    assert native.main(["--require"]) == 1
+    assert "no no-such-cc-cnmpc" in capsys.readouterr().out
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_image_builds_them_where_its_pods_look() -> None:
+    """The Dockerfile's builder compiles into the directory the final stage's pods read."""
+    dockerfile = (Path(__file__).resolve().parents[2] / "Dockerfile").read_text()
+    stages = dockerfile.split("\nFROM ")
+    builder = next(stage for stage in stages if stage.startswith("base AS builder"))
+    final = stages[-1]
+    setting = f"CNMPC_FLEET_NATIVE_CACHE={native.IMAGE_CACHE}"
+    assert setting in builder and setting in final
+    assert "python -m cnmpc_node.native --require" in builder
+    assert builder.index("pip install --no-compile --no-deps .") < builder.index(
+        "cnmpc_node.native --require"
+    )
+    assert final.startswith("base\n") and "COPY --from=builder /opt/venv /opt/venv" in final
+    assert native.IMAGE_CACHE.startswith("/opt/venv/")

@@ -22,6 +22,7 @@ from cnmpc_fleet.ros.msgs import (
     Time,
 )
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import native
 from cnmpc_node.controller import CnmpcController
 from cnmpc_node.node import CnmpcNode, NodeIdentity
 from cnmpc_node.ros_messages import time_from_seconds
@@ -117,3 +118,6 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
     # agents holding where they are (no references) are not stalled: nothing left to go
     assert b'cnmpc_stalled{controller="cnmpc-7"} 0' in metrics
     assert not statuses[-1].stalled and statuses[-1].no_progress_seconds == 0.0
+    # 1 exactly when the solver's rollouts were built (`make build-native`; the image's too)
+    built = all(native.is_built(f) for f in native.solver_functions(spec.horizon))
+    assert f'cnmpc_compiled_rollouts{{controller="cnmpc-7"}} {int(built)}'.encode() in metrics
