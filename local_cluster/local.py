@@ -960,14 +960,21 @@ def ensure_image(
     """Import ``image_archive`` into the running cluster's node unless this build is there.
 
     ``marker`` is a second name the import tags the image with (one per build), so a node
-    holding an older build of ``reference`` gets the new one. Returns True when imported,
-    False when it was already there, None when no cluster runs.
+    holding an older build of ``reference`` gets the new one. A build already there is made
+    ``reference`` again (another build may have taken the name since: without this an A/B
+    run of two builds ran the later one twice). Returns True when imported, False when it was
+    already there, None when no cluster runs.
     """
     state_dir = _resolve(state_dir)
     state = _load_state(state_dir)
     if not _join(state):
         return None
     if image_present(state_dir, marker):
+        again = _ctr(state_dir, "images", "tag", "--force", marker, reference, timeout=60)
+        if again.returncode != 0:
+            raise ClusterError(
+                f"ctr images tag {marker} {reference} failed: {again.stderr.strip()}"
+            )
         return False
     import_image(state_dir, image_archive)
     tagged = _ctr(state_dir, "images", "tag", "--force", reference, marker, timeout=60)

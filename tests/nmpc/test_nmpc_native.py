@@ -106,3 +106,24 @@ def test_the_image_builds_them_where_its_pods_look() -> None:
     )
     assert final.startswith("base\n") and "COPY --from=builder /opt/venv /opt/venv" in final
     assert native.IMAGE_CACHE.startswith("/opt/venv/")
+
+
+def test_a_controller_whose_horizon_was_not_built_solves_in_the_fallback(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A Fleet with another horizon than :data:`native.BUILD_HORIZONS` (also in the image):
+    nothing compiled matches its functions, so it says ``fallback`` and still controls."""
+    from cnmpc_node.controller import CnmpcController
+
+    horizon = 13
+    assert horizon not in native.BUILD_HORIZONS
+    monkeypatch.setattr(native, "_loaded", {})
+    controller = CnmpcController(NmpcSpec(horizon=horizon), (1, 2))  # warms up: one solve
+    assert native.loaded() == {f"rollout_jacobians_{horizon}": False, f"rollout_{horizon}": False}
+    assert native.path_taken(native.loaded()) == "fallback"
+    x0 = np.zeros((2, NX))
+    x0[:, 0], x0[:, 2] = (0.0, 2.0), 1.0
+    refs = x0.copy()
+    refs[:, 1] = 1.0
+    solution = controller.solver.solve(x0, refs, np.tile(hover_input(PARAMS), (2, 1)))
+    assert solution.success, solution.status
