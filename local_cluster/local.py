@@ -257,10 +257,24 @@ def _stop_process(pid: int, binary: str) -> None:
     while time.monotonic() < deadline:
         _reap(pid)
         if not _is_our_process(pid, binary):
+            _wait_exited(pid)
             return
         time.sleep(POLL_SECONDS)
     with contextlib.suppress(ProcessLookupError):
         os.killpg(pid, signal.SIGKILL)
+    _wait_exited(pid)
+
+
+def _wait_exited(pid: int, timeout: float = STOP_GRACE_SECONDS) -> None:
+    """Wait until a process we signalled has finished exiting (gone or a zombie).
+
+    An exiting process loses its cmdline before it becomes a zombie (its exit can take a
+    while on a loaded machine, the holder's while its namespaces are torn down), so "no
+    longer running ``binary``" does not yet mean gone."""
+    deadline = time.monotonic() + timeout
+    while _proc_state(pid) not in (None, "Z", "X") and time.monotonic() < deadline:
+        time.sleep(POLL_SECONDS / 10)
+        _reap(pid)
     _reap(pid)
 
 
