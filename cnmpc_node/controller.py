@@ -150,6 +150,33 @@ class CnmpcController:
         self.brakes = 0
         """Late-safe mode: ticks at which the flown plan was no longer safe from the latest
         measurement and a braking plan replaced it."""
+        if warm_up:
+            self._warm_up_control()
+
+    def _warm_up_control(self) -> None:
+        """Build now what the control thread would otherwise build at its first ticks.
+
+        The solver's warm-up covers the solve. The tick path has its own lazy pieces: the
+        control thread's model (its compiled N- and 2N-step rollouts are loaded and keyed,
+        about 9 ms, the predictor's step mapped per group of agents sharing a stamp) and
+        numpy's ``unique``, whose first call imports ``numpy.ma`` (about 10 ms). Paid at
+        the first tick after a start or a migration, they delayed its command. This runs
+        them on a dummy hover line, before the controller is handed its agents, and keeps
+        no state.
+        """
+        agents, dt = len(self.agent_ids), self.spec.sampling_time
+        x0 = np.zeros((agents, NX))
+        x0[:, 0] = 2.0 * np.arange(agents)
+        x0[:, 2] = 1.0
+        np.unique(np.zeros(agents))
+        for size in range(1, agents + 1):
+            self._model.advance(x0[:size], self._hover[:size], 0.5 * dt)
+        hover = np.repeat(self._hover[None], self.spec.horizon, axis=0)
+        plan = rollout_plan(self._model, x0, hover)
+        flown = FlownPlan(with_stop(plan, self._brake(plan.states[-1])), 0.0, dt)
+        flown.continued(self._model, x0, dt, self.spec.horizon)
+        flown.input_at(dt, self._model)
+        self.solver.worst_margin(flown.plan)
 
     def update_odometry(self, agent_id: int, state: npt.ArrayLike, stamp: float) -> bool:
         """Store an agent's state (p, v, roll, pitch) measured at ``stamp``; False if rejected."""

@@ -121,7 +121,10 @@ def build(f: ca.Function) -> Path:
 
 
 def solver_functions(horizon: int) -> list[ca.Function]:
-    """Return the functions ``sqp-corridor`` evaluates most, for the default model."""
+    """Return the functions a controller evaluates most, for the default model.
+
+    The solver's rollout with step Jacobians and its plain N-step rollout, and the control
+    thread's 2N-step rollout (the flown plan: the answer and its stopping tail)."""
     from cnmpc_fleet.spec.model import NmpcSpec
     from cnmpc_node.condensed import Rollout
     from cnmpc_node.model import ModelParameters, NumericModel
@@ -132,6 +135,7 @@ def solver_functions(horizon: int) -> list[ca.Function]:
     return [
         Rollout(params, spec.sampling_time, horizon).per_agent,
         model.horizon_rollout(horizon),
+        model.horizon_rollout(2 * horizon),
     ]
 
 
@@ -153,7 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     CACHE.mkdir(parents=True, exist_ok=True)
     with open(CACHE / ".build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        functions = [f for horizon in BUILD_HORIZONS for f in solver_functions(horizon)]
+        keyed = {library_path(f): f for h in BUILD_HORIZONS for f in solver_functions(h)}
+        functions = list(keyed.values())
         missing = [f for f in functions if not is_built(f)]
         for f in missing:
             print(f"[native] compiling {f.name()} with {COMPILER}")

@@ -232,3 +232,35 @@ def test_late_safe_brakes_when_the_measured_state_leaves_the_flown_plan_unsafe()
     assert result.late and controller.brakes == 1
     for i, agent in enumerate(IDS):
         assert result.commands[agent][1] * rushing[i][3] < 0, "pitch against the velocity"
+
+
+def _lazy_pieces(controller: CnmpcController) -> dict[str, set[object]]:
+    """What the control thread's model builds on first use, by kind."""
+    model = controller._model
+    return {
+        "rollouts": set(model._rollouts),
+        "steps": set(model._mapped),
+        "variable steps": set(model._mapped_variable),
+    }
+
+
+def test_the_control_thread_builds_nothing_at_its_first_ticks() -> None:
+    """The controller's warm-up builds every piece its tick path evaluates lazily (after a
+    migration, those first ticks delayed their commands), so ticks with one stamp per agent
+    and with a shared one, with and without a new answer, find them all built."""
+    controller = _late_safe()
+    built = _lazy_pieces(controller)
+    assert (SPEC.horizon, len(IDS)) in built["rollouts"]
+    now = 0.0
+    controller.publish_tick(now, None, False)
+    for tick in range(6):
+        request = controller.request(now)
+        assert request is not None
+        answer = controller.solve(request) if tick % 3 != 2 else None  # every third late
+        now = request.tick
+        for i, agent in enumerate(IDS):
+            stamp = now - 0.02 * (i + 1) if tick % 2 else now - 0.02
+            controller.update_odometry(agent, _state(3.0 * i), stamp)
+        controller.publish_tick(now, answer, False)
+    assert controller.flown is not None
+    assert _lazy_pieces(controller) == built

@@ -39,7 +39,7 @@ def test_the_key_changes_with_the_model_and_the_horizon() -> None:
     )
 
 
-@pytest.mark.parametrize("which", [0, 1])
+@pytest.mark.parametrize("which", [0, 1, 2])
 def test_a_built_library_gives_the_same_bits_as_casadi(which: int) -> None:
     f = native.solver_functions(SPEC.horizon)[which]
     if not native.is_built(f):
@@ -47,7 +47,8 @@ def test_a_built_library_gives_the_same_bits_as_casadi(which: int) -> None:
     agents = 3
     rng = np.random.default_rng(2)
     x0 = rng.uniform(-1.0, 1.0, (agents, NX))
-    inputs = hover_input(PARAMS) + rng.uniform(-0.3, 0.3, (SPEC.horizon, agents, NU))
+    steps = f.size_in(1)[1]  # the control thread's rollout spans two horizons
+    inputs = hover_input(PARAMS) + rng.uniform(-0.3, 0.3, (steps, agents, NU))
     arguments = (x0.ravel(), inputs.transpose(1, 0, 2).ravel())
     compiled = BufferedFunction(native.load(f).map(agents))
     casadi = BufferedFunction(f.map(agents))
@@ -119,7 +120,8 @@ def test_a_controller_whose_horizon_was_not_built_solves_in_the_fallback(
     assert horizon not in native.BUILD_HORIZONS
     monkeypatch.setattr(native, "_loaded", {})
     controller = CnmpcController(NmpcSpec(horizon=horizon), (1, 2))  # warms up: one solve
-    assert native.loaded() == {f"rollout_jacobians_{horizon}": False, f"rollout_{horizon}": False}
+    expected = {f"rollout_jacobians_{horizon}", f"rollout_{horizon}", f"rollout_{2 * horizon}"}
+    assert native.loaded() == dict.fromkeys(expected, False)
     assert native.path_taken(native.loaded()) == "fallback"
     x0 = np.zeros((2, NX))
     x0[:, 0], x0[:, 2] = (0.0, 2.0), 1.0
