@@ -88,6 +88,15 @@ class Crossing:
                 found.append((agent, partner))
         return found
 
+    def may_cross(self, elapsed: float, joined: float) -> bool:
+        """Say whether an agent anchored ``joined`` seconds after take-off may be swapped
+        ``elapsed`` seconds after it: only in a step that began at least half a step after it
+        joined, so that an agent that joined in flight climbs to its anchor before it crosses
+        (a climb and a swap at once sent one 1.3 m out of its row, 0.36 m from another
+        controller's agent)."""
+        step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
+        return joined <= (step - 0.5) * self.step_seconds
+
     def home_at(self, elapsed: float) -> bool:
         """Say whether every agent is (heading) home ``elapsed`` seconds after take-off."""
         return int(max(elapsed, 0.0) // self.step_seconds) % 2 == 0

@@ -74,6 +74,8 @@ class Mission:
     """swap neighbours in turns while airborne (None: hover at the anchors)"""
     airborne_since: float | None = None
     """the caller's clock [s] at the first `targets` after take-off"""
+    joined_at: dict[int, float] = field(default_factory=dict)
+    """the caller's clock [s] when an agent that joined in flight was anchored"""
 
     def command(self, text: str) -> Refused | None:
         """Take ``takeoff`` or ``land``; refuse anything else."""
@@ -83,6 +85,7 @@ class Mission:
                 self.anchors = {a: (p[0], p[1]) for a, p in self.positions.items()}
                 self.phase = Phase.AIRBORNE
                 self.airborne_since = None
+                self.joined_at = {}
             return None
         if word == "land":
             if self.phase is Phase.AIRBORNE:
@@ -105,6 +108,7 @@ class Mission:
         """Drop an agent that left the fleet."""
         self.positions.pop(agent_id, None)
         self.anchors.pop(agent_id, None)
+        self.joined_at.pop(agent_id, None)
 
     def needs_position(self, agent_id: int) -> bool:
         """Say whether the targets depend on where the agent is now.
@@ -141,6 +145,8 @@ class Mission:
                 if agent_id not in self.anchors and agent_id in self.positions:
                     x, y, _ = self.positions[agent_id]
                     self.anchors[agent_id] = (x, y)
+                    if self.airborne_since is not None:
+                        self.joined_at[agent_id] = now
             height = self.altitude
         else:
             height = 0.0
@@ -151,7 +157,15 @@ class Mission:
         if self.phase is Phase.AIRBORNE and self.crossing is not None:
             if self.airborne_since is None:
                 self.airborne_since = now
-            for first, second in self.crossing.pairs(points, now - self.airborne_since, together):
+            elapsed = now - self.airborne_since
+            crossing = [
+                agent
+                for agent in points
+                if self.crossing.may_cross(
+                    elapsed, self.joined_at.get(agent, self.airborne_since) - self.airborne_since
+                )
+            ]
+            for first, second in self.crossing.pairs(crossing, elapsed, together):
                 points = swapped(points, first, second)
         return points
 
@@ -163,6 +177,8 @@ class Mission:
         }
         if self.airborne_since is not None:
             data["airborneSince"] = self.airborne_since
+        if self.joined_at:
+            data["joinedAt"] = {str(a): t for a, t in sorted(self.joined_at.items())}
         return data
 
     def restore(self, data: Any) -> Refused | None:
@@ -174,9 +190,11 @@ class Mission:
             }
             since = data.get("airborneSince")
             since = None if since is None else float(since)
+            joined = {int(agent): float(t) for agent, t in (data.get("joinedAt") or {}).items()}
         except (KeyError, TypeError, ValueError, IndexError, AttributeError) as error:
             return Refused(f"not a mission snapshot: {error!r}")
         self.phase, self.anchors, self.airborne_since = phase, anchors, since
+        self.joined_at = joined
         return None
 
     def _all_down(self) -> bool:

@@ -179,3 +179,20 @@ def test_owners_leave_out_an_agent_listed_twice() -> None:
     )
     assert owners(assignment) == {1: "cnmpc-1", 2: "cnmpc-1", 4: "cnmpc-2"}
     assert owners(None) == {}
+
+
+def test_an_agent_that_joins_in_flight_climbs_before_it_crosses() -> None:
+    mission = crossing_mission(7)
+    home = mission.targets(range(1, 8), now=0.0)
+    mission.observe(8, (3.0, 1.5, 0.01))
+    mission.observe(9, (4.5, 1.5, 0.01))
+    joined = mission.targets(range(1, 10), now=17.0)  # step 2: everyone home
+    assert joined[8] == (3.0, 1.5, 1.0) and joined[9] == (4.5, 1.5, 1.0)
+    odd_rows = mission.targets(range(1, 10), now=19.0)  # step 3: the odd rows' pairs
+    assert (odd_rows[6], odd_rows[7]) == (home[7], home[6]), "the old agents cross"
+    assert (odd_rows[8], odd_rows[9]) == (joined[8], joined[9]), "the new ones climb first"
+    again = Mission(crossing=Crossing())
+    assert again.restore(json.loads(json.dumps(mission.snapshot()))) is None
+    assert again.targets(range(1, 10), now=19.0) == odd_rows, "a restart keeps the join time"
+    later = mission.targets(range(1, 10), now=43.0)  # step 7: the odd rows' pairs again
+    assert (later[8], later[9]) == (joined[9], joined[8]), "then they cross like the others"
