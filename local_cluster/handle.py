@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from local_cluster.local import ClusterInfo
+
+FLEET_CRD = "crd/fleets.cnmpc.io"
+NO_CONDITIONS_YET = ".status.conditions accessor error"
+"""What ``kubectl wait --for=condition=...`` says at once, instead of waiting, about an object
+that has no conditions yet (a CRD just applied): seen on this cluster's kubectl."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,21 @@ class KubeCluster:
                 f"{binary.name} {' '.join(args)} failed ({result.returncode}): {result.stderr}"
             )
         return result
+
+    def wait_established(self, crd: str = FLEET_CRD, timeout: float = 60) -> None:
+        """Wait for a CRD's Established condition, asking again while it has no conditions."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = max(deadline - time.monotonic(), 1.0)
+            done = self.kubectl(
+                "wait", "--for=condition=established", crd, f"--timeout={left:.0f}s",
+                check=False, timeout=left + 30,
+            )  # fmt: skip
+            if done.returncode == 0:
+                return
+            if NO_CONDITIONS_YET not in done.stderr or time.monotonic() > deadline:
+                raise AssertionError(f"kubectl wait for {crd} established: {done.stderr}")
+            time.sleep(0.2)
 
     def kubectl_json(self, *args: str) -> Any:
         """``kubectl ... -o json`` parsed."""

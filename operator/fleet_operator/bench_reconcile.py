@@ -105,6 +105,7 @@ class Bench:
         from kubernetes import client, config
 
         from local_cluster import local
+        from local_cluster.handle import KubeCluster
 
         self.progress = progress
         self.info = local.up(progress=progress)
@@ -113,7 +114,7 @@ class Bench:
         self.custom = client.CustomObjectsApi()
         self.namespace = f"bench-{uuid.uuid4().hex[:6]}"
         self._kubectl("apply", "-f", str(Path(__file__).resolve().parents[2] / "deploy/crds"))
-        self._kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+        KubeCluster(self.info).wait_established()
         self._kubectl("create", "namespace", self.namespace)
         self.operator: subprocess.Popen[bytes] | None = None
 

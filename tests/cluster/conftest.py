@@ -58,7 +58,7 @@ def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
     Modules that need another shape of namespace define their own fixture of this name.
     """
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     name = new_namespace(kube_cluster)
     yield name
     kube_cluster.kubectl("delete", "namespace", name, "--wait=false", check=False)

@@ -193,7 +193,7 @@ def _wait_hog_running(cluster: KubeCluster, namespace: str) -> None:
 @pytest.fixture
 def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     name = new_namespace(kube_cluster)
     put_image_on_node(kube_cluster)  # the build under test, before the discovery server needs it
     node_discovery.start(kube_cluster.info, name)  # where the pods and this test meet

@@ -53,7 +53,7 @@ meanwhile must fit the node's room, or the operator would lower agentMax instead
 @pytest.fixture
 def namespace(kube_cluster: KubeCluster) -> Iterator[str]:
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     name = new_namespace(kube_cluster)
     node_discovery.start(kube_cluster.info, name)  # where the pods and this test meet
     yield name

@@ -281,7 +281,7 @@ def test_decimal_fields_can_be_set_with_set(kube_cluster: KubeCluster, tmp_path:
     assert fleet["spec"]["nmpc"]["weights"]["Qdu"] == [5, 5, 1.5]
     assert fleet["spec"]["nmpc"]["solver"] == "sqp-corridor", "strings stay strings"
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     manifest = tmp_path / "fleet.yaml"
     manifest.write_text(yaml.safe_dump({**fleet, "metadata": {"name": "decimals"}}))
     kube_cluster.kubectl("apply", "--dry-run=server", "-n", "default", "-f", str(manifest))

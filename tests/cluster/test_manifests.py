@@ -36,7 +36,7 @@ def test_deploy_manifests_apply_and_the_operator_lands_on_a_kwok_node(
 ) -> None:
     cluster = kube_cluster
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    cluster.wait_established()
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/namespace.yaml"))
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/serviceaccount.yaml"))
     cluster.kubectl("apply", "-f", str(ROOT / "deploy/operator/rbac.yaml"))

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def cluster(kube_cluster: KubeCluster) -> KubeCluster:
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     return kube_cluster
 
 

@@ -61,7 +61,7 @@ BRIDGED_PORT = 18400
 def cluster(kube_cluster: KubeCluster) -> Iterator[KubeCluster]:
     """The cluster with the image on the node and the node's discovery server running."""
     kube_cluster.kubectl("apply", "-f", str(ROOT / "deploy/crds"))
-    kube_cluster.kubectl("wait", "--for=condition=established", "crd/fleets.cnmpc.io")
+    kube_cluster.wait_established()
     put_image_on_node(kube_cluster)
     namespace = new_namespace(kube_cluster)
     node_discovery.start(kube_cluster.info, namespace, timeout=START_SECONDS)
