@@ -50,8 +50,12 @@ def odometry(agent: int, stamp: Time) -> Odometry:
 
 
 def test_node_commands_its_agents_every_sample_from_received_odometry(
-    transports: tuple[Transport, Transport],
+    transports: tuple[Transport, Transport], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # what `native.load` was asked for is per process (one controller per pod); this node
+    # shares the test session's process, so it starts from an empty record: the functions
+    # other tests loaded (their horizons not built) would make its metric say "mixed"
+    monkeypatch.setattr(native, "_loaded", {})
     node_side, peer = transports
     spec = NmpcSpec(time_budget=60.0)  # behaviour, not speed: no solve becomes a fallback
     controller = CnmpcController(spec, AGENTS, late_safe=True)  # as `fleet cnmpc` runs
