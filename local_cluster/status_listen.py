@@ -17,6 +17,9 @@ import signal
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 
@@ -32,6 +35,27 @@ def spawn() -> subprocess.Popen[str]:
         stdout=subprocess.PIPE,
         text=True,
     )
+
+
+@contextmanager
+def listening(on_status: Callable[[dict[str, Any]], None]) -> Iterator[None]:
+    """While the block runs, call ``on_status`` (on a reader thread) with every status the
+    :func:`spawn`ed listener prints, with the monotonic time it came under ``"at"``."""
+    listener = spawn()
+
+    def read() -> None:
+        assert listener.stdout is not None
+        for line in listener.stdout:
+            on_status({**json.loads(line), "at": time.monotonic()})
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        yield
+    finally:
+        listener.terminate()
+        listener.wait(timeout=30)
+        reader.join(timeout=5)
 
 
 def main() -> int:

@@ -28,7 +28,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -223,21 +222,8 @@ def statuses() -> Iterator[list[dict[str, Any]]]:
     """Every ``/fleet/controller_status`` (with the monotonic time it came) while the block
     runs, from `local_cluster.status_listen` in a child process (a discovery-server client)."""
     seen: list[dict[str, Any]] = []
-    listener = status_listen.spawn()
-
-    def read() -> None:
-        assert listener.stdout is not None
-        for line in listener.stdout:
-            seen.append({**json.loads(line), "at": time.monotonic()})
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
+    with status_listen.listening(seen.append):
         yield seen
-    finally:
-        listener.terminate()
-        listener.wait(timeout=30)
-        reader.join(timeout=5)
 
 
 @contextlib.contextmanager

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
-import threading
-import time
 from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -159,26 +156,16 @@ def controller_statuses() -> Iterator[dict[tuple[str, int], list[StatusSample]]]
     Keyed by (controller, generation): a re-partition may keep a controller's name.
     """
     samples: dict[tuple[str, int], list[StatusSample]] = defaultdict(list)
-    listener = status_listen.spawn()
 
-    def read() -> None:
-        assert listener.stdout is not None
-        for line in listener.stdout:
-            status = json.loads(line)
-            sample = StatusSample(
-                time.monotonic(),
-                status["generation"],
-                status["p95"],
-                status["deadline_misses"],
-                status["solves"],
-            )
-            samples[(status["controller"], sample.generation)].append(sample)
+    def take(status: dict[str, Any]) -> None:
+        sample = StatusSample(
+            status["at"],
+            status["generation"],
+            status["p95"],
+            status["deadline_misses"],
+            status["solves"],
+        )
+        samples[(status["controller"], sample.generation)].append(sample)
 
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
+    with status_listen.listening(take):
         yield samples
-    finally:
-        listener.terminate()
-        listener.wait(timeout=30)
-        reader.join(timeout=5)
