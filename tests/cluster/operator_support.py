@@ -85,6 +85,23 @@ def wait_until(
     raise AssertionError(f"timed out after {timeout}s waiting for {said}; last={last!r}")
 
 
+def wait_for_cpu_raise(
+    cluster: KubeCluster, namespace: str, fleet: str, timeout: float, what: Callable[[], str]
+) -> dict[str, Any]:
+    """The Fleet's status once its adaptive block holds a CPU boost."""
+    return wait_until(
+        lambda: (
+            s
+            if (s := fleet_status(cluster, namespace, fleet))
+            .get("adaptive", {})
+            .get("cpuBoostMillicores")
+            else None
+        ),
+        timeout,
+        what,
+    )
+
+
 def new_namespace(cluster: KubeCluster) -> str:
     name = f"t-{uuid.uuid4().hex[:8]}"
     cluster.kubectl("create", "namespace", name)

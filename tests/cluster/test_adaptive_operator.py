@@ -22,6 +22,7 @@ from operator_support import (
     condition,
     deployments,
     fleet_status,
+    wait_for_cpu_raise,
     wait_until,
 )
 
@@ -103,16 +104,8 @@ def test_an_overloaded_controller_gets_more_cpu_reported_in_status_condition_and
         before = cpu_limit(deployments(cluster, namespace)[0])
         started = time.monotonic()
         with StatusPublisher(cluster, namespace, {"cnmpc-1": OVERLOADED_P95}):
-            status = wait_until(
-                lambda: (
-                    s
-                    if (s := fleet_status(cluster, namespace, FLEET))
-                    .get("adaptive", {})
-                    .get("cpuBoostMillicores")
-                    else None
-                ),
-                60,
-                lambda: f"a CPU raise\n{operator.log()}",
+            status = wait_for_cpu_raise(
+                cluster, namespace, FLEET, 60, lambda: f"a CPU raise\n{operator.log()}"
             )
             reaction = time.monotonic() - started
         print(f"adaptive reaction: CPU raised {reaction:.1f} s after the overload began")

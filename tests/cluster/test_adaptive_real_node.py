@@ -23,7 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from operator_support import OperatorProcess, apply_fleet, fleet_status, new_namespace, wait_until
+from operator_support import (
+    OperatorProcess,
+    apply_fleet,
+    new_namespace,
+    wait_for_cpu_raise,
+    wait_until,
+)
 from real_node_support import (
     StatusSample,
     busy_loop_in,
@@ -116,14 +122,10 @@ def test_an_overloaded_real_pod_is_resized_in_place_by_the_operator(
             ready_at = time.monotonic()
             before = _cpu_limit(pod)
             with busy_loop_in(container_cgroup("cpu", pod, cluster)):
-                status = wait_until(
-                    lambda: (
-                        s
-                        if (s := fleet_status(cluster, namespace, FLEET))
-                        .get("adaptive", {})
-                        .get("cpuBoostMillicores")
-                        else None
-                    ),
+                status = wait_for_cpu_raise(
+                    cluster,
+                    namespace,
+                    FLEET,
                     180,
                     lambda: f"a CPU raise; p95s heard {_heard(statuses)}\n{operator.log()}",
                 )
