@@ -197,7 +197,11 @@ def _proc_state(pid: int) -> str | None:
 
 
 def _is_our_process(pid: int, binary: str) -> bool:
-    """Alive (not a zombie) and still running ``binary``, so a recycled pid is never signalled."""
+    """Alive (not a zombie) and still running ``binary``, so a recycled pid is never signalled.
+
+    The executable is checked as well as argv[0]: a process caught just after its exec (the
+    parent's Popen has returned, the loader is still mapping its libraries, in D state on a
+    slow disk) already has its new executable but no command line yet."""
     state = _proc_state(pid)
     if state is None or state in ("Z", "X"):
         return False
@@ -205,7 +209,14 @@ def _is_our_process(pid: int, binary: str) -> bool:
         argv0 = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0", 1)[0]
     except OSError:
         return False
-    return argv0.decode(errors="replace") == binary
+    return argv0.decode(errors="replace") == binary or _runs_executable(pid, binary)
+
+
+def _runs_executable(pid: int, binary: str) -> bool:
+    try:
+        return Path(os.readlink(f"/proc/{pid}/exe")) == Path(binary).resolve()
+    except OSError:
+        return False
 
 
 def _reap(pid: int) -> None:
