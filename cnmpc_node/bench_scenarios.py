@@ -54,7 +54,7 @@ def bench_file(
     with ``late_safe``): real solve times, the spec's own ``timeBudget``, an answer acting
     at the tick after its solve started and the flown plan continuing when it is late.
     """
-    from cnmpc_node.bench_solver import cold_start
+    from cnmpc_node.bench_solver import MIGRATION_STEPS, cold_start, first_solves
     from cnmpc_node.closed_loop import simulate
 
     nominal = NmpcSpec(horizon=horizon)
@@ -73,6 +73,7 @@ def bench_file(
         handover=plan,
         stop_after_arrival=SETTLE,
         late_safe=late_safe,
+        migrations=() if late_safe else MIGRATION_STEPS,
     )
     times = np.asarray(result.solve_times, dtype=float) * 1e3
     steady = times[1:] if times.size > 1 else times
@@ -98,7 +99,7 @@ def bench_file(
             "p95": float(np.percentile(steady, 95)),
             "max": float(np.max(steady)),
         },
-        "first_solve_ms": float(times[0]),
+        **first_solves(result, steady),
         "cold_solve_ms": cold["cold_solve_s"] * 1e3,
         "deadline_misses": int(np.sum(times > nominal.time_budget * 1e3)),
         "fallbacks": int(result.fallbacks),
@@ -241,6 +242,8 @@ def render_table(report: dict[str, Any]) -> Any:
         "min sep [m]",
         "arrival [s]",
         "first",
+        "first/p95",
+        "CPU",
     ):
         table.add_column(column, justify="left" if column in ("scenario", "solver") else "right")
     for e in report["results"]:
@@ -256,5 +259,7 @@ def render_table(report: dict[str, Any]) -> Any:
             f"{e['min_separation_m']:.3f}",
             arrival,
             f"{e['first_solve_ms']:.1f}",
+            f"{e['first_over_steady_p95']:.1f}",
+            f"{e['first_over_steady_p95_cpu']:.1f}",
         )
     return table

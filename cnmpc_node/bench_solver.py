@@ -32,6 +32,7 @@ from cnmpc_fleet.spec.model import NmpcSpec
 
 if TYPE_CHECKING:
     from cnmpc_node.closed_loop import ClosedLoopResult, Scenario
+    from cnmpc_node.model import FloatArray
 
 SOLVER_NAMES: tuple[str, ...] = next(
     field_info(f).enum or () for f in dataclasses.fields(NmpcSpec) if f.name == "solver"
@@ -56,6 +57,51 @@ MEASURE_BUDGET = 1.0
 COLD_BUDGET = 30.0
 """Budget [s] of the cold solve, so that every solver's closed loop starts from its own plan
 (the notes measured 11-44 s for IPOPT's first solve from a poor guess at 10+ agents)."""
+
+
+MIGRATION_STEPS = (5, 10, 15, 20, 25)
+"""Steps of a lockstep run at which the agents are also handed over to a new controller
+(:func:`cnmpc_node.closed_loop.simulate`'s ``migrations``); with the run's own first solve
+after its hand-over, up to six first solves after a migration per run, mid-manoeuvre as
+well as at the start."""
+
+
+def first_solves(result: ClosedLoopResult, steady_wall_ms: FloatArray) -> dict[str, Any]:
+    """Return the first solves after a migration against the steady solves of the run.
+
+    The samples are the hand-overs of ``result.migrations`` (or the run's first solve alone
+    when it has none). Their median, in wall and in CPU time, is set against the p95 of the
+    run's solves after its first (``steady_wall_ms``, and its CPU times): a single wall sample
+    on a shared machine is as much the scheduler's as the solver's.
+    """
+    steady_cpu = np.asarray(result.cpu_times[1:] or result.cpu_times, dtype=float) * 1e3
+    if result.migrations:
+        wall = np.array([m[1] for m in result.migrations]) * 1e3
+        cpu = np.array([m[2] for m in result.migrations]) * 1e3
+        steps = [int(m[0]) for m in result.migrations]
+    else:
+        wall = np.asarray(result.solve_times[:1], dtype=float) * 1e3
+        cpu = np.asarray(result.cpu_times[:1], dtype=float) * 1e3
+        steps = [0]
+    steady_wall_p95 = float(np.percentile(steady_wall_ms, 95))
+    steady_cpu_p95 = float(np.percentile(steady_cpu, 95))
+    return {
+        "first_solve_ms": float(np.median(wall)),
+        "first_solve": {
+            "steps": steps,
+            "wall_ms": [float(t) for t in wall],
+            "cpu_ms": [float(t) for t in cpu],
+            "median_wall_ms": float(np.median(wall)),
+            "median_cpu_ms": float(np.median(cpu)),
+        },
+        "cpu_ms": {
+            "median": float(np.median(steady_cpu)),
+            "p95": steady_cpu_p95,
+            "max": float(np.max(steady_cpu)),
+        },
+        "first_over_steady_p95": float(np.median(wall)) / max(steady_wall_p95, 1e-9),
+        "first_over_steady_p95_cpu": float(np.median(cpu)) / max(steady_cpu_p95, 1e-9),
+    }
 
 
 def _quiet(done: int, total: int, label: str) -> None:
@@ -90,7 +136,7 @@ def summarize(result: ClosedLoopResult, nominal_budget: float) -> dict[str, Any]
     """Reduce a closed-loop run to the numbers the table shows (times in ms)."""
     steady = np.asarray(result.solve_times[1:], dtype=float) * 1e3
     return {
-        "first_solve_ms": result.solve_times[0] * 1e3,
+        **first_solves(result, steady),
         "median_ms": float(np.median(steady)),
         "p95_ms": float(np.percentile(steady, 95)),
         "max_ms": float(np.max(steady)),
@@ -115,7 +161,7 @@ def bench_one(
     scenario = SCENARIOS[scenario_kind](agents)
     cold_spec = dataclasses.replace(spec, time_budget=max(budget, COLD_BUDGET))
     cold, plan = cold_start(cold_spec, scenario, solver)
-    result = simulate(spec, scenario, steps, solver, handover=plan)
+    result = simulate(spec, scenario, steps, solver, handover=plan, migrations=MIGRATION_STEPS)
     row: dict[str, Any] = {
         "horizon": horizon,
         "agents": agents,
@@ -126,7 +172,6 @@ def bench_one(
     row.update(cold)
     row.update(summarize(result, nominal.time_budget))
     row["cold_over_steady_p95"] = row["cold_solve_s"] * 1e3 / max(row["p95_ms"], 1e-9)
-    row["first_over_steady_p95"] = row["first_solve_ms"] / max(row["p95_ms"], 1e-9)
     from cnmpc_node.calibrate import resident_mib
 
     row["rss_mib"] = resident_mib()
@@ -359,6 +404,7 @@ def render_table(report: dict[str, Any]) -> Any:
         "reach [s]",
         "cold",
         "first/p95",
+        "CPU",
     )
     for column in columns:
         table.add_column(column, justify="right" if column != "solver" else "left")
@@ -382,6 +428,7 @@ def render_table(report: dict[str, Any]) -> Any:
             reach,
             f"{r['cold_solve_s'] * 1e3:.1f}",
             f"{r['first_over_steady_p95']:.1f}",
+            f"{r['first_over_steady_p95_cpu']:.1f}",
         )
     return table
 

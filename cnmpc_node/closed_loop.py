@@ -8,9 +8,10 @@ odometry the controller sees is that old) and a downlink (commands act that much
 
 from __future__ import annotations
 
+import gc
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ from cnmpc_node.controller import Answer, CnmpcController
 from cnmpc_node.model import NX, POSITION, FloatArray, ModelParameters, NumericModel, hover_input
 from cnmpc_node.plan import Plan
 from cnmpc_node.separation import min_pair_distance
-from cnmpc_node.solver import Solution
+from cnmpc_node.solver import Backend, Solution, build_backend
 
 ALTITUDE = 1.5
 """Flight altitude [m] of the scenarios."""
@@ -84,6 +85,8 @@ class ClosedLoopResult:
     scenario: str
     solver: str
     solve_times: list[float] = field(default_factory=list)
+    cpu_times: list[float] = field(default_factory=list)
+    """CPU seconds of each solve, in the order of ``solve_times`` (wall)."""
     iterations: list[int] = field(default_factory=list)
     statuses: list[str] = field(default_factory=list)
     fallbacks: int = 0
@@ -97,6 +100,10 @@ class ClosedLoopResult:
     """Times the controller reported no progress for its window (a jam)."""
     late_ticks: int = 0
     """Late-safe runs: ticks without a ready answer (the flown plan continued)."""
+    migrations: list[tuple[int, float, float]] = field(default_factory=list)
+    """Lockstep runs with ``migrations``: per hand-over (step, wall s, CPU s) of the first
+    solve of the controller that took over; the first entry is the run's own first solve
+    when the run started from a hand-over."""
 
 
 class Plant:
@@ -161,6 +168,7 @@ def simulate(
     stall: Callable[[int], float] | None = None,
     on_loop: Callable[[], None] | None = None,
     loss: float = 0.0,
+    migrations: Sequence[int] = (),
 ) -> ClosedLoopResult:
     """Fly ``scenario`` for ``steps`` control periods with a :class:`CnmpcController`.
 
@@ -186,7 +194,16 @@ def simulate(
     ``loss`` drops each agent's odometry on the uplink and each agent's command on the
     downlink with that probability (seeded, so runs repeat); a lost command leaves the agent
     on the inputs it flies, as the onboard shell keeps its last valid command.
+
+    ``migrations`` (lockstep runs only) are steps at which the agents are also handed over,
+    as in a migration, to a new controller: built and warmed up like a new pod's, on a
+    solver backend of its own (built once per run, reset by each warm-up), given the plan
+    of the run's controller and the same odometry and goals. Its first solve is timed in
+    wall and CPU time (``result.migrations``) and the controller is dropped: the run's
+    controller, solves and commands stay exactly as without it.
     """
+    if migrations and late_safe:
+        raise ValueError("migrations are measured in lockstep runs only")
     rng = np.random.default_rng(13)
     ids = list(range(1, scenario.agents + 1))
     built = time.perf_counter()
@@ -196,6 +213,7 @@ def simulate(
     controller.delay = delay
     if handover is not None:
         controller.handover(handover, 0.0)
+    migrate = _Migrations(spec, ids, solver, cold_start, scenario, delay, migrations)
     plant = Plant(spec, scenario.start, plant_rate)
     for agent, goal in zip(ids, scenario.goals, strict=True):
         controller.update_reference(agent, goal)
@@ -205,6 +223,7 @@ def simulate(
     started = time.perf_counter()
     worker = _Worker(controller, stall)
     solves, busy_until, late = 0, -math.inf, 0.0
+    solved_at = 0.0
     for k in range(steps):
         if paced:
             time.sleep(max(started + k * dt - time.perf_counter(), 0.0))
@@ -223,9 +242,17 @@ def simulate(
         elif now < busy_until - 1e-9:
             step = None  # the inline solve of an earlier tick still runs
         else:
+            if k in migrate.steps and controller.solver.last is not None:
+                migrate.measure(
+                    result, k, controller.solver.last.as_plan(), solved_at, state, stamp
+                )
             step = controller.step(now)
             assert step.solution is not None
             _record_solution(result, step.solution)
+            if k == 0 and handover is not None and migrations:
+                first = step.solution
+                result.migrations.append((0, first.solve_time, first.cpu_time))
+            solved_at = now
             late = stall(solves) if stall is not None else 0.0
             solves += 1
             busy_until = now + max(late, 0.0)
@@ -286,6 +313,51 @@ class _Worker:
         self._ready_at = now + took + max(extra, 0.0)
 
 
+class _Migrations:
+    """The new controllers of a run's hand-overs (``simulate``'s ``migrations``)."""
+
+    def __init__(
+        self,
+        spec: NmpcSpec,
+        ids: list[int],
+        solver: str | None,
+        cold_start: str,
+        scenario: Scenario,
+        delay: float,
+        steps: Sequence[int],
+    ) -> None:
+        self.steps = frozenset(steps)
+        self.spec, self.ids, self.solver = spec, ids, solver
+        self.cold_start, self.scenario, self.delay = cold_start, scenario, delay
+        self.backend: Backend | None = None
+        if self.steps:
+            self.backend = build_backend(spec, len(ids), solver or spec.solver)
+
+    def measure(
+        self,
+        result: ClosedLoopResult,
+        k: int,
+        plan: Plan,
+        plan_time: float,
+        state: FloatArray,
+        stamp: float,
+    ) -> None:
+        """Hand the agents over to a new controller at step ``k`` and time its first solve."""
+        taken = CnmpcController(
+            self.spec, self.ids, self.solver, cold_start=self.cold_start, backend=self.backend
+        )
+        taken.delay = self.delay
+        taken.handover(plan, plan_time)
+        for i, (agent, goal) in enumerate(zip(self.ids, self.scenario.goals, strict=True)):
+            taken.update_reference(agent, goal)
+            taken.update_odometry(agent, state[i], stamp)
+        solution = taken.step(k * self.spec.sampling_time).solution
+        assert solution is not None
+        result.migrations.append((k, solution.solve_time, solution.cpu_time))
+        del taken
+        gc.collect()
+
+
 def _record_solution(result: ClosedLoopResult, solution: Solution) -> None:
     _record(
         result,
@@ -294,6 +366,7 @@ def _record_solution(result: ClosedLoopResult, solution: Solution) -> None:
         solution.status,
         solution.fallback,
     )
+    result.cpu_times.append(solution.cpu_time)
 
 
 def _record(

@@ -89,12 +89,27 @@ class Rollout:
         return Xs, G.reshape(agents, N * NX, N * NU)
 
 
+try:
+    import daqp
+except ImportError:  # a virtualenv made before daqp was a dependency: CasADi's plugin
+    daqp = None
+
+ROW_STEP = 8
+"""Without the ``daqp`` package: CasADi's DAQP plugin has a fixed row count, so a QP is padded
+to the next multiple of this (DAQP pays 0.5-1 us per padding row)."""
+
+
 class DenseQp:
-    """A DAQP solver for dense QPs with a fixed number of rows, evaluated on buffers.
+    """DAQP on dense QPs of up to ``rows`` rows, on preallocated buffers.
 
     With ``slack_cost`` (linear, quadratic) the QP gets one more variable, a slack ``s >= 0``
     with that cost, which the rows marked ``soft`` share (``A x + s >= lba``). Its parts of
-    the data are written once, here, not on every solve.
+    the data are written once, here, not on every solve. Each solve passes DAQP only the
+    rows it has. DAQP is the ``daqp`` package (0.11) when it is installed, else CasADi's DAQP
+    plugin (the answers agree to rounding; the plugin is slower). Measured on the QPs of
+    recorded solves (CPU time, against CasADi 3.8.2's plugin, which sets DAQP up anew on
+    every call and has no warm start): the package takes 0.65-0.69 of the plugin's time per
+    QP, and whole 7- to 14-agent solves 0.85-0.96 of their time.
     """
 
     def __init__(self, n: int, rows: int, slack_cost: tuple[float, float] | None = None) -> None:
@@ -102,21 +117,16 @@ class DenseQp:
         self.rows = rows
         self.soft = slack_cost is not None
         size = n + 1 if self.soft else n
-        structure = {"h": ca.Sparsity.dense(size, size), "a": ca.Sparsity.dense(rows, size)}
-        solver = ca.conic("corridor_qp", "daqp", structure, {"error_on_fail": False})
-        self._f = BufferedFunction(solver)
-        h_in, g_in, a_in, lba_in, uba_in, lbx_in, ubx_in = self._f.args[:7]
-        self._h = h_in.reshape(size, size)
-        self._a = a_in.reshape(size, rows)
-        lba_in[:] = -1.0
-        uba_in[:] = np.inf
+        self._size = size
+        self._h = np.zeros((size, size))
+        self._g = np.zeros(size)
+        self._a = np.zeros((rows, size))
+        self._upper = np.full(size + rows, np.inf)
+        self._lower = np.zeros(size + rows)
         if slack_cost is not None:
-            g_in[n] = slack_cost[0]
+            self._g[n] = slack_cost[0]
             self._h[n, n] = slack_cost[1]
-            lbx_in[n] = 0.0
-            ubx_in[n] = np.inf
-        self._used = 0
-        """Rows written by the last solve; the rest already read ``0 >= -1``."""
+        self._plugins: dict[int, BufferedFunction] = {}
 
     def solve(
         self,
@@ -130,29 +140,52 @@ class DenseQp:
     ) -> FloatArray | None:
         """Solve ``min 1/2 x'Hx + g'x, A x >= lba, lbx <= x <= ubx``; None if DAQP fails.
 
-        ``A`` may have fewer rows than the solver; the rest are padded as ``0 >= -1``. The
-        data is written straight into the solver's buffers (no padded copies). With a slack,
-        ``soft`` (rows,) is the slack's coefficient in each row and the answer is ``x``
-        without it.
+        ``A`` may have fewer rows than the solver. With a slack, ``soft`` (rows,) is the
+        slack's coefficient in each row and the answer is ``x`` without it.
         """
-        _, g_in, _, lba_in, _, lbx_in, ubx_in = self._f.args[:7]
-        m, n = A.shape[0], self.n
+        m, n, size = A.shape[0], self.n, self._size
+        if m > self.rows:
+            raise ValueError(f"{m} rows, more than the {self.rows} this QP was built for")
         self._h[:n, :n] = H
-        g_in[:n] = g
-        self._a[:n, :m] = A.T
+        self._g[:n] = g
+        self._a[:m, :n] = A
         if self.soft:
-            self._a[n, :m] = 0.0 if soft is None else soft
-        lba_in[:m] = lba
-        if self._used > m:
-            self._a[:, m : self._used] = 0.0
-            lba_in[m : self._used] = -1.0
-        self._used = m
-        lbx_in[:n] = lbx
-        ubx_in[:n] = ubx
-        x = self._f()[0]
-        if not self._f.stats()["success"] or not np.all(np.isfinite(x)):
+            self._a[:m, n] = 0.0 if soft is None else soft
+        self._lower[:n] = lbx
+        self._upper[:n] = ubx
+        self._lower[size : size + m] = lba
+        if daqp is None:
+            x = self._plugin_solve(m)
+        else:
+            sense = np.zeros(size + m, dtype=np.intc)
+            upper, lower = self._upper[: size + m], self._lower[: size + m]
+            x, _, exitflag, _ = daqp.solve(self._h, self._g, self._a[:m], upper, lower, sense)
+            if exitflag != 1:
+                return None
+        if x is None or not np.all(np.isfinite(x)):
             return None
-        return x[:n].copy()
+        return np.asarray(x[:n], dtype=float)
+
+    def _plugin_solve(self, m: int) -> FloatArray | None:
+        """Solve the first ``m`` rows with CasADi's DAQP plugin, padded with ``0 >= -1``."""
+        rows = -(-max(m, 1) // ROW_STEP) * ROW_STEP
+        plugin = self._plugins.get(rows)
+        if plugin is None:
+            structure = {
+                "h": ca.Sparsity.dense(self._size, self._size),
+                "a": ca.Sparsity.dense(rows, self._size),
+            }
+            solver = ca.conic("corridor_qp", "daqp", structure, {"error_on_fail": False})
+            plugin = self._plugins[rows] = BufferedFunction(solver)
+        a = np.zeros((rows, self._size))
+        a[:m] = self._a[:m]
+        lba = np.full(rows, -1.0)
+        lba[:m] = self._lower[self._size : self._size + m]
+        size = self._size
+        upper, lower = self._upper[:size], self._lower[:size]
+        no_upper = np.full(rows, np.inf)
+        x = plugin(self._h.T.ravel(), self._g, a.T.ravel(), lba, no_upper, lower, upper)[0]
+        return x.copy() if plugin.stats()["success"] else None
 
 
 @dataclass(frozen=True)

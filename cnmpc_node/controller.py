@@ -23,7 +23,7 @@ from cnmpc_node.model import NX, FloatArray, NumericModel, hover_input
 from cnmpc_node.plan import Plan, brake_plan, rollout_plan, shifted_plan
 from cnmpc_node.predictor import DelayPredictor, SentInput
 from cnmpc_node.progress import ProgressMonitor, ProgressSnapshot, Unjammer
-from cnmpc_node.solver import NmpcSolver, Solution
+from cnmpc_node.solver import Backend, NmpcSolver, Solution
 from cnmpc_node.stats import SolveStats, StatsSnapshot
 from cnmpc_node.validation import (
     Rejection,
@@ -97,6 +97,7 @@ class CnmpcController:
         warm_up: bool = True,
         late_safe: bool = False,
         wall_budget: bool = True,
+        backend: Backend | None = None,
     ) -> None:
         """``late_safe`` selects the late-safe mode: a solve started at one tick computes
         the commands of the next tick, and a tick without a ready answer sends the next
@@ -105,11 +106,14 @@ class CnmpcController:
         its answer is sent as soon as it is ready (lockstep benchmarks).
 
         ``wall_budget`` False: no solve is cut by wall time (a stepped clock, see
-        `cnmpc_node.sim_clock`); each runs to convergence or the iteration cap."""
+        `cnmpc_node.sim_clock`); each runs to convergence or the iteration cap.
+
+        ``backend``: a built solver backend of this size to use instead of the process's
+        cached one (:class:`cnmpc_node.solver.NmpcSolver`)."""
         self.spec = spec
         self.agent_ids = tuple(agent_ids)
         self._index = {agent: i for i, agent in enumerate(self.agent_ids)}
-        self.solver = NmpcSolver(spec, len(self.agent_ids), solver, cold_start)
+        self.solver = NmpcSolver(spec, len(self.agent_ids), solver, cold_start, backend)
         if not wall_budget:
             self.solver.time_budget = None
         if warm_up:

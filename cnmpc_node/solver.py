@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -85,6 +85,9 @@ class Solution:
     solve_time: float
     status: str
     fallback: bool = False
+    cpu_time: float = 0.0
+    """CPU seconds the solving thread spent on the solve (``solve_time`` is wall time: it
+    also counts the time the thread waited for a core)."""
 
     @property
     def command(self) -> FloatArray:
@@ -128,8 +131,17 @@ class NmpcSolver:
     """Solve the CNMPC of a fixed set of agents step after step, warm-starting itself."""
 
     def __init__(
-        self, spec: NmpcSpec, agents: int, solver: str | None = None, cold_start: str = "hover"
+        self,
+        spec: NmpcSpec,
+        agents: int,
+        solver: str | None = None,
+        cold_start: str = "hover",
+        backend: Backend | None = None,
     ) -> None:
+        """``backend`` is a built backend of ``solver`` for (spec, agents) to use instead of
+        the process's cached one (:func:`backend_for`), for a second solver of the same size
+        that must not share the first one's state (a migration's new controller in a
+        benchmark)."""
         if cold_start not in COLD_STARTS:
             raise ValueError(f"cold_start must be one of {COLD_STARTS}, not {cold_start!r}")
         self.spec = spec
@@ -137,7 +149,7 @@ class NmpcSolver:
         self.name = solver or spec.solver
         self.cold_start = cold_start
         self.model = NumericModel(ModelParameters.from_spec(spec), spec.sampling_time)
-        self.backend = backend_for(spec, agents, self.name)
+        self.backend = backend if backend is not None else backend_for(spec, agents, self.name)
         self.u_lower, self.u_upper = input_bounds(spec)
         self.last: Solution | None = None
         self.pairs = pair_indices(agents)
@@ -184,6 +196,7 @@ class NmpcSolver:
         solve starts from the cold-start guess.
         """
         start = time.perf_counter()
+        cpu_start = time.thread_time()
         budget = self.time_budget
         deadline = math.inf if budget is None else start + budget
         refs = self._stage_refs(refs)
@@ -200,6 +213,7 @@ class NmpcSolver:
         else:
             self.backend.forget()
             solution = self.fallback(x0, status, result.iterations, start, warm_start)
+        solution = replace(solution, cpu_time=time.thread_time() - cpu_start)
         self.last = solution
         return solution
 

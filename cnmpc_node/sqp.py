@@ -131,10 +131,7 @@ class CorridorSqp:
         self.min_iterations = min_iterations
         self.refine_above = REFINE_ABOVE
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
-        buckets = _row_buckets(most_rows)
-        solvers = [DenseQp(NU * self.N, rows, SOFT_PENALTY) for rows in buckets]
-        self._qp = [next(qp for qp in solvers if qp.rows >= m) for m in range(buckets[-1] + 1)]
-        """The prebuilt QP solver for each row count: the smallest with at least that many."""
+        self._qp = DenseQp(NU * self.N, most_rows, SOFT_PENALTY)
         for movers in range(1, agents + 1):
             self.rollout.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -373,17 +370,5 @@ class CorridorSqp:
         lbx: FloatArray,
         ubx: FloatArray,
     ) -> FloatArray | None:
-        """Solve a dense QP with the soft slack, on the next prebuilt row count."""
-        return self._qp[A.shape[0]].solve(H, g, A, lba, lbx, ubx, soft)
-
-
-def _row_buckets(most: int) -> list[int]:
-    """Return the row counts of the prebuilt QP solvers, from 8 up to ``most``.
-
-    Each is at most an eighth (and 8 rows) above the one before: DAQP spends about 0.5-1 us
-    on every padding row, and with powers of two a QP of 130 rows paid for 126 of them.
-    """
-    sizes = [8]
-    while sizes[-1] < most:
-        sizes.append(sizes[-1] + max(8, sizes[-1] // 64 * 8))
-    return sizes
+        """Solve a dense QP with the soft slack."""
+        return self._qp.solve(H, g, A, lba, lbx, ubx, soft)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cnmpc_node.bench_solver import render_table, run
@@ -64,6 +65,12 @@ def test_scenario_files_give_one_entry_per_scenario_and_solver_with_the_promised
         assert entry["min_separation_m"] >= 0.8
         assert entry["arrival_s"] is not None and entry["arrival_s"] <= 4.0
         assert entry["deadline_misses"] >= 0 and entry["fallbacks"] == 0
+        first = entry["first_solve"]
+        assert first["steps"][:3] == [0, 5, 10] and len(first["wall_ms"]) == len(first["steps"])
+        assert entry["first_solve_ms"] == pytest.approx(np.median(first["wall_ms"]))
+        assert entry["first_over_steady_p95_cpu"] == pytest.approx(
+            np.median(first["cpu_ms"]) / entry["cpu_ms"]["p95"]
+        )
     (comparison,) = report["comparisons"]
     assert comparison["baseline"] == "ipopt-warm" and comparison["p95_speedup"] > 0
 

@@ -221,3 +221,28 @@ def test_every_shipped_seven_agent_family_arrives_safely_within_a_quarter_of_ipo
     assert result.min_separation >= spec.r_safe, result.min_separation
     assert result.stalls == 0
     assert result.reach_time is not None and result.reach_time <= limit + 1e-9, result.reach_time
+
+
+@pytest.mark.parametrize("solver", ["sqp-corridor", "ipopt-warm"])
+def test_hand_overs_to_new_controllers_are_timed_and_leave_the_run_as_it_was(solver: str) -> None:
+    """Each migration's new controller solves once on its own backend and is dropped: the
+    run's own controller flies exactly as without them (a shared backend would hand it the
+    new controller's trust regions or forget its multipliers)."""
+    from cnmpc_node.bench_solver import cold_start
+
+    scenario = circle_swap(3)
+    _, plan = cold_start(SPEC, scenario, solver)
+    alone = simulate(SPEC, scenario, 16, solver, handover=plan)
+    measured = simulate(SPEC, scenario, 16, solver, handover=plan, migrations=(4, 8, 30))
+    assert np.array_equal(np.array(alone.positions), np.array(measured.positions))
+    assert alone.iterations == measured.iterations
+    assert [step for step, _, _ in measured.migrations] == [0, 4, 8]
+    assert measured.migrations[0][1:] == (measured.solve_times[0], measured.cpu_times[0])
+    assert all(wall > 0.0 and cpu > 0.0 for _, wall, cpu in measured.migrations)
+    assert len(measured.cpu_times) == len(measured.solve_times) == 16
+    assert alone.migrations == []
+
+
+def test_hand_overs_are_measured_in_lockstep_runs_only() -> None:
+    with pytest.raises(ValueError, match="lockstep"):
+        simulate(SPEC, circle_swap(2), 4, late_safe=True, migrations=(2,))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import condensed
 from cnmpc_node.condensed import CostMatrices, DenseQp, Rollout, gauss_newton_qp
 from cnmpc_node.model import NU, NX, ModelParameters, NumericModel, hover_input
 
@@ -68,7 +70,19 @@ def test_gauss_newton_gradient_is_the_cost_gradient_and_the_hessian_is_positive(
     assert np.all(np.linalg.eigvalsh(H) > 0)
 
 
-def test_dense_qp_solves_a_small_constrained_problem_and_reports_infeasibility() -> None:
+@pytest.fixture(params=["package", "casadi-plugin"])
+def daqp_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test on the ``daqp`` package and on CasADi's DAQP plugin (its fallback)."""
+    if request.param == "casadi-plugin":
+        monkeypatch.setattr(condensed, "daqp", None)
+    else:
+        assert condensed.daqp is not None, "the daqp package is a dependency: make setup"
+    return str(request.param)
+
+
+def test_dense_qp_solves_a_small_constrained_problem_and_reports_infeasibility(
+    daqp_path: str,
+) -> None:
     qp = DenseQp(2, 8)
     x = qp.solve(
         np.eye(2), np.zeros(2), np.array([[1.0, 1.0]]), np.array([1.0]), -np.ones(2), np.ones(2)
@@ -80,3 +94,26 @@ def test_dense_qp_solves_a_small_constrained_problem_and_reports_infeasibility()
         )
         is None
     )
+
+
+def test_the_daqp_package_and_casadi_s_plugin_agree_on_a_qp_with_soft_rows(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A QP whose start violates some rows (they share the slack) and whose row count is not
+    a multiple of the plugin's padding: the same answer either way, and a row count above
+    the QP's size is refused."""
+    rng = np.random.default_rng(3)
+    n, m = 12, 13
+    L = rng.normal(size=(n, n))
+    H, g = L @ L.T + n * np.eye(n), rng.normal(size=n)
+    A, lba = rng.normal(size=(m, n)), rng.normal(size=m)
+    soft = (lba > 0.5).astype(float)
+    qp = DenseQp(n, 20, (1e6, 1e4))
+    package = qp.solve(H, g, A, lba, -np.ones(n), np.ones(n), soft)
+    monkeypatch.setattr(condensed, "daqp", None)
+    plugin = DenseQp(n, 20, (1e6, 1e4)).solve(H, g, A, lba, -np.ones(n), np.ones(n), soft)
+    assert package is not None and plugin is not None
+    assert np.max(np.abs(package - plugin)) < 1e-8
+    assert np.all(A @ package - lba >= -1e-6 - soft * 1e3)
+    with pytest.raises(ValueError, match="21 rows"):
+        qp.solve(H, g, np.zeros((21, n)), np.zeros(21), -np.ones(n), np.ones(n))
