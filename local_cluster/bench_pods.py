@@ -15,6 +15,7 @@ Needs `fleet cluster up` and `fleet image build` (the image on the node).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -29,6 +30,7 @@ from cnmpc_fleet.bench.report import print_table, summary, write_json
 from cnmpc_fleet.cli_support.argtypes import bounded_int
 from local_cluster import image, local, node_discovery
 from local_cluster import node as real_node
+from local_cluster.kubectl import Kubectl, KubectlError
 
 Progress = Callable[[str], None]
 FLEET = "bench-pods"
@@ -81,27 +83,6 @@ def _main(args: argparse.Namespace) -> int:
     )
     print(path)
     return 0
-
-
-class Kubectl:
-    def __init__(self, info: local.ClusterInfo) -> None:
-        self.info = info
-
-    def __call__(self, *args: str, input: str | None = None) -> str:
-        result = subprocess.run(
-            [str(self.info.kubectl), f"--kubeconfig={self.info.kubeconfig}", *args],
-            input=input,
-            capture_output=True,
-            text=True,
-            timeout=60,
-            check=False,
-        )
-        if result.returncode != 0:
-            raise RuntimeError(f"kubectl {' '.join(args)}: {result.stderr.strip()}")
-        return result.stdout
-
-    def json(self, *args: str) -> Any:
-        return json.loads(self(*args, "-o", "json"))
 
 
 def fleet_manifest(namespace: str, agents: int) -> str:
@@ -209,12 +190,8 @@ def run(agents: int, repeats: int, progress: Progress) -> dict[str, Any]:
     finally:
         operator.terminate()
         operator.wait(timeout=30)
-        subprocess.run(
-            [str(info.kubectl), f"--kubeconfig={info.kubeconfig}", "delete", "namespace",
-             namespace, "--wait=false"],
-            capture_output=True,
-            check=False,
-        )  # fmt: skip
+        with contextlib.suppress(KubectlError, subprocess.SubprocessError):
+            kubectl("delete", "namespace", namespace, "--wait=false")
     return {
         "bench": "pods",
         "agents": agents,

@@ -27,6 +27,7 @@ from typing import Any
 from cnmpc_fleet.contracts import DISCOVERY_PORT, POD_TRANSPORTS, POD_TRANSPORTS_ENV
 from cnmpc_fleet.ros.dds_env import DISCOVERY_SERVER_ENV, USER_CHOICES
 from local_cluster import image, node
+from local_cluster.kubectl import Kubectl
 from local_cluster.local import (
     LOCAL_CLUSTER_DIR,
     REPO_ROOT,
@@ -75,20 +76,6 @@ def manifests(helm: Path) -> str:
     return result.stdout
 
 
-def _kubectl(info: ClusterInfo, *args: str, input: str | None = None) -> str:
-    result = subprocess.run(
-        [str(info.kubectl), f"--kubeconfig={info.kubeconfig}", *args],
-        input=input,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
-    if result.returncode != 0:
-        raise DiscoveryError(f"kubectl {' '.join(args)}: {result.stderr.strip()}")
-    return result.stdout
-
-
 def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
     """Run the server in ``namespace`` on the real node; return its pod's name once Running.
 
@@ -97,7 +84,7 @@ def start(info: ClusterInfo, namespace: str, timeout: float = 180.0) -> str:
     does not hold the node's port for the next one, and the error says what its pod waits on.
     """
     _put_image_on_node(info)
-    _kubectl(info, "-n", namespace, "apply", "-f", "-", input=manifests(info.bin_dir / "helm"))
+    Kubectl(info)("-n", namespace, "apply", "-f", "-", input=manifests(info.bin_dir / "helm"))
     deadline = time.monotonic() + timeout
     pods: list[dict[str, Any]] = []
     while time.monotonic() < deadline:
@@ -135,7 +122,7 @@ def _put_image_on_node(info: ClusterInfo) -> None:
 def stop(info: ClusterInfo, namespace: str, timeout: float = 120.0) -> None:
     """Delete the server and wait until its pod is gone (it frees the node's port)."""
     name = f"{NAME}-discovery"
-    _kubectl(info, "-n", namespace, "delete", "deployment,service", name, "--ignore-not-found")
+    Kubectl(info)("-n", namespace, "delete", "deployment,service", name, "--ignore-not-found")
     deadline = time.monotonic() + timeout
     while _pods(info, namespace):
         if time.monotonic() > deadline:
@@ -146,9 +133,7 @@ def stop(info: ClusterInfo, namespace: str, timeout: float = 120.0) -> None:
 
 
 def _pods(info: ClusterInfo, namespace: str) -> list[dict[str, Any]]:
-    listed = json.loads(
-        _kubectl(info, "-n", namespace, "get", "pods", "-l", SELECTOR, "-o", "json")
-    )
+    listed = json.loads(Kubectl(info)("-n", namespace, "get", "pods", "-l", SELECTOR, "-o", "json"))
     items: list[dict[str, Any]] = listed["items"]
     return items
 

@@ -42,7 +42,8 @@ from cnmpc_fleet.spec.parse import parse_spec
 from fleet_app.experiment.cores import cores_lines, fleet_limit_cores, migration_cores
 from local_cluster import cpu_weights, image, local, node_discovery, status_listen
 from local_cluster import node as real_node
-from local_cluster.bench_pods import Kubectl, fleet_pods, is_ready, wait_for
+from local_cluster.bench_pods import fleet_pods, is_ready, wait_for
+from local_cluster.kubectl import Kubectl
 
 Progress = Callable[[str], None]
 FLEET = "pod-limits"

@@ -106,6 +106,7 @@ class Bench:
 
         from local_cluster import local
         from local_cluster.handle import KubeCluster
+        from local_cluster.kubectl import Kubectl
 
         self.progress = progress
         self.info = local.up(progress=progress)
@@ -113,19 +114,11 @@ class Bench:
         self.core = client.CoreV1Api()
         self.custom = client.CustomObjectsApi()
         self.namespace = f"bench-{uuid.uuid4().hex[:6]}"
+        self._kubectl = Kubectl(self.info, timeout=300)
         self._kubectl("apply", "-f", str(Path(__file__).resolve().parents[2] / "deploy/crds"))
         KubeCluster(self.info).wait_established()
         self._kubectl("create", "namespace", self.namespace)
         self.operator: subprocess.Popen[bytes] | None = None
-
-    def _kubectl(self, *args: str, stdin: str | None = None) -> None:
-        subprocess.run(
-            [str(self.info.kubectl), f"--kubeconfig={self.info.kubeconfig}", *args],
-            input=stdin.encode() if stdin else None,
-            check=True,
-            capture_output=True,
-            timeout=300,
-        )
 
     def start_operator(self, log: Path) -> None:
         env = {**os.environ, "KUBECONFIG": str(self.info.kubeconfig)}
@@ -175,7 +168,7 @@ class Bench:
             "metadata": {"name": FLEET_NAME, "namespace": self.namespace},
             "spec": {"agents": agents, "agentMax": agent_max, "resources": BENCH_RESOURCES},
         }
-        self._kubectl("apply", "-f", "-", stdin=json.dumps(body))
+        self._kubectl("apply", "-f", "-", input=json.dumps(body))
 
     def time_operator(self, agents: int, agent_max: int) -> float:
         controllers = -(-agents // agent_max)
@@ -196,7 +189,7 @@ class Bench:
         )
         document = json.dumps({"apiVersion": "v1", "kind": "List", "items": objects})
         start = time.monotonic()
-        self._kubectl("apply", "--server-side", "-f", "-", stdin=document)
+        self._kubectl("apply", "--server-side", "-f", "-", input=document)
         _wait(lambda: self.running_pods() == len(plan.controllers), 300)
         elapsed = time.monotonic() - start
         self._kubectl(
