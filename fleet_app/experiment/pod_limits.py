@@ -43,6 +43,7 @@ from fleet_app.experiment.cores import cores_lines, fleet_limit_cores, migration
 from local_cluster import cpu_weights, image, local, node_discovery, status_listen
 from local_cluster import node as real_node
 from local_cluster.bench_pods import fleet_pods, is_ready, wait_for
+from local_cluster.busy_loops import busy_loops
 from local_cluster.kubectl import Kubectl
 
 Progress = Callable[[str], None]
@@ -228,18 +229,6 @@ def statuses() -> Iterator[list[dict[str, Any]]]:
 
 
 @contextlib.contextmanager
-def host_load(loops: int) -> Iterator[None]:
-    """``loops`` busy loops in this process's cgroup, at its nice value, while the block runs."""
-    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(loops)]
-    try:
-        yield
-    finally:
-        for burner in burners:
-            burner.kill()
-            burner.wait()
-
-
-@contextlib.contextmanager
 def pods_shares(state_dir: Path, shares: int | None) -> Iterator[int | None]:
     """The pods' cgroup at ``shares`` while the block runs (None: as it is); yields the
     weight it has meanwhile."""
@@ -296,7 +285,7 @@ def _measure(
         )
         usage = _container_cgroup(info.state_dir, "cpuacct", container_id) / "cpuacct.usage"
         time.sleep(WARM_UP_SECONDS)
-        with host_load(loops), pods_shares(info.state_dir, shares) as held:
+        with busy_loops(loops), pods_shares(info.state_dir, shares) as held:
             start, used_from = time.monotonic(), int(usage.read_text())
             time.sleep(seconds)
             end, used_to = time.monotonic(), int(usage.read_text())

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,6 +14,7 @@ from cnmpc_fleet.contracts import FLEET_LABEL
 from local_cluster import image, local, node_discovery, status_listen
 from local_cluster import node as real_node
 from local_cluster.bench_pods import RESOURCES as SMALL_RESOURCES
+from local_cluster.busy_loops import busy_loops
 from local_cluster.handle import KubeCluster
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -111,13 +110,6 @@ def container_cgroup(hierarchy: str, pod: dict[str, Any], cluster: KubeCluster) 
     return found[0]
 
 
-HOG_LOOP = (
-    "import os, sys\nos.setpriority(os.PRIO_PROCESS, 0, int(sys.argv[1]))\nwhile True:\n    pass\n"
-)
-"""A busy loop at the nice level given, so that its weight inside the cgroup equals the
-container's own processes' whatever nice the test (and the node it started) runs at."""
-
-
 @contextmanager
 def busy_loop_in(cgroup: Path, loops: int = 3) -> Iterator[list[int]]:
     """``loops`` busy loops (children of the test) moved into a container's cgroup v1 ``cpu``
@@ -126,18 +118,8 @@ def busy_loop_in(cgroup: Path, loops: int = 3) -> Iterator[list[int]]:
     before the pod may go."""
     first = int((cgroup / "cgroup.procs").read_text().split()[0])
     nice = os.getpriority(os.PRIO_PROCESS, first)
-    hogs = [
-        subprocess.Popen([sys.executable, "-c", HOG_LOOP, str(nice)], stdin=subprocess.DEVNULL)
-        for _ in range(loops)
-    ]
-    try:
-        for hog in hogs:
-            (cgroup / "cgroup.procs").write_text(str(hog.pid))
-        yield [hog.pid for hog in hogs]
-    finally:
-        for hog in hogs:
-            hog.kill()
-            hog.wait(timeout=30)
+    with busy_loops(loops, nice=nice, cgroup=cgroup) as pids:
+        yield pids
 
 
 @dataclass(frozen=True)
