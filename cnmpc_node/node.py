@@ -1,6 +1,7 @@
 """The CNMPC ROS 2 node: a thin shell that feeds the controller core and publishes commands.
 
-Callbacks only queue messages; the control loop drains the queue, steps the core once per
+The agents' inputs are polled subscriptions taken at each tick (callbacks that only queue with
+``use_sim_time``); the control loop drains them, steps the core once per
 ``samplingTime`` on a steady clock, publishes one command per agent, and publishes the
 solve statistics on ``/fleet/controller_status`` once a second. With ``use_sim_time`` the
 loop steps on the odometry instead (`cnmpc_node.sim_clock`): once per control tick of the
@@ -23,7 +24,7 @@ from typing import Any
 from cnmpc_fleet.command_auth import sign
 from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic, instance_controller_id
 from cnmpc_fleet.http.probes import histogram_lines, metric_lines
-from cnmpc_fleet.ros import Publisher, Transport, topics
+from cnmpc_fleet.ros import PolledSubscription, Publisher, Transport, topics
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import Header, MultiDOFJointTrajectory, Odometry, Time
 from cnmpc_node import native
@@ -94,6 +95,8 @@ class CnmpcNode:
         """the control tick of the simulation's clock stepped last (``use_sim_time``)"""
         self.command_key = command_key
         self.inbox: deque[tuple[str, int, Any]] = deque()
+        self._polled: list[tuple[str, int, PolledSubscription[Any]]] = []
+        """(leaf, agent, subscription) of the inputs `drain` takes (on the wall clock)"""
         self.ready = False
         """True from a valid solution until ``READY_LOST_AFTER`` steps in a row without one."""
         self._invalid_steps = 0
@@ -118,7 +121,12 @@ class CnmpcNode:
         """A solve made in :meth:`tick` itself (no worker), sent at the next tick."""
 
     def start(self) -> None:
-        """Create the publishers and subscriptions of every agent."""
+        """Create the publishers and subscriptions of every agent.
+
+        On the wall clock the agents' inputs are polled subscriptions, taken once per tick
+        in `drain`: the loop reads them only then, and a 50 Hz odometry stream through the
+        executor's callbacks cost the node several times its take (`cnmpc_fleet.ros.transport`).
+        With ``use_sim_time`` they are callbacks, because the loop wakes on their arrival."""
         for agent in self.identity.agents:
             self._publishers[agent] = self.transport.publisher(
                 agent_topic(agent, "command"), AttitudeThrustCommand, topics.STREAM_PUBLISHER
@@ -128,9 +136,12 @@ class CnmpcNode:
                 ("reference", MultiDOFJointTrajectory),
                 ("link", LinkState),
             ):
-                self.transport.subscribe(
-                    agent_topic(agent, leaf), kind, self._queue(leaf, agent), QOS_OF[leaf]
-                )
+                topic = agent_topic(agent, leaf)
+                if self.use_sim_time:
+                    self.transport.subscribe(topic, kind, self._queue(leaf, agent), QOS_OF[leaf])
+                else:
+                    polled = self.transport.subscribe_polled(topic, kind, QOS_OF[leaf])
+                    self._polled.append((leaf, agent, polled))
         self._status = self.transport.publisher(
             CONTROLLER_STATUS_TOPIC, ControllerStatus, topics.STATUS_QOS
         )
@@ -143,7 +154,9 @@ class CnmpcNode:
         return queue
 
     def drain(self) -> None:
-        """Hand every queued message to the core (on the control thread)."""
+        """Hand every queued and polled message to the core (on the control thread)."""
+        for leaf, agent, polled in self._polled:
+            self.inbox.extend((leaf, agent, msg) for msg in polled.take())
         while self.inbox:
             leaf, agent, msg = self.inbox.popleft()
             if leaf == "odometry":

@@ -15,7 +15,9 @@ The bytes are rmw_fastrtps_cpp's own: `tests/ros/test_ros_wire.py` checks them a
 
 Threading: each transport spins a SingleThreadedExecutor on a thread of its own, so callbacks
 run there one at a time. A callback that raises is logged and the message dropped; unhandled,
-the exception would end the executor's spin and all delivery.
+the exception would end the executor's spin and all delivery. Polled subscriptions
+(`RclpyPolledSubscription`) are outside the executor: the caller takes their messages on its
+own thread.
 """
 
 from __future__ import annotations
@@ -35,7 +37,9 @@ from rclpy.exceptions import (
     ParameterException,
 )
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.type_support import check_is_valid_msg_type
 
 from cnmpc_fleet.ros import cdr
 from cnmpc_fleet.ros.schema import per_class, ros_type_of
@@ -45,6 +49,7 @@ from cnmpc_fleet.ros.transport import (
     M,
     Parameter,
     ParameterValue,
+    PolledSubscription,
     Publisher,
     Qos,
     Reliability,
@@ -167,6 +172,58 @@ class RclpySubscription(Subscription):
         return int(self._node.count_publishers(self.topic))
 
 
+class RclpyPolledSubscription(PolledSubscription[M]):
+    """A subscription no executor waits on: `take` reads the DDS reader's history directly.
+
+    It is made with rclpy's own constructor of the C subscription (what
+    ``Node.create_subscription`` calls), and is never registered with the node, so the
+    executor thread does not wake for its messages; a take is one call into the middleware per
+    message (raw CDR) plus `cdr.decode`, on the caller's thread.
+    """
+
+    def __init__(self, node: Any, topic: str, msg_type: type[M], qos: Qos) -> None:
+        self._node = node
+        self._msg_type: type[Any] = msg_type
+        self._ros_class = ros_class(msg_type)
+        # Imports the type support, as Node.create_subscription does first.
+        check_is_valid_msg_type(self._ros_class)  # type: ignore[no-untyped-call]
+        self._lock = threading.Lock()
+        self._closed = False
+        with node.handle:
+            self._handle = _rclpy.Subscription(
+                node.handle,
+                self._ros_class,
+                topic,
+                ros_qos(qos).get_c_qos_profile(),  # type: ignore[no-untyped-call]
+            )
+        self.topic = str(self._handle.get_topic_name())
+
+    def take(self) -> list[M]:
+        taken: list[M] = []
+        with self._lock:
+            if self._closed:
+                return taken
+            while True:
+                with self._handle:
+                    received = self._handle.take_message(self._ros_class, True)
+                if received is None:
+                    return taken
+                try:
+                    taken.append(cdr.decode(received[0], self._msg_type))
+                except Exception:
+                    log.exception("cannot decode a message on %s; dropped", self.topic)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._handle.destroy_when_not_in_use()
+
+    def publisher_count(self) -> int:
+        return int(self._node.count_publishers(self.topic))
+
+
 class RclpyTransport(Transport):
     """Own one rclpy context, node and executor thread."""
 
@@ -185,7 +242,7 @@ class RclpyTransport(Transport):
         )
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
-        self._subscriptions: list[RclpySubscription] = []
+        self._subscriptions: list[RclpySubscription | RclpyPolledSubscription[Any]] = []
         self._topic_types: dict[str, type[Any]] = {}
         self._closed = False
         self._thread = threading.Thread(
@@ -231,6 +288,15 @@ class RclpyTransport(Transport):
         self.check_open()
         self._claim(self._node.resolve_topic_name(topic), msg_type)
         subscription = RclpySubscription(self._node, topic, msg_type, callback, qos)
+        self._subscriptions.append(subscription)
+        return subscription
+
+    def subscribe_polled(
+        self, topic: str, msg_type: type[M], qos: Qos = DEFAULT
+    ) -> PolledSubscription[M]:
+        self.check_open()
+        self._claim(self._node.resolve_topic_name(topic), msg_type)
+        subscription = RclpyPolledSubscription(self._node, topic, msg_type, qos)
         self._subscriptions.append(subscription)
         return subscription
 

@@ -11,13 +11,21 @@ Threading: each Transport delivers its callbacks on one backend thread of its ow
 executor thread), never on the thread that subscribed and never two at once for the same
 Transport. A callback that blocks delays the other callbacks of its Transport, so callbacks
 should hand work to the core or a queue. `publish` may be called from any thread.
+
+A *polled* subscription (`Transport.subscribe_polled`) has no callback: the middleware keeps
+the newest ``qos.depth`` messages and the caller takes them when it wants them. For a loop
+that reads a 50 Hz stream once per 10 Hz tick this is the cheap way in: on rclpy a callback
+costs its executor 320-380 us per message and a take 50 us (measured on the 2-core machine,
+5 odometry streams at 50 Hz, `docs/architecture.md`).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import threading
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -114,6 +122,53 @@ class Subscription(ABC):
         """Return how many publishers are matched now."""
 
 
+class PolledSubscription(ABC, Generic[M]):
+    """Keep the newest messages of one topic until they are taken; no callback, no thread."""
+
+    topic: str
+
+    @abstractmethod
+    def take(self) -> list[M]:
+        """Return the messages received since the last take, oldest first: at most the
+        subscription's ``qos.depth`` newest (keep-last). Empty once closed."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop receiving (idempotent)."""
+
+    @abstractmethod
+    def publisher_count(self) -> int:
+        """Return how many publishers are matched now."""
+
+
+class _QueuedSubscription(PolledSubscription[M]):
+    """A polled subscription over a callback one: the generic form of any Transport."""
+
+    def __init__(self, transport: Transport, topic: str, msg_type: type[M], qos: Qos) -> None:
+        self._lock = threading.Lock()
+        self._queue: deque[M] = deque(maxlen=qos.depth)
+        self._subscription = transport.subscribe(topic, msg_type, self._keep, qos)
+        self.topic = self._subscription.topic
+
+    def _keep(self, msg: M) -> None:
+        with self._lock:
+            self._queue.append(msg)
+
+    def take(self) -> list[M]:
+        with self._lock:
+            taken = list(self._queue)
+            self._queue.clear()
+        return taken
+
+    def close(self) -> None:
+        self._subscription.close()
+        with self._lock:
+            self._queue.clear()
+
+    def publisher_count(self) -> int:
+        return self._subscription.publisher_count()
+
+
 class Transport(ABC):
     """Own one ROS node (one DDS participant) and its publishers and subscriptions."""
 
@@ -131,6 +186,14 @@ class Transport(ABC):
         self, topic: str, msg_type: type[M], callback: Callable[[M], None], qos: Qos = DEFAULT
     ) -> Subscription:
         """Call `callback(msg)` on the backend thread for every message received on `topic`."""
+
+    def subscribe_polled(
+        self, topic: str, msg_type: type[M], qos: Qos = DEFAULT
+    ) -> PolledSubscription[M]:
+        """Subscribe to `topic` without a callback: `PolledSubscription.take` hands over what
+        arrived (the newest ``qos.depth``). Backends override it where a take is cheaper than a
+        callback (rclpy); this generic form queues from an ordinary subscription."""
+        return _QueuedSubscription(self, topic, msg_type, qos)
 
     @property
     def name(self) -> str:

@@ -4,6 +4,10 @@ A thin shell: it subscribes to every agent's odometry (its position, stamped by 
 clock, against the mission's target at that instant: the tracking error) and link state
 (the proxy's measured delays), and to ``/fleet/controller_status``; once a second it reads
 each running controller's cgroup CPU counter. `record` returns the `ExperimentRecord`.
+
+The odometry is polled (`Transport.subscribe_polled`, every `ODOMETRY_POLL_S`), not taken by
+callbacks: the recorder shares the 2 cores with the cluster it measures, and ten agents' 50 Hz
+odometry through rclpy's executor cost it about 0.15 cores, a take a sixth of that.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from cnmpc_fleet.contracts import CONTROLLER_STATUS_TOPIC, agent_topic
 from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import ControllerStatus, LinkState
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry
-from cnmpc_fleet.ros.transport import Subscription, Transport
+from cnmpc_fleet.ros.transport import PolledSubscription, Subscription, Transport
 from fleet_app.experiment.mission import ExperimentMission
 from fleet_app.experiment.record import (
     AgentDelays,
@@ -31,6 +35,9 @@ from fleet_app.experiment.record import (
 TRACKING_STEP = 0.1
 """s: the tracking error is kept on a 10 Hz grid (the last sample in each step)."""
 CPU_PERIOD = 1.0
+ODOMETRY_POLL_S = 0.05
+"""s between takes of the odometry: within the subscriptions' keep-last depth (5 samples, 0.1 s
+at 50 Hz) and twice per tracking step, so each step keeps a sample even when a take is late."""
 
 
 @dataclass
@@ -80,13 +87,13 @@ class ExperimentRecorder:
         self._traces: dict[str, ControllerTrace] = {}
         self._watched: dict[tuple[str, int], Watched] = {}
         self._stop = threading.Event()
-        self._subscriptions: list[Subscription] = []
+        self._subscriptions: list[Subscription | PolledSubscription[Any]] = []
+        self._odometry: dict[int, PolledSubscription[Odometry]] = {}
         for agent in range(1, max(mission.schedule) + 1):
-            self._subscriptions.append(
-                transport.subscribe(
-                    agent_topic(agent, "odometry"), Odometry, self._odometry_of(agent)
-                )
+            self._odometry[agent] = transport.subscribe_polled(
+                agent_topic(agent, "odometry"), Odometry, topics.STREAM_SUBSCRIBER
             )
+            self._subscriptions.append(self._odometry[agent])
             self._subscriptions.append(
                 transport.subscribe(agent_topic(agent, "link"), LinkState, self._link_of(agent))
             )
@@ -103,11 +110,13 @@ class ExperimentRecorder:
             transport.subscribe(CONTROLLER_STATUS_TOPIC, ControllerStatus, self._status)
         )
         self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
+        self._sampler.start()
 
     def start(self, mission_start: float) -> None:
-        """Begin mission time at wall-clock ``mission_start`` [s since the epoch]."""
+        """Begin mission time at wall-clock ``mission_start`` [s since the epoch]: tracking
+        and CPU samples are kept from now on (odometry before it only gives
+        `first_odometry_stamp`)."""
         self.mission_start = mission_start
-        self._sampler.start()
 
     def mission_time(self, wall: float | None = None) -> float:
         """Return mission time [s] of a wall-clock instant (now by default)."""
@@ -150,28 +159,31 @@ class ExperimentRecorder:
                 controllers=dict(self._traces),
             )
 
-    def _odometry_of(self, agent: int) -> Callable[[Odometry], None]:
-        def take(msg: Odometry) -> None:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
-            if self.first_odometry_stamp is None or stamp < self.first_odometry_stamp:
-                self.first_odometry_stamp = stamp
-            if self.mission_start is None:
-                return
-            now = self.mission_time(stamp)
-            if now < 0 or now > self.mission.duration:
-                return
-            if self.follow_references:
-                target = self._references.get(agent)
-            else:
-                target = self.mission.targets(now, self.together).get(agent)
-            if target is None:
-                return
-            p = msg.pose.pose.position
-            error = math.dist((p.x, p.y, p.z), target)
-            with self._lock:
-                self._errors.bins.setdefault(agent, {})[int(now // TRACKING_STEP)] = error
+    def _take_odometry(self) -> None:
+        """Take every agent's odometry since the last take into the tracking bins."""
+        for agent, subscription in self._odometry.items():
+            for msg in subscription.take():
+                self._track(agent, msg)
 
-        return take
+    def _track(self, agent: int, msg: Odometry) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec / 1e9
+        if self.first_odometry_stamp is None or stamp < self.first_odometry_stamp:
+            self.first_odometry_stamp = stamp
+        if self.mission_start is None:
+            return
+        now = self.mission_time(stamp)
+        if now < 0 or now > self.mission.duration:
+            return
+        if self.follow_references:
+            target = self._references.get(agent)
+        else:
+            target = self.mission.targets(now, self.together).get(agent)
+        if target is None:
+            return
+        p = msg.pose.pose.position
+        error = math.dist((p.x, p.y, p.z), target)
+        with self._lock:
+            self._errors.bins.setdefault(agent, {})[int(now // TRACKING_STEP)] = error
 
     def _reference_of(self, agent: int) -> Callable[[MultiDOFJointTrajectory], None]:
         def take(msg: MultiDOFJointTrajectory) -> None:
@@ -200,8 +212,19 @@ class ExperimentRecorder:
             self._statuses[(msg.controller_id, int(msg.generation))] = msg
 
     def _sample_loop(self) -> None:
-        while not self._stop.wait(CPU_PERIOD):
-            self._sample(time.time())
+        """Take the odometry every `ODOMETRY_POLL_S`; from `start` on, read the cgroups every
+        `CPU_PERIOD`."""
+        next_cpu: float | None = None
+        while not self._stop.wait(ODOMETRY_POLL_S):
+            self._take_odometry()
+            if self.mission_start is None:
+                continue
+            now = time.monotonic()
+            if next_cpu is None:
+                next_cpu = now + CPU_PERIOD
+            elif now >= next_cpu:
+                next_cpu += CPU_PERIOD
+                self._sample(time.time())
 
     def _sample(self, wall: float) -> None:
         with self._lock:

@@ -7,12 +7,21 @@ from __future__ import annotations
 
 from cnmpc_fleet.command_auth import verified
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, LinkState
-from cnmpc_fleet.ros.msgs import Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion
+from cnmpc_fleet.ros.msgs import (
+    Header,
+    MultiDOFJointTrajectory,
+    Odometry,
+    Point,
+    Pose,
+    PoseWithCovariance,
+    Quaternion,
+)
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.controller import CnmpcController
 from cnmpc_node.node import READY_LOST_AFTER, CnmpcNode, NodeIdentity
 from cnmpc_node.predictor import MAX_DELAY
 from cnmpc_node.ros_messages import time_from_seconds
+from cnmpc_node.validation import Rejection
 from udp_proxy.loopback_transport import LoopbackTransport
 
 AGENT = 3
@@ -161,3 +170,34 @@ def test_a_late_safe_node_sends_the_flown_plan_at_every_tick_while_a_solve_stall
     pitches = {round(msg.pitch, 9) for msg in during}
     assert len(pitches) > 1, "the flown plan's successive inputs, not one held command"
     assert all(np.isfinite(msg.thrust) for _, msg in arrivals)
+
+
+def test_on_the_wall_clock_the_inputs_wait_until_a_tick_takes_them() -> None:
+    """The agents' odometry, reference and link state are polled subscriptions: nothing
+    reaches the controller on arrival (no executor callback per 50 Hz sample); the next tick
+    takes everything received since the last one, in order, so the newest odometry counts and
+    a bad sample among them is still refused and counted."""
+    transport = LoopbackTransport()
+    clock = SteppedClock()
+    spec = NmpcSpec(horizon=10)
+    controller = CnmpcController(spec, (AGENT,))
+    node = CnmpcNode(NodeIdentity("cnmpc-1", (AGENT,), 1), transport, controller, clock)
+    node.start()
+    odometry_topic = transport.publisher(f"/uav{AGENT}/odometry", Odometry)
+    link_topic = transport.publisher(f"/uav{AGENT}/link", LinkState)
+    reference_topic = transport.publisher(f"/uav{AGENT}/reference", MultiDOFJointTrajectory)
+    assert odometry_topic.subscription_count() == 1
+    for k in (1, 2, 3):
+        odometry_topic.publish(odometry(T0 + 0.02 * k))
+    bad = odometry(T0 + 0.07)
+    bad.pose.pose.position.z = float("nan")
+    odometry_topic.publish(bad)
+    link_topic.publish(LinkState(agent_id=AGENT, round_trip=0.04))
+    assert reference_topic.subscription_count() == 1
+    assert controller.odometry_stamps() == [float("-inf")], "nothing taken before a tick"
+    assert node.inbox == type(node.inbox)()
+    clock.now = T0 + 0.1
+    node.tick()
+    assert controller.odometry_stamps() == [T0 + 0.06]
+    assert controller.stats.snapshot().rejected == {Rejection.NON_FINITE: 1}
+    assert controller.delay == 0.04
