@@ -41,3 +41,19 @@ def owners(assignment: Assignment | None) -> dict[int, str]:
                 shared.add(agent)
             found[agent] = controller.name
     return {agent: name for agent, name in found.items() if agent not in shared}
+
+
+def migrating(fleet: dict[str, Any]) -> bool:
+    """Say whether a Fleet (as the API returns it) is between two assignments: the operator
+    has not taken ``spec.agents`` into its status yet, or its ``Progressing`` condition says
+    that some controller does not run its assignment yet (the old pods still fly agents)."""
+    status = fleet.get("status") or {}
+    if not status:
+        return False
+    wanted = fleet.get("spec", {}).get("agents")
+    if wanted is not None and int(status.get("agents", -1)) != int(wanted):
+        return True
+    return any(
+        c.get("type") == "Progressing" and c.get("status") == "True"
+        for c in status.get("conditions") or []
+    )

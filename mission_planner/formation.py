@@ -97,6 +97,12 @@ class Crossing:
         step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
         return joined <= (step - 0.5) * self.step_seconds
 
+    def began_before(self, elapsed: float, instant: float) -> bool:
+        """Say whether the step ``elapsed`` seconds after take-off began before ``instant``
+        (seconds after take-off too)."""
+        step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
+        return step * self.step_seconds < instant
+
     def home_at(self, elapsed: float) -> bool:
         """Say whether every agent is (heading) home ``elapsed`` seconds after take-off."""
         return int(max(elapsed, 0.0) // self.step_seconds) % 2 == 0

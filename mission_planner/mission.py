@@ -10,7 +10,13 @@ its agents at the last one).
 
 With a `Crossing`, neighbours exchange anchors in turns while airborne (time counted from
 the first `targets` call after take-off, on the caller's clock, wall time in the node), so
-agents really move and cross instead of hovering in a line.
+agents really move and cross instead of hovering in a line. While the fleet migrates (`hold`:
+the node says so from the Fleet's status) the swaps in force when it began stay in force, so
+no target moves (a swap under way finishes) until the first step that begins after the
+migration; an agent that joins meanwhile climbs above its start. A CNMPC keeps clear only of
+its own agents, and during a hand-over two controllers fly neighbouring agents, each with a
+start transient: a pair sent back home then swung agent 7 of the new controller 0.86 m out of
+its row, 0.80 m from agent 2 of the old one (rSafe 0.8).
 
 `snapshot` / `restore` carry the phase, the anchors and the take-off time across a restart
 of the planner (the node keeps them in an annotation of its Fleet): a planner that came back
@@ -76,6 +82,8 @@ class Mission:
     """the caller's clock [s] at the first `targets` after take-off"""
     joined_at: dict[int, float] = field(default_factory=dict)
     """the caller's clock [s] when an agent that joined in flight was anchored"""
+    held: tuple[float, float | None] | None = None
+    """the caller's clock [s] when the last migration began and ended (None: not yet)"""
 
     def command(self, text: str) -> Refused | None:
         """Take ``takeoff`` or ``land``; refuse anything else."""
@@ -109,6 +117,27 @@ class Mission:
         self.positions.pop(agent_id, None)
         self.anchors.pop(agent_id, None)
         self.joined_at.pop(agent_id, None)
+
+    def hold(self, now: float, migrating: bool) -> None:
+        """Say at ``now`` (the caller's clock [s]) whether the fleet is migrating: a step that
+        begins while it is keeps the swaps in force when the migration began, so no target
+        moves until the first step that begins after it."""
+        if migrating and (self.held is None or self.held[1] is not None):
+            self.held = (now, None)
+        elif not migrating and self.held is not None and self.held[1] is None:
+            self.held = (self.held[0], now)
+
+    def _crossing_time(self, elapsed: float) -> float:
+        """The time after take-off whose swaps apply ``elapsed`` s after it: ``elapsed``
+        itself, or the start of the last migration for a step that began during it."""
+        if self.held is None or self.crossing is None or self.airborne_since is None:
+            return elapsed
+        began = self.held[0] - self.airborne_since
+        ended = None if self.held[1] is None else self.held[1] - self.airborne_since
+        during = not self.crossing.began_before(elapsed, began) and (
+            ended is None or self.crossing.began_before(elapsed, ended)
+        )
+        return max(began, 0.0) if during else elapsed
 
     def needs_position(self, agent_id: int) -> bool:
         """Say whether the targets depend on where the agent is now.
@@ -157,7 +186,7 @@ class Mission:
         if self.phase is Phase.AIRBORNE and self.crossing is not None:
             if self.airborne_since is None:
                 self.airborne_since = now
-            elapsed = now - self.airborne_since
+            elapsed = self._crossing_time(now - self.airborne_since)
             crossing = [
                 agent
                 for agent in points

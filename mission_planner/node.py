@@ -2,8 +2,9 @@
 
 A thin shell around `Mission`: callbacks only queue, and one loop (``rate`` Hz) drains the
 queue, reads the Fleet, patches ``spec.agents`` when a different count was asked for,
-republishes the operator's assignment when its generation moves, and publishes every
-agent's reference. It works on either ROS backend and against any Kubernetes API server.
+republishes the operator's assignment when its generation moves, holds the crossing while
+the Fleet migrates (`assignment.migrating`), and publishes every agent's reference. It works
+on either ROS backend and against any Kubernetes API server.
 
 Topics (docs/architecture.md): in `/fleet/mission/desired_agents` (std_msgs/UInt32),
 `/fleet/mission/command` (std_msgs/String: takeoff, land), `/uav<i>/odometry`; out
@@ -40,7 +41,7 @@ from cnmpc_fleet.ros import topics
 from cnmpc_fleet.ros.fleet_msgs import Assignment
 from cnmpc_fleet.ros.msgs import MultiDOFJointTrajectory, Odometry, String, UInt32
 from cnmpc_fleet.ros.transport import Publisher, Subscription, Transport
-from mission_planner.assignment import assignment_from_status, owners
+from mission_planner.assignment import assignment_from_status, migrating, owners
 from mission_planner.formation import Point
 from mission_planner.kube import MISSION_ANNOTATION
 from mission_planner.mission import Mission, Refused
@@ -144,6 +145,8 @@ class PlannerNode:
                 self._restore(fleet)
             self._reconcile(fleet)
         now = self.clock_ns()
+        if fleet is not None:
+            self.mission.hold(now / 1e9, migrating(fleet))
         targets = self.mission.targets(range(1, self.agents + 1), now / 1e9, self._together)
         self.targets = targets
         self._follow_positions()

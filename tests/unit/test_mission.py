@@ -7,7 +7,7 @@ import json
 import pytest
 
 from cnmpc_fleet.ros.fleet_msgs import Assignment, ControllerAssignment
-from mission_planner.assignment import assignment_from_status, owners
+from mission_planner.assignment import assignment_from_status, migrating, owners
 from mission_planner.formation import Crossing
 from mission_planner.mission import AGENTS_MAX, Mission, Phase, Refused
 
@@ -196,3 +196,43 @@ def test_an_agent_that_joins_in_flight_climbs_before_it_crosses() -> None:
     assert again.targets(range(1, 10), now=19.0) == odd_rows, "a restart keeps the join time"
     later = mission.targets(range(1, 10), now=43.0)  # step 7: the odd rows' pairs again
     assert (later[8], later[9]) == (joined[9], joined[8]), "then they cross like the others"
+
+
+def test_no_target_moves_during_a_migration_until_a_step_begins_after_it() -> None:
+    mission = crossing_mission(10)
+    home = mission.targets(range(1, 11), now=0.0)
+    swapped = mission.targets(range(1, 11), now=7.0)  # step 1: the even rows' pairs
+    assert swapped != home
+    mission.hold(8.0, migrating=True)  # the fleet starts migrating during step 1
+    assert mission.targets(range(1, 11), now=9.0) == swapped, "the swap under way finishes"
+    assert mission.targets(range(1, 11), now=13.0) == swapped, "step 2 would send it home"
+    mission.observe(11, (0.0, 3.0, 0.01))  # joins while the fleet migrates
+    during = mission.targets(range(1, 12), now=19.0)  # step 3 would swap the odd rows
+    assert {a: during[a] for a in range(1, 11)} == swapped
+    assert during[11] == (0.0, 3.0, 1.0), "a joining agent climbs above its start"
+    mission.hold(19.5, migrating=True)  # still migrating: the hold's start stays
+    mission.hold(20.0, migrating=False)
+    assert mission.targets(range(1, 12), now=21.0) == during, "step 3 began during it"
+    after = mission.targets(range(1, 12), now=25.0)  # step 4, begun after it: home
+    assert {a: after[a] for a in range(1, 11)} == home
+    later = mission.targets(range(1, 12), now=31.0)  # step 5: the even rows' pairs again
+    assert {a: later[a] for a in range(1, 11)} == swapped
+    mission.hold(32.0, migrating=True)  # a second migration freezes step 5's swaps
+    assert mission.targets(range(1, 12), now=37.0) == later
+
+
+def test_a_fleet_migrates_until_the_operator_runs_every_controllers_assignment() -> None:
+    def fleet(agents: int, status_agents: int, progressing: str) -> dict[str, object]:
+        status = {
+            "agents": status_agents,
+            "conditions": [
+                {"type": "Ready", "status": "False"},  # e.g. a problem: not a migration
+                {"type": "Progressing", "status": progressing},
+            ],
+        }
+        return {"spec": {"agents": agents}, "status": status}
+
+    assert not migrating(fleet(7, 7, "False"))
+    assert migrating(fleet(10, 7, "False")), "the operator has not taken the new count yet"
+    assert migrating(fleet(10, 10, "True")), "a controller does not run its assignment yet"
+    assert not migrating({"spec": {"agents": 4}, "status": {}}), "no operator status yet"

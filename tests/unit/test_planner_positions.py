@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from cnmpc_fleet.ros.msgs import Odometry, Point, Pose, PoseWithCovariance, String
+from mission_planner.formation import Crossing
 from mission_planner.mission import Mission, Phase
 from mission_planner.node import PlannerNode
 from udp_proxy.loopback_transport import LoopbackTransport
@@ -107,4 +108,48 @@ def test_a_fleet_that_shrinks_closes_the_leaving_agents_odometry() -> None:
     fleets.agents = 2
     node.step()
     assert node.followed == [1, 2] and _subscribed(transport, range(1, 4)) == [1, 2]
+    node.close()
+
+
+def test_the_planner_holds_every_target_while_the_fleet_migrates() -> None:
+    """The Fleet's status drives the hold: no reference moves while a controller does not
+    run its assignment yet (``Progressing``), and the crossing resumes at the next step."""
+
+    class _Migrating(_Fleets):
+        progressing = False
+
+        def get(self) -> dict[str, Any]:
+            fleet = super().get()
+            fleet["status"]["agents"] = self.agents
+            fleet["status"]["conditions"] = [
+                {"type": "Progressing", "status": str(self.progressing)}
+            ]
+            return fleet
+
+    transport = LoopbackTransport()
+    fleets = _Migrating(2)
+    clock = [0]
+    node = PlannerNode(
+        transport, fleets, Mission(crossing=Crossing(6.0)), clock_ns=lambda: clock[0]
+    )
+    node.step()
+    _odometry(transport, 1, 0.0, 0.0)
+    _odometry(transport, 2, 1.5, 0.0)
+    transport.deliver("/fleet/mission/command", String("takeoff"), latched=False)
+
+    def at(seconds: float) -> dict[int, tuple[float, float, float]]:
+        clock[0] = int(seconds * 1e9)
+        node.step()
+        return dict(node.targets)
+
+    home = at(0.0)
+    swapped = at(7.0)
+    assert swapped == {1: home[2], 2: home[1]}
+    fleets.progressing = True
+    assert at(8.0) == swapped
+    assert at(13.0) == swapped, "step 2 would have sent them home"
+    fleets.progressing = False
+    assert at(14.0) == swapped, "step 2 began while the fleet migrated"
+    assert at(19.0) == home, "step 3 began after it"
+    assert at(31.0) == swapped, "and the crossing goes on"
     node.close()
