@@ -3,48 +3,53 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from cnmpc_fleet import __version__
 from cnmpc_fleet.cli_support.errors import OneLineParser
-from cnmpc_fleet.ros import discovery_server as discovery_cmd
-from cnmpc_node import calibrate as calibrate_cmd
-from cnmpc_node import cli as cnmpc_cli
-from fleet_app.cli import bench_cmd, cluster_cmd, crd_cmd, image_cmd, operator_cmd, plan_cmd
-from fleet_app.cli.optional import optional_module
-from fleet_app.demo import cli as demo_cli
-from fleet_app.experiment import cli as experiment_cli
-from mission_planner import cli as planner_cli
-from udp_proxy import cli as proxy_cli
+from fleet_app.cli.optional import MissingExtra, optional_module
 
-sim_cli = optional_module("sim.cli", "sim", "sim")
-
-SUBCOMMANDS = (
-    discovery_cmd,
-    plan_cmd,
-    crd_cmd,
-    image_cmd,
-    operator_cmd,
-    cluster_cmd,
-    cnmpc_cli,
-    calibrate_cmd,
-    proxy_cli,
-    sim_cli,
-    bench_cmd,
-    demo_cli,
-    experiment_cli,
-    planner_cli,
+SUBCOMMANDS: tuple[tuple[str, str], ...] = (
+    ("discovery-server", "cnmpc_fleet.ros.discovery_server"),
+    ("plan", "fleet_app.cli.plan_cmd"),
+    ("crd", "fleet_app.cli.crd_cmd"),
+    ("image", "fleet_app.cli.image_cmd"),
+    ("operator", "fleet_app.cli.operator_cmd"),
+    ("cluster", "fleet_app.cli.cluster_cmd"),
+    ("cnmpc", "cnmpc_node.cli"),
+    ("calibrate", "cnmpc_node.calibrate"),
+    ("proxy", "udp_proxy.cli"),
+    ("sim", "sim.cli"),
+    ("bench", "fleet_app.cli.bench_cmd"),
+    ("demo", "fleet_app.demo.cli"),
+    ("experiment", "fleet_app.experiment.cli"),
+    ("planner", "mission_planner.cli"),
 )
+"""Each subcommand's name and the module that registers it, imported only when needed: a pod
+runs one subcommand (`fleet cnmpc ...`), and importing all fourteen cost every CNMPC pod's
+start 0.17 CPU s more than its own (0.56 against 0.39 s, measured here without MuJoCo, as in
+the image), paid while the running controllers fly a migration on the same 2 cores."""
+OPTIONAL_EXTRAS = {"sim": "sim"}
+"""Subcommands whose module needs an extra the image lacks (they register a stand-in)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the `fleet` parser with every subcommand registered."""
+def _module(name: str, path: str) -> ModuleType | MissingExtra:
+    if name in OPTIONAL_EXTRAS:
+        return optional_module(path, name, OPTIONAL_EXTRAS[name])
+    return importlib.import_module(path)
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Build the `fleet` parser with every subcommand registered (``only``: just that one)."""
     parser = OneLineParser(prog="fleet", description="Cloud scheduling of CNMPCs for UAV swarms")
     parser.add_argument("--version", action="version", version=f"fleet {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    for module in SUBCOMMANDS:
-        module.add_subcommand(subparsers)
+    for name, path in SUBCOMMANDS:
+        if only is None or name == only:
+            _module(name, path).add_subcommand(subparsers)
     return parser
 
 
@@ -58,7 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     own, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     use_ros_args(ros_args)
-    args = build_parser().parse_args(own)
+    named = own[0] if own and own[0] in dict(SUBCOMMANDS) else None
+    args = build_parser(named).parse_args(own)
     return int(args.func(args))
 
 
