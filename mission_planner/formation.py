@@ -9,6 +9,7 @@ what the NMPC's collision constraint is for. `Crossing` schedules swaps for a wh
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 
@@ -102,6 +103,14 @@ class Crossing:
         (seconds after take-off too)."""
         step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
         return step * self.step_seconds < instant
+
+    def home_step_since(self, elapsed: float, instant: float) -> bool:
+        """Say whether a step in which every agent is home began at or after ``instant`` and
+        no later than the step ``elapsed`` seconds after take-off (both after take-off)."""
+        step = int(elapsed // self.step_seconds) if elapsed >= 0 else 0
+        first = max(0, math.ceil(instant / self.step_seconds - 1e-9))
+        first += first % 2
+        return step >= first
 
     def home_at(self, elapsed: float) -> bool:
         """Say whether every agent is (heading) home ``elapsed`` seconds after take-off."""

@@ -12,11 +12,12 @@ With a `Crossing`, neighbours exchange anchors in turns while airborne (time cou
 the first `targets` call after take-off, on the caller's clock, wall time in the node), so
 agents really move and cross instead of hovering in a line. While the fleet migrates (`hold`:
 the node says so from the Fleet's status) the swaps in force when it began stay in force, so
-no target moves (a swap under way finishes) until the first step that begins after the
-migration; an agent that joins meanwhile climbs above its start. A CNMPC keeps clear only of
-its own agents, and during a hand-over two controllers fly neighbouring agents, each with a
-start transient: a pair sent back home then swung agent 7 of the new controller 0.86 m out of
-its row, 0.80 m from agent 2 of the old one (rSafe 0.8).
+no target moves (a swap under way finishes) until the first home step that begins after the
+migration (a held swap undone at the start of another row's swap would move neighbouring rows
+at once: seen in a full run, 0.40 m); an agent that joins meanwhile climbs above its start.
+A CNMPC keeps clear only of its own agents, and during a hand-over two controllers fly
+neighbouring agents, each with a start transient: a pair sent back home then swung agent 7 of
+the new controller 0.86 m out of its row, 0.80 m from agent 2 of the old one (rSafe 0.8).
 
 `snapshot` / `restore` carry the phase, the anchors and the take-off time across a restart
 of the planner (the node keeps them in an annotation of its Fleet): a planner that came back
@@ -121,7 +122,7 @@ class Mission:
     def hold(self, now: float, migrating: bool) -> None:
         """Say at ``now`` (the caller's clock [s]) whether the fleet is migrating: a step that
         begins while it is keeps the swaps in force when the migration began, so no target
-        moves until the first step that begins after it."""
+        moves until the first home step that begins after it."""
         if migrating and (self.held is None or self.held[1] is not None):
             self.held = (now, None)
         elif not migrating and self.held is not None and self.held[1] is None:
@@ -129,15 +130,18 @@ class Mission:
 
     def _crossing_time(self, elapsed: float) -> float:
         """The time after take-off whose swaps apply ``elapsed`` s after it: ``elapsed``
-        itself, or the start of the last migration for a step that began during it."""
+        itself, or the start of the last migration for a step that began during it or after
+        it but before the first home step: a held swap is undone only in a home step, as in
+        the unheld schedule (neighbouring rows never move at once)."""
         if self.held is None or self.crossing is None or self.airborne_since is None:
             return elapsed
         began = self.held[0] - self.airborne_since
+        if self.crossing.began_before(elapsed, began):
+            return elapsed
         ended = None if self.held[1] is None else self.held[1] - self.airborne_since
-        during = not self.crossing.began_before(elapsed, began) and (
-            ended is None or self.crossing.began_before(elapsed, ended)
-        )
-        return max(began, 0.0) if during else elapsed
+        if ended is not None and self.crossing.home_step_since(elapsed, ended):
+            return elapsed
+        return max(began, 0.0)
 
     def needs_position(self, agent_id: int) -> bool:
         """Say whether the targets depend on where the agent is now.

@@ -236,3 +236,19 @@ def test_a_fleet_migrates_until_the_operator_runs_every_controllers_assignment()
     assert migrating(fleet(10, 7, "False")), "the operator has not taken the new count yet"
     assert migrating(fleet(10, 10, "True")), "a controller does not run its assignment yet"
     assert not migrating({"spec": {"agents": 4}, "status": {}}), "no operator status yet"
+
+
+def test_a_held_swap_is_undone_only_in_a_home_step_never_as_the_next_row_swaps() -> None:
+    """The full run's 0.40 m: a swap held through a migration was undone at the step where
+    the neighbouring row's pairs began to swap, so both rows moved at once."""
+    mission = crossing_mission(10)
+    home = mission.targets(range(1, 11), now=0.0)
+    odd_rows = mission.targets(range(1, 11), now=19.0)  # step 3: the odd rows' pairs
+    mission.hold(20.0, migrating=True)
+    mission.hold(26.0, migrating=False)  # over during step 4 (home, but begun during it)
+    assert mission.targets(range(1, 11), now=27.0) == odd_rows
+    step_5 = mission.targets(range(1, 11), now=31.0)  # the even rows' step: not a home one
+    assert step_5 == odd_rows, "neighbouring rows never move at once"
+    assert mission.targets(range(1, 11), now=37.0) == home, "step 6: home"
+    again = mission.targets(range(1, 11), now=43.0)  # step 7: the odd rows' pairs again
+    assert again == odd_rows

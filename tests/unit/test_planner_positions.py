@@ -150,6 +150,7 @@ def test_the_planner_holds_every_target_while_the_fleet_migrates() -> None:
     assert at(13.0) == swapped, "step 2 would have sent them home"
     fleets.progressing = False
     assert at(14.0) == swapped, "step 2 began while the fleet migrated"
-    assert at(19.0) == home, "step 3 began after it"
+    assert at(19.0) == swapped, "step 3 began after it, but a held swap ends at home"
+    assert at(25.0) == home, "step 4: home"
     assert at(31.0) == swapped, "and the crossing goes on"
     node.close()
