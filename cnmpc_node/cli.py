@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     from cnmpc_fleet.ros import open_transport
     from cnmpc_node import native
     from cnmpc_node.controller import CnmpcController
-    from cnmpc_node.node import CnmpcNode, NodeIdentity
+    from cnmpc_node.node import QUIET_TICKS, CnmpcNode, NodeIdentity
 
     try:
         settings = settings_from_args(args, dict(os.environ))
@@ -191,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
         controller,
         command_key=command_key,
         use_sim_time=settings.use_sim_time,
+        quiet_ticks=0 if settings.use_sim_time else QUIET_TICKS,  # a stepped sim waits
     )
     probes = ProbeServer(
         settings.http_host,

@@ -50,6 +50,10 @@ QOS_OF = {
 }
 READY_LOST_AFTER = 5
 """Consecutive steps without a valid solution after which ``/readyz`` turns false."""
+QUIET_TICKS = 10
+"""Valid ticks a `fleet cnmpc` controller solves before it publishes (and is ready): 1 s at
+the default period. In the full cluster run of 11:20 UTC the one late tick of the 4 -> 7
+migration (3 missed cycles) came 0.2 s after the new controller took its agents over."""
 
 
 @dataclass(frozen=True)
@@ -80,9 +84,17 @@ class CnmpcNode:
         clock: Callable[[], float] = time.time,
         command_key: bytes | None = None,
         use_sim_time: bool = False,
+        quiet_ticks: int = 0,
     ) -> None:
         """``command_key``: sign every command with the fleet's command key (the proxy
         forwards only verified commands when it has the key, `cnmpc_fleet.command_auth`).
+
+        ``quiet_ticks``: publish nothing (and stay unready) until that many ticks had a valid
+        solution. A new controller's first solves on real states are its heaviest (the plan
+        still converging, 3-4x the median) and its pod's CPU quota is still full of its start;
+        the proxy hands an agent over on its new owner's first command and the operator
+        retires the old pod once the new one is ready, so the old controller flies the agents
+        through this transient instead of the new one's late ticks (`QUIET_TICKS`).
 
         ``use_sim_time``: :meth:`run` steps on the odometry stamps (see the module doc); the
         controller should then have been built with ``wall_budget=False``."""
@@ -100,6 +112,10 @@ class CnmpcNode:
         self.ready = False
         """True from a valid solution until ``READY_LOST_AFTER`` steps in a row without one."""
         self._invalid_steps = 0
+        if quiet_ticks < 0:
+            raise ValueError(f"quiet_ticks must be >= 0, got {quiet_ticks}")
+        self._quiet_left = quiet_ticks
+        """valid ticks still to go before the first command is published"""
         self.last_tick = 0.0
         self.commands_published = 0
         self.overruns = 0
@@ -188,19 +204,24 @@ class CnmpcNode:
         self.drain()
         if now is None:
             now = self.clock()
+        speak = self._quiet_left == 0
         if not self.controller.late_safe:
             result = self.controller.step(now)
-            self._publish(result, now)
+            if speak:
+                self._publish(result, now)
         else:
             answer, solving = self._collect()
             result = self.controller.publish_tick(now, answer, solving)
-            self._publish(result, now)
+            if speak:
+                self._publish(result, now)
             if not solving:
                 self._start_solve(now)
         solution = result.solution
         valid = solution is not None and solution.success and not result.missing
+        if valid and not speak:
+            self._quiet_left -= 1
         self._invalid_steps = 0 if valid else self._invalid_steps + 1
-        ready = valid or (self.ready and self._invalid_steps < READY_LOST_AFTER)
+        ready = speak and (valid or (self.ready and self._invalid_steps < READY_LOST_AFTER))
         if ready != self.ready:
             LOG.info(
                 "%s %s",

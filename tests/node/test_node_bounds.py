@@ -5,6 +5,8 @@ The ROS side is the in-process loopback transport (no DDS); the controller is th
 
 from __future__ import annotations
 
+import pytest
+
 from cnmpc_fleet.command_auth import verified
 from cnmpc_fleet.ros.fleet_msgs import AttitudeThrustCommand, LinkState
 from cnmpc_fleet.ros.msgs import (
@@ -201,3 +203,36 @@ def test_on_the_wall_clock_the_inputs_wait_until_a_tick_takes_them() -> None:
     assert controller.odometry_stamps() == [T0 + 0.06]
     assert controller.stats.snapshot().rejected == {Rejection.NON_FINITE: 1}
     assert controller.delay == 0.04
+
+
+def test_a_quiet_node_publishes_and_turns_ready_only_after_its_quiet_valid_ticks() -> None:
+    """`fleet cnmpc` solves its first ticks without publishing: the proxy hands agents over
+    on the new owner's first command, so the old controller flies them through the new
+    one's start transient. Ticks without a valid solution (no odometry yet) do not count."""
+    transport = LoopbackTransport()
+    clock = SteppedClock()
+    spec = NmpcSpec(horizon=10)
+    node = CnmpcNode(
+        NodeIdentity("cnmpc-1", (AGENT,), 1),
+        transport,
+        CnmpcController(spec, (AGENT,)),
+        clock,
+        quiet_ticks=3,
+    )
+    node.start()
+    commands: list[AttitudeThrustCommand] = []
+    transport.subscribe(f"/uav{AGENT}/command", AttitudeThrustCommand, commands.append)
+    odometry_topic = transport.publisher(f"/uav{AGENT}/odometry", Odometry)
+    clock.now += spec.sampling_time
+    node.tick()  # no odometry: no valid solution, not counted
+    for _ in range(3):
+        clock.now += spec.sampling_time
+        odometry_topic.publish(odometry(clock.now))
+        node.tick()
+        assert commands == [] and not node.ready
+    clock.now += spec.sampling_time
+    odometry_topic.publish(odometry(clock.now))
+    node.tick()
+    assert len(commands) == 1 and node.ready
+    with pytest.raises(ValueError, match="quiet_ticks"):
+        CnmpcNode(NodeIdentity("cnmpc-1", (AGENT,), 1), transport, node.controller, quiet_ticks=-1)
