@@ -85,18 +85,32 @@ STEP_FRACTIONS = (1.0, 0.5, 0.25)
 MIN_ITERATIONS = 2
 """Iterations a solve makes unless the first already converged (then more only when an
 iterate fails the safety check). From the second on, only the agents whose inputs the first
-moved by at least :data:`REFINE_ABOVE` are solved again. Measured on the shipped 7-agent
-files (lockstep, N = 20): with 1 (a real-time iteration) the agents arrived in 2.6-3.7 s,
-1.08-1.36x ipopt-warm's time; with 2 in 2.5-2.9 s (opposing flows 4.1 s, where ipopt-warm
-does not arrive), within 1.25x everywhere; 3-4 or iterating to convergence gained at most
-0.2-0.5 s more at several times the p95. All 10- and 14-agent files arrived with 2."""
-REFINE_ABOVE = 0.3
-"""Largest change of an agent's inputs (rad of roll or pitch, m/s^2 of thrust, over its
-whole plan) in the first iteration below which that agent's QP is not solved again. Measured
-on the shipped 7-agent files against re-solving every agent (lockstep, N = 20, CPU time):
-the same arrival times (2.5-2.9 s, opposing flows 4.0 against 4.1 s), the second iteration
-on 30-40 % of the solves instead of 90-100 %, and half the CPU time per run; 0.5 and more
-let dense grids arrive 0.1 s later, beyond 1.25x ipopt-warm's time."""
+moved by at least :data:`REFINE_ABOVE` (over :data:`REFINE_STAGES`) are solved again.
+Measured on the shipped 7-agent files (lockstep, N = 20): with 1 (a real-time iteration)
+the agents arrived in 2.6-3.7 s, 1.08-1.36x ipopt-warm's time; with 2 in 2.5-2.9 s
+(opposing flows 4.1 s, where ipopt-warm does not arrive), within 1.25x everywhere; 3-4 or
+iterating to convergence gained at most 0.2-0.5 s more at several times the p95. All 10-
+and 14-agent files arrived with 2. Iterating dense-grid-10 to convergence at every step
+(issue 12, fourth session) arrived in 5.5 s against 3.4 s."""
+REFINE_ABOVE = 0.2
+"""Largest change of an agent's inputs (rad of roll or pitch, m/s^2 of thrust, over the
+first :data:`REFINE_STAGES` stages of its plan) in the first iteration below which that
+agent's QP is not solved again. Measured earlier over the whole plan at 0.3, on the shipped
+7-agent files against re-solving every agent (lockstep, N = 20, CPU time): the same arrival
+times, the second iteration on 30-40 % of the solves instead of 90-100 %, and half the CPU
+time per run; 0.5 and more let dense grids arrive 0.1 s later. Over the first five stages,
+0.2 arrived sooner than 0.3 on close-goals and layered-swap-10."""
+REFINE_STAGES = 5
+"""Stages at the start of an agent's plan whose input change decides whether the agent is
+solved again (:data:`REFINE_ABOVE`): the plan's start is what flies before the next solve,
+which goes on from the rest of the plan anyway. Measured on the 24 shipped files (lockstep,
+N = 20, against the whole plan and 0.3): mean iterations per solve 1.23 against 1.35, CPU
+p95 lower on 21 of 24 files (nice 19, two runs at a time), arrivals the same or sooner on
+19 and 0.1-0.3 s later on 5, within 1.25x ipopt-warm's on every comparable file but
+dense-grid-10 (1.33 against 1.42); over five 2 mm jitters of the starts dense-grid-10
+arrived in 3.0-3.3 s against 3.0-4.6 s and close-goals-7 in 2.8-2.9 s against 3.0-3.1 s.
+Three stages at 0.15 (dense-grid-10 1.50) and ten at 0.3 (random-planar-10 1.38) did
+worse."""
 STEP_TOLERANCE = 1e-3
 """Largest input change below which the iteration has converged."""
 SOFT_BELOW = 1e-9
@@ -130,6 +144,7 @@ class CorridorSqp:
         self.trust_scale = np.ones(agents)
         self.min_iterations = min_iterations
         self.refine_above = REFINE_ABOVE
+        self.refine_stages = REFINE_STAGES
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
         self._qp = DenseQp(NU * self.N, most_rows, SOFT_PENALTY)
         for movers in range(1, agents + 1):
@@ -202,8 +217,9 @@ class CorridorSqp:
                 continue
             if not solved:
                 tie_break = 0.0
-            moved = np.max(np.abs(step.inputs - inputs), axis=(0, 2))
-            change = float(np.max(moved))
+            delta = np.abs(step.inputs - inputs)
+            change = float(np.max(delta))
+            moved = np.max(delta[: self.refine_stages], axis=(0, 2))
             inputs, states, best = step.inputs, step.states, step
             status = "converged" if change < STEP_TOLERANCE else "accepted"
             if change < STEP_TOLERANCE or iterations >= self.min_iterations:

@@ -246,3 +246,51 @@ def test_hand_overs_to_new_controllers_are_timed_and_leave_the_run_as_it_was(sol
 def test_hand_overs_are_measured_in_lockstep_runs_only() -> None:
     with pytest.raises(ValueError, match="lockstep"):
         simulate(SPEC, circle_swap(2), 4, late_safe=True, migrations=(2,))
+
+
+def test_the_second_iteration_re_solves_only_agents_whose_near_plan_moved() -> None:
+    """`sqp.REFINE_STAGES`: whether an agent is solved again is decided by how far the first
+    iteration moved the start of its plan (what flies before the next solve), not its tail.
+    On a shipped 7-agent file that solves fewer QPs than deciding over the whole plan, and
+    the run is as safe and arrives (lockstep, so the count does not depend on the machine)."""
+    from pathlib import Path
+
+    from cnmpc_node.bench_solver import cold_start
+    from cnmpc_node.scenario_file import load
+    from cnmpc_node.solver import backend_for
+    from cnmpc_node.sqp import REFINE_STAGES
+
+    spec = dataclasses.replace(NmpcSpec(horizon=20), time_budget=60.0)
+    shipped = Path(__file__).resolve().parents[2] / "cnmpc_node" / "scenarios"
+    scenario = load(shipped / "circle-swap-7.yaml", spec.r_safe).scenario
+    backend = backend_for(spec, scenario.agents, "sqp-corridor")
+    assert isinstance(backend, CorridorSqp) and spec.horizon > REFINE_STAGES
+    solved = [0]
+    agent_qp = backend._agent_qp
+
+    def counting(*args: Any) -> Any:
+        solved[0] += 1
+        return agent_qp(*args)
+
+    runs: dict[int, tuple[ClosedLoopResult, int]] = {}
+    backend._agent_qp = counting  # type: ignore[method-assign]
+    try:
+        for stages in (spec.horizon, REFINE_STAGES):
+            backend.refine_stages = stages
+            backend.forget()
+            _, plan = cold_start(spec, scenario, "sqp-corridor")
+            solved[0] = 0
+            result = simulate(
+                spec, scenario, 60, reach_tolerance=0.2, handover=plan, stop_after_arrival=0.5
+            )
+            runs[stages] = (result, solved[0])
+    finally:
+        del backend._agent_qp
+        backend.refine_stages = REFINE_STAGES
+    for result, _ in runs.values():
+        assert result.min_separation >= spec.r_safe, result.min_separation
+        assert result.stalls == 0 and result.fallbacks == 0
+        assert result.reach_time is not None
+    whole, near = runs[spec.horizon], runs[REFINE_STAGES]
+    assert near[1] < whole[1], (near[1], whole[1], near[0].reach_time, whole[0].reach_time)
+    assert near[0].reach_time <= whole[0].reach_time + 0.3  # type: ignore[operator]
