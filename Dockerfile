@@ -27,6 +27,11 @@ COPY pyproject.toml ./
 RUN python3 -c "import tomllib, sys; project = tomllib.load(open('pyproject.toml', 'rb'))['project']; extras = ['ros-build', *[e for e in sys.argv[1].split(',') if e]]; print('\n'.join(project['dependencies'] + [d for e in extras for d in project['optional-dependencies'][e]]))" "${EXTRAS}" > /tmp/requirements.txt \
     && /opt/venv/bin/pip install --no-compile -r /tmp/requirements.txt \
     && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib > /dev/null
+# DAQP rebuilt from its sdist for AVX2/FMA (cnmpc_node/daqp_build.py, standard library only):
+# sqp-corridor's QPs take about 0.6 of the PyPI wheel's time. --require: fails the build
+# rather than ship the slower wheel silently.
+COPY cnmpc_node/daqp_build.py /src/daqp/
+RUN /opt/venv/bin/python /src/daqp/daqp_build.py --require
 # The interface package next, in its own layer (rebuilt only when the interfaces change).
 COPY cnmpc_fleet/ros/build_msgs.py /src/msgs/
 COPY cnmpc_fleet/ros/cmake/ /src/msgs/cmake/

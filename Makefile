@@ -17,7 +17,7 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 	cnmpc_fleet/contracts.py cnmpc_fleet/cli_support/argtypes.py cnmpc_fleet/cli_support/kubeconfig.py
 
 .PHONY: deploy setup venv build build-ros-msgs build-host build-control-plane build-image cluster-setup \
-	build-quickstart-check build-panoc-check build-native \
+	build-quickstart-check build-panoc-check build-native build-daqp \
 	image demo experiment test lint unit crd clean
 
 # Every slow build is an explicit setup step with progress lines, run before pytest and never
@@ -25,11 +25,11 @@ MYPY_PATHS := cnmpc_fleet/spec cnmpc_fleet/ros cnmpc_fleet/bench fleet_app/demo 
 # (flock), so two runs at once wait for each other instead of building twice. `make build`
 # runs them all; `make test` runs `make build` first.
 SLOW_BUILDS := build-ros-msgs build-host build-control-plane build-image build-quickstart-check \
-	build-panoc-check build-native
+	build-panoc-check build-native build-daqp
 
 # The venv with the ROS 2 interface package and the compiled solver rollouts: enough for
 # `make demo` and most tests.
-setup: venv build-ros-msgs build-native
+setup: venv build-ros-msgs build-native build-daqp
 
 # The venv (pip, re-run when pyproject.toml changes).
 venv: $(STAMP)
@@ -73,6 +73,12 @@ build-panoc-check: venv
 # ~/.cache/cnmpc-fleet/native; without gcc one line, and the solver runs them in CasADi's VM).
 build-native: venv
 	$(BIN)/python -m cnmpc_node.native
+
+# DAQP rebuilt from its sdist for AVX2/FMA (cnmpc_node/daqp_build.py; about a minute once, then
+# a no-op): sqp-corridor's QPs take about 0.6 of the PyPI wheel's time. Without AVX2 or a C
+# compiler the wheel stays.
+build-daqp: venv
+	flock $(VENV)/.build-daqp.lock $(BIN)/python -m cnmpc_node.daqp_build
 
 # The local cluster's real node needs both (and `make image` is the image alone).
 cluster-setup: build-host build-control-plane

@@ -111,6 +111,11 @@ dense-grid-10 (1.33 against 1.42); over five 2 mm jitters of the starts dense-gr
 arrived in 3.0-3.3 s against 3.0-4.6 s and close-goals-7 in 2.8-2.9 s against 3.0-3.1 s.
 Three stages at 0.15 (dense-grid-10 1.50) and ten at 0.3 (random-planar-10 1.38) did
 worse."""
+REFINE_ROUNDING = 1e-9
+"""Below :data:`REFINE_ABOVE` by at most this, a change still counts as reaching it. A step
+at a halved trust bound (0.5 x 0.4 rad) is exactly :data:`REFINE_ABOVE`, and ``(U + 0.2) - U``
+rounds to either side of 0.2: without this the rounding of a DAQP build (FMA or not, issue 12
+fifth session) decided whether the agent was solved again, and the plan changed by 0.2."""
 STEP_TOLERANCE = 1e-3
 """Largest input change below which the iteration has converged."""
 SOFT_BELOW = 1e-9
@@ -219,17 +224,22 @@ class CorridorSqp:
                 tie_break = 0.0
             delta = np.abs(step.inputs - inputs)
             change = float(np.max(delta))
-            moved = np.max(delta[: self.refine_stages], axis=(0, 2))
             inputs, states, best = step.inputs, step.states, step
             status = "converged" if change < STEP_TOLERANCE else "accepted"
             if change < STEP_TOLERANCE or iterations >= self.min_iterations:
                 break
-            movers = moved >= max(self.refine_above, STEP_TOLERANCE)
+            movers = self.refined(delta)
             if not np.any(movers):
                 break
         if best is None:
             return BackendResult(None, iterations, f"unsafe:{status}", False)
         return BackendResult(best, iterations, status, True)
+
+    def refined(self, delta: FloatArray) -> np.ndarray:
+        """Return which agents the next iteration solves again, from the input change
+        ``delta`` (N, agents, 3) of this one (:data:`REFINE_ABOVE`, :data:`REFINE_STAGES`)."""
+        moved = np.max(delta[: self.refine_stages], axis=(0, 2))
+        return np.asarray(moved >= max(self.refine_above, STEP_TOLERANCE) - REFINE_ROUNDING)
 
     def _safe_step(
         self,

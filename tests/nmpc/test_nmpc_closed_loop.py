@@ -294,3 +294,26 @@ def test_the_second_iteration_re_solves_only_agents_whose_near_plan_moved() -> N
     whole, near = runs[spec.horizon], runs[REFINE_STAGES]
     assert near[1] < whole[1], (near[1], whole[1], near[0].reach_time, whole[0].reach_time)
     assert near[0].reach_time <= whole[0].reach_time + 0.3  # type: ignore[operator]
+
+
+def test_a_step_at_the_halved_trust_bound_counts_as_reaching_the_re_solve_threshold() -> None:
+    """`sqp.REFINE_ROUNDING`: an agent whose first step sits at a halved trust bound (0.5 x
+    0.4 rad, exactly `REFINE_ABOVE`) is solved again whichever way ``(U + 0.2) - U`` rounds,
+    so that the answer does not depend on the rounding of a DAQP build (FMA or not); a change
+    clearly below the threshold, or made only after the first five stages, is not."""
+    from cnmpc_node.sqp import REFINE_ABOVE, REFINE_STAGES, TRUST_REGION
+
+    spec = NmpcSpec(horizon=20)
+    backend = CorridorSqp(spec, 4)
+    bound = 0.5 * float(TRUST_REGION[0])
+    assert bound == REFINE_ABOVE
+    before = np.zeros((spec.horizon, 4, 3))
+    before[..., 0] = 0.15  # (0.15 + 0.2) - 0.15 rounds below 0.2
+    after = before.copy()
+    after[0, 0, 0] += bound
+    after[1, 1, 1] += bound - 1e-3
+    after[REFINE_STAGES, 2, 0] += 1.0
+    after[2, 3, 2] += bound
+    delta = np.abs(after - before)
+    assert delta[0, 0, 0] < REFINE_ABOVE
+    assert backend.refined(delta).tolist() == [True, False, False, True]
