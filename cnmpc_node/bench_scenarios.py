@@ -21,6 +21,7 @@ import numpy as np
 
 from cnmpc_fleet.bench.report import machine_load, machine_was_busy
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node.panoc import build_targets
 
 REACH = 0.2
 """An agent has arrived within this distance [m] of its goal (``arrival_s``)."""
@@ -176,6 +177,7 @@ def run_scenarios(
         "plant_rate_hz": PLANT_RATE,
         "reach_m": REACH,
         "machine": machine,
+        "builds": build_targets(),
         "machine_busy": machine_was_busy(machine),
         "notes": list(notes),
         "results": entries,

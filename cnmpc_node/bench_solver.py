@@ -238,7 +238,13 @@ def prepare_panoc(sizes: set[tuple[int, int]], say: Callable[[str], None]) -> se
     A missing cargo or opengen is said in one line and nothing is built; a failed build
     is said in one line and that size is left out. Builds take minutes each.
     """
-    from cnmpc_node.panoc import PanocUnavailableError, cargo_missing, ensure_built, is_built
+    from cnmpc_node.panoc import (
+        PanocUnavailableError,
+        build_targets,
+        cargo_missing,
+        ensure_built,
+        is_built,
+    )
 
     missing = cargo_missing()
     if missing and not all(is_built(NmpcSpec(horizon=n), a) for a, n in sizes):
@@ -248,7 +254,11 @@ def prepare_panoc(sizes: set[tuple[int, int]], say: Callable[[str], None]) -> se
     for agents, horizon in sorted(sizes):
         spec = NmpcSpec(horizon=horizon)
         if not is_built(spec, agents):
-            say(f"building panoc for {agents} agents, horizon {horizon} (minutes, cached after)")
+            target = build_targets()["panoc"]
+            say(
+                f"building panoc for {agents} agents, horizon {horizon}, CPU target {target} "
+                "(minutes, cached after)"
+            )
         try:
             ensure_built(spec, agents)
             ready.add((agents, horizon))
@@ -313,6 +323,8 @@ def run(
                 if row["p95_ms"] > budget * 1e3:
                     too_slow.add(solver)
     report_progress(total, total, "done")
+    from cnmpc_node.panoc import build_targets
+
     machine = {"before": load_before, "after": machine_load()}
     report = {
         "scenario": scenario,
@@ -320,6 +332,7 @@ def run(
         "measure_budget_s": budget,
         "nominal_budget_s": NmpcSpec().time_budget,
         "machine": machine,
+        "builds": build_targets(),
         "machine_busy": machine_was_busy(machine),
         "results": rows,
         "speedup_default_over_baseline": speedups(rows),

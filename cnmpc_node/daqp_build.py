@@ -68,6 +68,13 @@ def unsupported(machine: str, cpuinfo: str, compiler: str | None) -> str | None:
     return None
 
 
+def installed_target(marker: Path = MARKER) -> str:
+    """Return the CPU target the installed daqp was built for (the wheel's is x86-64)."""
+    if not marker.exists():
+        return "x86-64"
+    return marker.read_text().split()[-1].removeprefix("-march=")
+
+
 def build(version: str, run: Runner = _run, marker: Path = MARKER) -> tuple[bool, str]:
     """Rebuild daqp ``version`` with :data:`FLAGS` and check it; return (tuned, what happened).
 

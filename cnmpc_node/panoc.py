@@ -22,6 +22,11 @@ explicit step (:func:`ensure_built`, run by ``fleet bench solver`` when ``panoc`
 for), never a test's: it is cached per problem under ``~/.cache/cnmpc-fleet/panoc/`` and
 the crates' build directory is shared between sizes. The solver is called in-process
 through OpEn's C bindings with ctypes.
+
+It is compiled for the same CPU target as ``sqp-corridor``'s QP solver
+(:mod:`cnmpc_node.daqp_build`: x86-64-v3 where the machine runs it, else the x86-64
+baseline), both its Rust (``-C target-cpu``) and the CasADi C code the ``cc`` crate compiles
+(``CFLAGS``), so the benchmark compares the two solvers with the same vector instructions.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import ctypes
 import hashlib
 import json
 import os
+import platform
 import shutil
 import subprocess
 import time
@@ -40,6 +46,7 @@ import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_fleet.spec.parse import spec_to_dict
+from cnmpc_node import daqp_build
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel
 from cnmpc_node.plan import BackendResult, Plan
 
@@ -72,11 +79,51 @@ def cargo_missing() -> str | None:
     return None
 
 
-def problem_key(spec: NmpcSpec, agents: int) -> str:
-    """Return the cache key of one problem: everything compiled into the solver."""
+def cpu_target() -> str | None:
+    """Return the ``-march`` target the build shares with the tuned DAQP build, or None.
+
+    None means the x86-64 baseline: on a CPU without x86-64-v3 or without a C compiler, where
+    :mod:`cnmpc_node.daqp_build` keeps the baseline wheel as well.
+    """
+    cpuinfo = Path("/proc/cpuinfo")
+    reason = daqp_build.unsupported(
+        platform.machine(),
+        cpuinfo.read_text() if cpuinfo.exists() else "",
+        shutil.which("gcc") or shutil.which("cc"),
+    )
+    return None if reason else daqp_build.FLAGS.removeprefix("-march=")
+
+
+def build_targets() -> dict[str, str]:
+    """Return the CPU target of each compiled solver part a benchmark compares (its record)."""
+    return {"daqp": daqp_build.installed_target(), "panoc": cpu_target() or "x86-64"}
+
+
+def build_environment(target: str | None) -> dict[str, str]:
+    """Return cargo's environment for a build for ``target`` (None: the baseline).
+
+    Each target has its own cargo target directory, so builds for two targets never
+    invalidate each other's compiled crates.
+    """
+    env = {**os.environ, "CARGO_TARGET_DIR": str(CACHE / "target")}
+    if target is not None:
+        env["CARGO_TARGET_DIR"] = str(CACHE / f"target-{target}")
+        env["RUSTFLAGS"] = f"-C target-cpu={target}"
+        env["CFLAGS"] = f"-march={target}"
+    return env
+
+
+def problem_key(spec: NmpcSpec, agents: int, target: str | None = None) -> str:
+    """Return the cache key of one problem: everything compiled into the solver.
+
+    ``target`` is the CPU target (:func:`cpu_target`); the baseline's key has no such field,
+    so solvers built before targets existed stay valid.
+    """
     fields = spec_to_dict(spec)
-    compiled = {k: fields[k] for k in ("horizon", "samplingTime", "rSafe")}
+    compiled: dict[str, Any] = {k: fields[k] for k in ("horizon", "samplingTime", "rSafe")}
     compiled["timeBudget"] = TIME_CAP
+    if target is not None:
+        compiled["cpuTarget"] = target
     compiled.update(
         agents=agents,
         weights=fields["weights"],
@@ -88,9 +135,14 @@ def problem_key(spec: NmpcSpec, agents: int) -> str:
     return f"cnmpc_panoc_{agents}_{spec.horizon}_{digest}"
 
 
+def solver_name(spec: NmpcSpec, agents: int) -> str:
+    """Return the name of this problem's solver on this machine (its CPU target included)."""
+    return problem_key(spec, agents, cpu_target())
+
+
 def library_path(spec: NmpcSpec, agents: int) -> Path:
     """Return where the built shared library of this problem is (or will be) cached."""
-    name = problem_key(spec, agents)
+    name = solver_name(spec, agents)
     return CACHE / name / f"lib{name}.so"
 
 
@@ -169,7 +221,7 @@ def ensure_built(spec: NmpcSpec, agents: int, log: Path | None = None) -> Path:
         raise PanocUnavailableError(missing)
     import opengen as og
 
-    name = problem_key(spec, agents)
+    name = solver_name(spec, agents)
     folder = library.parent
     folder.mkdir(parents=True, exist_ok=True)
     u, p, cost, f2, (lower, upper) = _problem(spec, agents)
@@ -201,8 +253,8 @@ def ensure_built(spec: NmpcSpec, agents: int, log: Path | None = None) -> Path:
     project = folder / "generated" / name
     extern = project / f"icasadi_{name}" / "extern"
     _stub_preconditioning(extern, meta, int(f2.numel()), int(u.numel()), int(p.numel()))
-    target = CACHE / "target"
-    env = {**os.environ, "CARGO_TARGET_DIR": str(target)}
+    env = build_environment(cpu_target())
+    target = Path(env["CARGO_TARGET_DIR"])
     with open(log or folder / "build.log", "w") as out:
         done = subprocess.run(
             ["nice", "-n", "10", "cargo", "build", "--release"],
@@ -254,7 +306,7 @@ class PanocBackend:
                 f"panoc is not built for {agents} agents, horizon {spec.horizon}: "
                 "fleet bench solver builds it first"
             )
-        name = problem_key(spec, agents)
+        name = solver_name(spec, agents)
         self._lib = ctypes.CDLL(str(library))
         new = getattr(self._lib, f"{name}_new")
         new.restype = ctypes.c_void_p

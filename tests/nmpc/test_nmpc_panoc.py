@@ -3,13 +3,14 @@ build is cached, never built here) a real solve of the paper's penalty problem."
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cnmpc_fleet.spec.model import NmpcSpec
-from cnmpc_node import panoc
+from cnmpc_node import daqp_build, panoc
 from cnmpc_node.bench_solver import prepare_panoc
 from cnmpc_node.model import NX, ModelParameters, NumericModel, hover_input
 from cnmpc_node.panoc_prebuild import TEST_AGENTS, TEST_HORIZON
@@ -37,6 +38,33 @@ def test_the_cache_key_follows_everything_compiled_in() -> None:
     # the measuring budget of a benchmark is not compiled in (OpEn's cap is TIME_CAP)
     assert key == panoc.problem_key(NmpcSpec(horizon=8, time_budget=1.0), 2)
     assert panoc.library_path(SMALL, 2).parent.parent == panoc.CACHE
+
+
+def test_the_cpu_target_is_part_of_the_key_and_of_the_build() -> None:
+    baseline = panoc.problem_key(SMALL, 2)
+    assert panoc.problem_key(SMALL, 2, None) == baseline  # builds before targets stay valid
+    assert panoc.problem_key(SMALL, 2, "x86-64-v3") != baseline
+    env = panoc.build_environment("x86-64-v3")
+    assert env["RUSTFLAGS"] == "-C target-cpu=x86-64-v3"
+    assert env["CFLAGS"] == "-march=x86-64-v3"  # the cc crate's CasADi C code too
+    assert env["CARGO_TARGET_DIR"] != panoc.build_environment(None)["CARGO_TARGET_DIR"]
+    assert panoc.build_environment(None).get("RUSTFLAGS") == os.environ.get("RUSTFLAGS")
+
+
+def test_panoc_gets_the_target_the_tuned_daqp_gets(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(daqp_build, "unsupported", lambda *_: None)
+    assert panoc.cpu_target() == daqp_build.FLAGS.removeprefix("-march=")
+    monkeypatch.setattr(daqp_build, "unsupported", lambda *_: "the CPU lacks avx2")
+    assert panoc.cpu_target() is None
+    assert panoc.solver_name(SMALL, 2) == panoc.problem_key(SMALL, 2)
+    assert panoc.build_targets()["panoc"] == "x86-64"
+
+
+def test_the_installed_daqp_target_is_read_from_its_marker(tmp_path: Path) -> None:
+    marker = tmp_path / "daqp-build.txt"
+    assert daqp_build.installed_target(marker) == "x86-64"  # the PyPI wheel
+    marker.write_text(f"0.7.2 {daqp_build.FLAGS}\n")
+    assert daqp_build.installed_target(marker) == "x86-64-v3"
 
 
 @pytest.mark.skipif(
