@@ -190,13 +190,15 @@ def split_planes(
     ``n`` points at the 3D relative chord's closest point to the origin, whatever its
     orientation: every point of the chord then has ``n . d >= |closest|``, so a guess whose
     chords clear ``R`` keeps every row (the next QP is feasible at zero step), and the
-    offsets are the midpoints. Stacked agents get (nearly) horizontal planes and agents side
-    by side vertical ones, so a pair may pass over as well as beside, and a goal that is
-    ``R`` away in 3D is reachable however close it is seen from above. Planes of near pairs
-    whose goal lies behind them are turned by up to ``tie_break``, growing along the
-    horizon, so symmetric crossings resolve into a roundabout instead of a standoff (see
-    :func:`_turn_direction`). Returns (intervals, pairs, 5) rows ``(nx, ny, nz, c_left,
-    c_right)``.
+    offsets are the midpoints. (The midpoint pins a pair's middle along ``n`` to within half
+    its spare distance; for a tight crowd at rest the solver moves the offsets to predicted
+    middles instead, with :func:`split_at` and :mod:`cnmpc_node.coordinator`.) Stacked
+    agents get (nearly) horizontal planes and agents side by side vertical ones, so a pair
+    may pass over as well as beside, and a goal that is ``R`` away in 3D is reachable
+    however close it is seen from above. Planes of near pairs whose goal lies behind them
+    are turned by up to ``tie_break``, growing along the horizon, so symmetric crossings
+    resolve into a roundabout instead of a standoff (see :func:`_turn_direction`). Returns
+    (intervals, pairs, 5) rows ``(nx, ny, nz, c_left, c_right)``.
     """
     p = states[..., POSITION]
     pi, pl = p[:, pairs[0]], p[:, pairs[1]]
@@ -217,6 +219,23 @@ def split_planes(
     return np.concatenate(
         [n, _dot(n, middle[:-1])[..., None], _dot(n, middle[1:])[..., None]], axis=-1
     )
+
+
+def split_at(planes: FloatArray, middle: FloatArray) -> FloatArray:
+    """Return ``planes`` with each end's offset moved to pass through ``middle``.
+
+    ``middle`` (intervals+1, pairs, 3) are the points each pair is split at (stage by
+    stage), for example the middles of a predicted plan; the normals stay. Both agents of a
+    pair still read the same offset ``c``, so their rows ``n . p_i >= c + R/2`` and
+    ``n . p_l <= c - R/2`` still imply ``n . d >= R`` along the chord: where the split goes
+    decides only who may move how far, never safety. A split away from the current plan's
+    middle may leave that plan outside an agent's row; such rows share the QP's slack (see
+    :mod:`cnmpc_node.sqp`), so the QP stays feasible and the rollout's check decides.
+    """
+    moved = planes.copy()
+    moved[..., 3] = _dot(planes[..., :3], middle[:-1])
+    moved[..., 4] = _dot(planes[..., :3], middle[1:])
+    return moved
 
 
 def _length(v: FloatArray) -> FloatArray:

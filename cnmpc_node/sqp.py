@@ -5,7 +5,10 @@ Each iteration:
 1. roll every agent's inputs through the exact model (single shooting) and take ``dX/dU``;
 2. place one separating plane (any orientation, in 3D) per pair and sample interval and
    give each agent its own side, ``R/2`` from the middle
-   (:func:`cnmpc_node.separation.split_planes`);
+   (:func:`cnmpc_node.separation.split_planes`): the middle of the current plan, or, in the
+   first iteration of a solve that starts a tight crowd from rest, the middle of where a
+   small coupled QP over coarse moves predicts the pair (:mod:`cnmpc_node.coordinator`;
+   the plan's middle pins such a crowd);
 3. solve one small dense QP per agent with DAQP, a dual active-set solver that is fast on
    these: Gauss-Newton cost of Eq. 6, linearised corridor rows, input bounds, rest at the
    end of the horizon, and a per-agent trust region on the input change;
@@ -38,6 +41,7 @@ from cnmpc_node.condensed import (
     gauss_newton_qp,
     linearised_rows,
 )
+from cnmpc_node.coordinator import Coordinator
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel
 from cnmpc_node.ocp import input_bounds
 from cnmpc_node.plan import BackendResult, Plan
@@ -49,6 +53,7 @@ from cnmpc_node.separation import (
     pair_indices,
     relative_positions,
     required_clearance,
+    split_at,
     split_planes,
     stagewise_clearance,
 )
@@ -119,6 +124,15 @@ the start point and shares the QP's slack. Rows kept exactly, within rounding (t
 rows are linear in the inputs, so a step leaves them exactly tight), stay hard: with a zero
 threshold, a rounding error of 1e-17 decided whether such a row was loosened by the slack
 of the rows that really were violated, and the step changed by up to 0.25."""
+COORDINATE = True
+"""Split tight pairs of a crowd at rest where :class:`cnmpc_node.coordinator.Coordinator`
+predicts their middles, in the first iteration of the solves it is due in, instead of at
+the middles of the current plan. Measured in lockstep, N = 20 (issue 12, arrival session):
+dense-grid-10 arrived in 2.7 s against 3.2 s (ipopt-warm 2.4 s), dense-grid-7 in 2.6 s
+against 2.8 s and dense-grid-14 in 2.9 s against 4.7 s; over five 2 mm jitters of the
+starts 2.6-2.9 s against 3.0-3.3 s, 2.6-2.7 against 2.7-2.9 and 3.0-4.0 against 3.2-11.1.
+It ran in 2-4 solves of each of those runs and in none of the other 21 shipped files, whose
+runs were the same to the bit."""
 _MAX_REPAIRS = 4
 
 
@@ -147,6 +161,8 @@ class CorridorSqp:
         self.refine_stages = REFINE_STAGES
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
         self._qp = DenseQp(NU * self.N, most_rows, SOFT_PENALTY)
+        self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
+        self.coordinate = COORDINATE
         for movers in range(1, agents + 1):
             self.rollout.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -183,6 +199,7 @@ class CorridorSqp:
         iterations = 0
         last_duration = 0.0
         movers = np.ones(self.agents, dtype=bool)
+        coordinate = self.coordinate and self.coordinator.due(x0, refs[-1, :, :3], self.radius)
         for iterations in range(1, self.max_iterations + 1):
             started = time.perf_counter()
             if started + last_duration >= deadline:
@@ -202,7 +219,9 @@ class CorridorSqp:
                 tie_break,
                 deadline,
                 ids,
+                coordinate,
             )
+            coordinate = False
             if stepped is None:
                 status = "deadline" if best is None else status
                 break
@@ -279,6 +298,7 @@ class CorridorSqp:
         tie_break: float,
         deadline: float = float("inf"),
         ids: np.ndarray | None = None,
+        coordinate: bool = False,
     ) -> tuple[FloatArray, FloatArray, bool] | None:
         """Solve the corridor QP of the agents ``ids`` (every agent when None) once; agents
         whose QP fails or who are not solved keep their inputs.
@@ -292,18 +312,34 @@ class CorridorSqp:
         the agents, and only the agents solved are linearised.
         """
         ids = np.arange(self.agents) if ids is None else ids
-        planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
-        rows = corridor_rows(planes, self.pairs, self.slots[ids], radius, ids)
         own_states, own_inputs = states[:, ids], inputs[:, ids]
         H, g = gauss_newton_qp(self.cost, own_states, G, own_inputs, refs[:, ids], u_prev[ids])
-        A, lba, slack, real = linearised_rows(rows, own_states, G, ROW_BUFFER, TERMINAL_TOLERANCE)
-        soft = (slack < -SOFT_BELOW).astype(float)
-        first = real & (slack < ACTIVE_SLACK)
         movers, n = g.shape
         U = own_inputs.transpose(1, 0, 2).reshape(movers, n)
         trust = self.trust[None, :] * self.trust_scale[ids, None]
         lbx = np.maximum(self.u_lower[None, :] - U, -trust)
         ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
+        planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
+        if coordinate and movers == self.agents:
+            middle = self.coordinator.middles(
+                states,
+                G,
+                H,
+                g,
+                planes,
+                radius,
+                lbx,
+                ubx,
+                ROW_BUFFER,
+                TERMINAL_TOLERANCE,
+                SOFT_BELOW,
+            )
+            if middle is not None:
+                planes = split_at(planes, middle)
+        rows = corridor_rows(planes, self.pairs, self.slots[ids], radius, ids)
+        A, lba, slack, real = linearised_rows(rows, own_states, G, ROW_BUFFER, TERMINAL_TOLERANCE)
+        soft = (slack < -SOFT_BELOW).astype(float)
+        first = real & (slack < ACTIVE_SLACK)
         du_all = np.zeros((movers, n))
         solved = True
         for j in range(movers):

@@ -186,15 +186,17 @@ IPOPT_WARM_ARRIVAL = {
     "opposing-flows-7": 4.7,
     "random-planar-7": 2.3,
     "stacked-swap-7": 2.6,
+    "dense-grid-10": 2.4,
 }
-"""Arrival [s] (every agent within 0.2 m) of ``ipopt-warm`` on the shipped 7-agent files, as
-`fleet bench solver --scenario` measured it (lockstep, N = 20; it does not depend on the
-machine's speed when no solve hits its cap)."""
+"""Arrival [s] (every agent within 0.2 m) of ``ipopt-warm`` on the shipped 7-agent files and
+on dense-grid-10 (the file on which splitting the pairs at the plan's middles arrived 1.33x
+later), as `fleet bench solver --scenario` measured it (lockstep, N = 20; it does not depend
+on the machine's speed when no solve hits its cap)."""
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(IPOPT_WARM_ARRIVAL))
-def test_every_shipped_seven_agent_family_arrives_safely_within_a_quarter_of_ipopt_warm(
+def test_every_shipped_seven_agent_family_and_the_dense_grid_of_ten_arrive_in_time(
     name: str,
 ) -> None:
     """The goal of issue 12 on the shipped files: rSafe in 3D at every plant step, no
