@@ -55,8 +55,12 @@ rows of all stages, with the same arrivals; every fourth stage arrived later on
 dense-grid-14 (3.1-3.4 s against 2.9 s)."""
 START_GAP = 0.1
 """A pair is tight when its agents are closer than ``R`` plus this [m]."""
-START_SPEED = 0.3
-"""Agents slower than this [m/s] are at rest for :meth:`Coordinator.due`."""
+START_SPEED = 0.15
+"""Agents slower than this [m/s] are at rest for :meth:`Coordinator.due`. With 0.15 the
+coordinator ran in the first two solves of the dense-grid runs (from hover, and 0.1 s
+later) and the arrivals were those of 0.3, which ran it in 2-4: each run at 14 agents costs
+12-20 ms of CPU, and the third and fourth fell into the run's p95; with 0.05 (the first
+solve only) dense-grid-10 arrived 0.1-0.2 s later over five start jitters."""
 START_AWAY = 0.5
 """A pair with an agent farther than this [m] from its goal still has to go somewhere."""
 

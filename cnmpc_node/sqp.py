@@ -129,10 +129,10 @@ COORDINATE = True
 predicts their middles, in the first iteration of the solves it is due in, instead of at
 the middles of the current plan. Measured in lockstep, N = 20 (issue 12, arrival session):
 dense-grid-10 arrived in 2.7 s against 3.2 s (ipopt-warm 2.4 s), dense-grid-7 in 2.6 s
-against 2.8 s and dense-grid-14 in 2.9 s against 4.7 s; over five 2 mm jitters of the
-starts 2.6-2.9 s against 3.0-3.3 s, 2.6-2.7 against 2.7-2.9 and 3.0-4.0 against 3.2-11.1.
-It ran in 2-4 solves of each of those runs and in none of the other 21 shipped files, whose
-runs were the same to the bit."""
+against 2.8 s and dense-grid-14 in 3.1 s against 4.7 s; over five 2 mm jitters of the
+starts 2.6-2.8 s against 3.0-3.3 s, 2.6-2.7 against 2.7-2.9 and 2.9-4.3 against 3.2-11.1.
+It ran in the first two solves of each of those runs and in none of the other 21 shipped
+files, whose runs were the same to the bit."""
 _MAX_REPAIRS = 4
 
 
