@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the controller (solver built and warmed up once), then control until SIGTERM."""
     from cnmpc_fleet.http.probes import ProbeServer
     from cnmpc_fleet.ros import open_transport
-    from cnmpc_node import native
+    from cnmpc_node import condensed, native
     from cnmpc_node.controller import CnmpcController
     from cnmpc_node.node import QUIET_TICKS, CnmpcNode, NodeIdentity
 
@@ -185,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
         wall_budget=not settings.use_sim_time,
     )
     LOG.info("rollouts: %s", native.summary(native.loaded(), native.CACHE))
+    LOG.info("qp solver: %s", condensed.qp_backend())
     node = CnmpcNode(
         NodeIdentity(settings.controller, settings.agents, settings.generation, settings.instance),
         transport,

@@ -20,6 +20,7 @@ import numpy as np
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node import native
 from cnmpc_node.casadi_buffer import BufferedFunction
+from cnmpc_node.daqp_build import installed_target, tuned_build_runs_here
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, hover_input, rk4_step
 
 REGULARISATION = 1e-6
@@ -89,10 +90,23 @@ class Rollout:
         return Xs, G.reshape(agents, N * NX, N * NU)
 
 
-try:
-    import daqp
-except ImportError:  # a virtualenv made before daqp was a dependency: CasADi's plugin
+if tuned_build_runs_here():
+    try:
+        import daqp
+    except ImportError:  # a virtualenv made before daqp was a dependency: CasADi's plugin
+        daqp = None
+else:  # daqp built for x86-64-v3 on a CPU without it (an image on an older node): the plugin
     daqp = None
+
+
+def qp_backend() -> str:
+    """Return which DAQP solves the corridor QPs, for the controller's start-up log line."""
+    if daqp is not None:
+        return f"daqp package ({installed_target()} build)"
+    if not tuned_build_runs_here():
+        return "CasADi's DAQP plugin (the installed daqp needs x86-64-v3, which this CPU lacks)"
+    return "CasADi's DAQP plugin (the daqp package is not installed)"
+
 
 ROW_STEP = 8
 """Without the ``daqp`` package: CasADi's DAQP plugin has a fixed row count, so a QP is padded

@@ -51,16 +51,37 @@ def _run(command: Sequence[str], env: dict[str, str]) -> subprocess.CompletedPro
     return subprocess.run(list(command), env=env, capture_output=True, text=True, check=False)
 
 
-def unsupported(machine: str, cpuinfo: str, compiler: str | None) -> str | None:
-    """Return why this machine cannot run (or build) x86-64-v3 code, or None when it can."""
-    if machine not in ("x86_64", "AMD64"):
-        return f"the CPU is {machine}, not x86-64"
+def missing_features(cpuinfo: str) -> list[str]:
+    """Return the :data:`CPU_FEATURES` that the first ``flags`` line of ``cpuinfo`` lacks."""
     flags: set[str] = set()
     for line in cpuinfo.splitlines():
         if line.startswith("flags"):
             flags.update(line.split(":", 1)[1].split())
             break
-    missing = [feature for feature in CPU_FEATURES if feature not in flags]
+    return [feature for feature in CPU_FEATURES if feature not in flags]
+
+
+def tuned_build_runs_here(
+    marker: Path = MARKER, cpuinfo: Path = Path("/proc/cpuinfo"), machine: str | None = None
+) -> bool:
+    """Return False when the installed daqp is the x86-64-v3 build and this CPU cannot run it.
+
+    That happens when an image built on a newer machine runs on an older node: calling the
+    tuned daqp there would kill the controller with an illegal instruction, so
+    :mod:`cnmpc_node.condensed` uses CasADi's DAQP plugin instead (the same answers, slower).
+    """
+    if installed_target(marker) == "x86-64":
+        return True
+    if (machine or platform.machine()) not in ("x86_64", "AMD64"):
+        return False
+    return not missing_features(cpuinfo.read_text() if cpuinfo.exists() else "")
+
+
+def unsupported(machine: str, cpuinfo: str, compiler: str | None) -> str | None:
+    """Return why this machine cannot run (or build) x86-64-v3 code, or None when it can."""
+    if machine not in ("x86_64", "AMD64"):
+        return f"the CPU is {machine}, not x86-64"
+    missing = missing_features(cpuinfo)
     if missing:
         return f"the CPU lacks {', '.join(missing)}"
     if compiler is None:

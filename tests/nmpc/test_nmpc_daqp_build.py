@@ -7,7 +7,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from cnmpc_node.daqp_build import CHECK, CPU_FEATURES, FLAGS, build, unsupported
+from cnmpc_node import condensed
+from cnmpc_node.daqp_build import (
+    CHECK,
+    CPU_FEATURES,
+    FLAGS,
+    build,
+    installed_target,
+    tuned_build_runs_here,
+    unsupported,
+)
 
 V3_CPU = "processor\t: 0\nflags\t\t: fpu sse2 " + " ".join(CPU_FEATURES) + " avx512f\n"
 
@@ -73,3 +82,25 @@ def test_a_build_that_fails_its_check_is_replaced_by_the_wheel(tmp_path: Path) -
 def test_the_installed_daqp_solves_the_check_problem() -> None:
     done = subprocess.run([sys.executable, "-c", CHECK], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_tuned_daqp_is_not_used_on_a_cpu_that_cannot_run_it(tmp_path: Path) -> None:
+    """An image built on a newer machine, on an older node: the controller must not die of an
+    illegal instruction, so the tuned build counts as unusable there (the plugin solves)."""
+    marker, cpuinfo = tmp_path / "daqp-build.txt", tmp_path / "cpuinfo"
+    cpuinfo.write_text(V3_CPU.replace(" avx2 ", " "))
+    assert tuned_build_runs_here(marker, cpuinfo, "x86_64")  # the wheel runs anywhere
+    marker.write_text(f"0.7.2 {FLAGS}\n")
+    assert not tuned_build_runs_here(marker, cpuinfo, "x86_64")
+    cpuinfo.write_text(V3_CPU)
+    assert tuned_build_runs_here(marker, cpuinfo, "x86_64")
+    assert not tuned_build_runs_here(marker, cpuinfo, "aarch64")
+    assert not tuned_build_runs_here(marker, tmp_path / "absent", "x86_64")
+
+
+def test_the_controller_names_the_qp_solver_it_uses() -> None:
+    backend = condensed.qp_backend()
+    if getattr(condensed, "daqp") is None:  # noqa: B009 (not re-exported, so mypy has no type)
+        assert backend.startswith("CasADi's DAQP plugin (")
+    else:
+        assert backend == f"daqp package ({installed_target()} build)"
