@@ -14,8 +14,9 @@ It only ever changes speed: on a CPU without AVX2, without a C compiler, or when
 fails (offline, say), the wheel stays and one line says why. :data:`MARKER` records what was
 built, so a second run is a no-op in well under a second. The container image runs this in its
 builder stage (``--require``: an image without the tuned build fails to build), so every CNMPC
-pod solves its QPs with it. Standard library only: the Dockerfile runs this file before the
-project is installed.
+pod on a CPU that runs x86-64-v3 solves its QPs with it; on an older node the controller leaves
+it unloaded and uses CasADi's DAQP plugin (:func:`tuned_build_runs_here`). Standard library
+only: the Dockerfile runs this file before the project is installed.
 """
 
 from __future__ import annotations
