@@ -35,6 +35,8 @@ FLAGS = "-march=x86-64-v3"
 """The C flags DAQP is rebuilt with (x86-64-v3: AVX, AVX2, BMI1/2, F16C, FMA, LZCNT, MOVBE)."""
 CPU_FEATURES = ("avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave")
 """The /proc/cpuinfo flags that x86-64-v3 code needs (``abm`` is LZCNT)."""
+CPUINFO = Path("/proc/cpuinfo")
+"""Where Linux lists the CPU's flags."""
 MARKER = Path(sys.prefix) / "share" / "cnmpc-fleet" / "daqp-build.txt"
 """Written after a verified build: the daqp version and the flags it was built with."""
 CHECK = (
@@ -63,7 +65,7 @@ def missing_features(cpuinfo: str) -> list[str]:
 
 
 def tuned_build_runs_here(
-    marker: Path = MARKER, cpuinfo: Path = Path("/proc/cpuinfo"), machine: str | None = None
+    marker: Path = MARKER, cpuinfo: Path = CPUINFO, machine: str | None = None
 ) -> bool:
     """Return False when the installed daqp is the x86-64-v3 build and this CPU cannot run it.
 
@@ -73,21 +75,36 @@ def tuned_build_runs_here(
     """
     if installed_target(marker) == "x86-64":
         return True
-    if (machine or platform.machine()) not in ("x86_64", "AMD64"):
-        return False
-    return not missing_features(cpuinfo.read_text() if cpuinfo.exists() else "")
+    return cpu_unsupported(machine or platform.machine(), _read(cpuinfo)) is None
 
 
-def unsupported(machine: str, cpuinfo: str, compiler: str | None) -> str | None:
-    """Return why this machine cannot run (or build) x86-64-v3 code, or None when it can."""
+def cpu_unsupported(machine: str, cpuinfo: str) -> str | None:
+    """Return why this CPU cannot run x86-64-v3 code, or None when it can."""
     if machine not in ("x86_64", "AMD64"):
         return f"the CPU is {machine}, not x86-64"
     missing = missing_features(cpuinfo)
     if missing:
         return f"the CPU lacks {', '.join(missing)}"
-    if compiler is None:
-        return "no C compiler (gcc or cc) on PATH"
     return None
+
+
+def unsupported(machine: str, cpuinfo: str, compiler: str | None) -> str | None:
+    """Return why this machine cannot run (or build) x86-64-v3 code, or None when it can."""
+    reason = cpu_unsupported(machine, cpuinfo)
+    if reason is None and compiler is None:
+        return "no C compiler (gcc or cc) on PATH"
+    return reason
+
+
+def unsupported_here() -> str | None:
+    """Return :func:`unsupported` for this machine: its CPU, and gcc or cc on PATH."""
+    return unsupported(
+        platform.machine(), _read(CPUINFO), shutil.which("gcc") or shutil.which("cc")
+    )
+
+
+def _read(path: Path) -> str:
+    return path.read_text() if path.exists() else ""
 
 
 def installed_target(marker: Path = MARKER) -> str:
@@ -134,12 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except importlib.metadata.PackageNotFoundError:
         print("[daqp] daqp is not installed; nothing to rebuild")
         return 2 if args.require else 0
-    cpuinfo = Path("/proc/cpuinfo")
-    reason = unsupported(
-        platform.machine(),
-        cpuinfo.read_text() if cpuinfo.exists() else "",
-        shutil.which("gcc") or shutil.which("cc"),
-    )
+    reason = unsupported_here()
     if reason is not None:
         print(f"[daqp] keeping the daqp wheel: {reason}")
         return 2 if args.require else 0

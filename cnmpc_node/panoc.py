@@ -35,7 +35,6 @@ import ctypes
 import hashlib
 import json
 import os
-import platform
 import shutil
 import subprocess
 import time
@@ -85,12 +84,7 @@ def cpu_target() -> str | None:
     None means the x86-64 baseline: on a CPU without x86-64-v3 or without a C compiler, where
     :mod:`cnmpc_node.daqp_build` keeps the baseline wheel as well.
     """
-    cpuinfo = Path("/proc/cpuinfo")
-    reason = daqp_build.unsupported(
-        platform.machine(),
-        cpuinfo.read_text() if cpuinfo.exists() else "",
-        shutil.which("gcc") or shutil.which("cc"),
-    )
+    reason = daqp_build.unsupported_here()
     return None if reason else daqp_build.FLAGS.removeprefix("-march=")
 
 
