@@ -316,6 +316,20 @@ def _state_hessian(G: FloatArray, q: FloatArray) -> FloatArray:
     return H
 
 
+def row_lower_bound(slack: FloatArray, buffer: float) -> FloatArray:
+    """Return the lower bound of ``A dU`` of rows with ``slack`` [m] at the rollout.
+
+    The row's target slack after the step is
+
+    * ``buffer`` [m] when the rollout has that much slack, so that the exact rollout of the
+      step, which differs from the linearisation by second-order terms, still keeps it;
+    * the current slack when it is smaller, so that keeping the rollout (``dU = 0``) is
+      always feasible when the rollout keeps its corridors;
+    * zero for a violated row (the QP softens those, see :mod:`cnmpc_node.sqp`).
+    """
+    return np.asarray(np.clip(slack, 0.0, buffer) - slack)
+
+
 def linearised_rows(
     rows: FloatArray, states: FloatArray, G: FloatArray, buffer: float, tolerance: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
@@ -327,13 +341,7 @@ def linearised_rows(
     given. Returns per agent the row matrix (agents, N R + 10, 3N), the lower bounds of
     ``A dU``, the slack of each row at the rollout (agents, N R + 10), and which rows exist
     (the others read ``0 >= -1``). The corridor rows come first, then the ten rows of
-    :func:`terminal_rows`. The target of each corridor row is
-
-    * ``buffer`` [m] when the rollout has that much slack, so that the exact rollout of the
-      step, which differs from the linearisation by second-order terms, still keeps it;
-    * the current slack when it is smaller, so that keeping the rollout (``dU = 0``) is
-      always feasible when the rollout keeps its corridors;
-    * zero for a violated row (the QP softens those, see :mod:`cnmpc_node.sqp`).
+    :func:`terminal_rows`. Each corridor row's target is :func:`row_lower_bound`'s.
     """
     N, agents, R = rows.shape[:3]
     n = G.shape[-1]
@@ -347,7 +355,7 @@ def linearised_rows(
     end_A, end_lba, end_slack = terminal_rows(states, G, tolerance)
     A[:, corridor:] = end_A
     slack = np.einsum("akrj,akj->akr", a, p) - b
-    lba = np.clip(slack, 0.0, buffer) - slack
+    lba = row_lower_bound(slack, buffer)
     exists = np.any(a != 0.0, axis=-1)
     return (
         A,

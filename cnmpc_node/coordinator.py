@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cnmpc_node.condensed import DenseQp, terminal_rows
+from cnmpc_node.condensed import DenseQp, row_lower_bound, terminal_rows
 from cnmpc_node.model import NU, NX, FloatArray
 
 BLOCKS = 3
@@ -65,9 +65,14 @@ START_AWAY = 0.5
 """A pair with an agent farther than this [m] from its goal still has to go somewhere."""
 
 
+def stage_blocks(horizon: int, blocks: int) -> np.ndarray:
+    """Return the block (0 .. blocks-1) of each of the ``horizon`` stages, in order."""
+    return np.minimum(np.arange(horizon) * blocks // horizon, blocks - 1)
+
+
 def block_basis(horizon: int, blocks: int) -> FloatArray:
     """Return the (3N, 3 blocks) 0/1 matrix that holds each input change over its block."""
-    block = np.minimum(np.arange(horizon) * blocks // horizon, blocks - 1)
+    block = stage_blocks(horizon, blocks)
     basis = np.zeros((horizon, NU, blocks, NU))
     for u in range(NU):
         basis[np.arange(horizon), u, block, u] = 1.0
@@ -90,8 +95,7 @@ class Coordinator:
         self.basis = block_basis(horizon, BLOCKS)
         self.width = self.basis.shape[1]
         self.stages = np.unique(np.r_[np.arange(STRIDE, horizon + 1, STRIDE), horizon])
-        block = np.minimum(np.arange(horizon) * BLOCKS // horizon, BLOCKS - 1)
-        self._block_starts = np.flatnonzero(np.diff(np.r_[-1, block]))
+        self._block_starts = np.flatnonzero(np.diff(np.r_[-1, stage_blocks(horizon, BLOCKS)]))
         rows = pairs[0].size * self.stages.size + 2 * (NX - 3) * agents
         self._qp = DenseQp(agents * self.width, max(rows, 1), slack_cost)
 
@@ -163,7 +167,7 @@ class Coordinator:
             A[m + agent * per : m + (agent + 1) * per, own] = ends[agent]
             Hr[own, own] = self.basis.T @ H[agent] @ self.basis
         near = slack[row, pair]
-        lba = np.concatenate([np.clip(near, 0.0, buffer) - near, end_lba.ravel()])
+        lba = np.concatenate([row_lower_bound(near, buffer), end_lba.ravel()])
         soft = (np.concatenate([near, end_slack.ravel()]) < -soft_below).astype(float)
         low, high = self._block_bounds(lbx, ubx)
         z = self._qp.solve(Hr, (g @ self.basis).ravel(), A, lba, low, high, soft)
