@@ -108,6 +108,11 @@ def qp_backend() -> str:
     return "CasADi's DAQP plugin (the daqp package is not installed)"
 
 
+ACTIVE = 1
+"""DAQP's ``sense`` flag of a bound or row in the working set a solve starts from."""
+LOWER = 2
+"""DAQP's ``sense`` flag: the active side is the lower bound (negative multiplier)."""
+
 ROW_STEP = 8
 """Without the ``daqp`` package: CasADi's DAQP plugin has a fixed row count, so a QP is padded
 to the next multiple of this (DAQP pays 0.5-1 us per padding row)."""
@@ -141,6 +146,14 @@ class DenseQp:
             self._g[n] = slack_cost[0]
             self._h[n, n] = slack_cost[1]
         self._plugins: dict[int, BufferedFunction] = {}
+        self._m = 0
+        self._sense = np.zeros(size + rows, dtype=np.intc)
+        """DAQP's start for each bound and row of the QP being grown (:meth:`start`): the
+        working set of its last solve, the rows added since inactive."""
+        self._multipliers: FloatArray | None = None
+        """The multipliers of the last solve of that QP, until rows are added to it."""
+        self.iterations = 0
+        """DAQP's iterations in the last :meth:`resolve`."""
 
     def solve(
         self,
@@ -176,6 +189,59 @@ class DenseQp:
             x, _, exitflag, _ = daqp.solve(self._h, self._g, self._a[:m], upper, lower, sense)
             if exitflag != 1:
                 return None
+        if x is None or not np.all(np.isfinite(x)):
+            return None
+        return np.asarray(x[:n], dtype=float)
+
+    def start(self, H: FloatArray, g: FloatArray, lbx: FloatArray, ubx: FloatArray) -> None:
+        """Begin a QP whose rows come in later (:meth:`add_rows`), solved with :meth:`resolve`
+        as often as rows are added: its cost and bounds are written once, here."""
+        n = self.n
+        self._h[:n, :n] = H
+        self._g[:n] = g
+        self._lower[:n] = lbx
+        self._upper[:n] = ubx
+        self._m = 0
+        self._sense[: self._size] = 0
+        self._multipliers = None
+
+    def add_rows(self, A: FloatArray, lba: FloatArray, soft: FloatArray | None = None) -> None:
+        """Append rows ``A x (+ soft s) >= lba`` to the QP begun by :meth:`start`."""
+        m, k, n, size = self._m, A.shape[0], self.n, self._size
+        if m + k > self.rows:
+            raise ValueError(f"{m + k} rows, more than the {self.rows} this QP was built for")
+        if self._multipliers is not None:
+            sense = self._sense[: size + m]
+            sense[:] = 0
+            sense[self._multipliers > 0.0] = ACTIVE
+            sense[self._multipliers < 0.0] = ACTIVE | LOWER
+            self._multipliers = None
+        self._a[m : m + k, :n] = A
+        if self.soft:
+            self._a[m : m + k, n] = 0.0 if soft is None else soft
+        self._lower[size + m : size + m + k] = lba
+        self._sense[size + m : size + m + k] = 0
+        self._m = m + k
+
+    def resolve(self) -> FloatArray | None:
+        """Solve the QP begun by :meth:`start` with the rows added so far; None if DAQP fails.
+
+        DAQP starts from the working set of the previous solve of this QP (none after
+        :meth:`start`): the rows added since are all it lacked, so it only has to bring in
+        those that bind and let go of what they make slack, instead of building the working
+        set again from nothing. The answer is the same QP's, to DAQP's tolerances.
+        """
+        m, n, size = self._m, self.n, self._size
+        if daqp is None:
+            x = self._plugin_solve(m)
+        else:
+            sense = self._sense[: size + m]
+            upper, lower = self._upper[: size + m], self._lower[: size + m]
+            x, _, exitflag, info = daqp.solve(self._h, self._g, self._a[:m], upper, lower, sense)
+            self.iterations = int(info["iterations"])
+            if exitflag != 1:
+                return None
+            self._multipliers = info["lam"]
         if x is None or not np.all(np.isfinite(x)):
             return None
         return np.asarray(x[:n], dtype=float)

@@ -409,28 +409,26 @@ class CorridorSqp:
         The rows marked ``soft`` (violated at the start point) share one slack variable
         (:data:`SOFT_PENALTY`), so the QP stays feasible. ``active`` is the first guess of
         the rows that matter. After ``_MAX_REPAIRS`` rounds every row goes in, so leaving
-        rows out never changes the answer, only the time to reach it.
+        rows out never changes the answer, only the time to reach it. A repair is the same
+        QP with more rows: it keeps the cost and bounds already written and starts DAQP from
+        the working set of the solve before (:meth:`cnmpc_node.condensed.DenseQp.resolve`).
         """
+        self._qp.start(H, g, lbx, ubx)
+        inside = active.copy()
+        self._qp.add_rows(A[active], lba[active], soft[active])
         for repair in range(_MAX_REPAIRS + 1):
-            x = self._dense_qp(H, g, A[active], soft[active], lba[active], lbx, ubx)
+            x = self._dense_qp()
             if x is None:
                 return None
             du = np.clip(x, lbx, ubx)
-            missed = real & ~active & (A @ du < lba - 1e-9)
+            missed = real & ~inside & (A @ du < lba - 1e-9)
             if not np.any(missed):
                 return du
-            active = real if repair == _MAX_REPAIRS - 1 else active | missed
+            added = real & ~inside if repair == _MAX_REPAIRS - 1 else missed
+            self._qp.add_rows(A[added], lba[added], soft[added])
+            inside |= added
         return None
 
-    def _dense_qp(
-        self,
-        H: FloatArray,
-        g: FloatArray,
-        A: FloatArray,
-        soft: FloatArray,
-        lba: FloatArray,
-        lbx: FloatArray,
-        ubx: FloatArray,
-    ) -> FloatArray | None:
-        """Solve a dense QP with the soft slack."""
-        return self._qp.solve(H, g, A, lba, lbx, ubx, soft)
+    def _dense_qp(self) -> FloatArray | None:
+        """Solve the agent's QP with the rows it has so far (one DAQP call)."""
+        return self._qp.resolve()

@@ -117,3 +117,57 @@ def test_the_daqp_package_and_casadi_s_plugin_agree_on_a_qp_with_soft_rows(
     assert np.all(A @ package - lba >= -1e-6 - soft * 1e3)
     with pytest.raises(ValueError, match="21 rows"):
         qp.solve(H, g, np.zeros((21, n)), np.zeros(21), -np.ones(n), np.ones(n))
+
+
+def _bound_heavy_qp(n: int = 12, m: int = 13) -> tuple[np.ndarray, ...]:
+    """A QP whose optimum has many bounds and some rows active, a few rows sharing the slack."""
+    rng = np.random.default_rng(11)
+    L = rng.normal(size=(n, n))
+    H, g = L @ L.T + n * np.eye(n), 40.0 * rng.normal(size=n)
+    A, lba = rng.normal(size=(m, n)), rng.normal(size=m) - 1.0
+    soft = (lba > 0.3).astype(float)
+    return H, g, A, lba, soft
+
+
+def test_a_qp_grown_row_by_row_has_the_answer_of_all_its_rows_at_once(daqp_path: str) -> None:
+    """Rows added after a solve (a repair) give the same answer as the whole QP solved in one
+    go, on the package (warm-started) and on the plugin (solved anew); a start forgets the
+    rows of the QP before it, and too many rows are refused."""
+    H, g, A, lba, soft = _bound_heavy_qp()
+    n = H.shape[0]
+    low, high = -np.ones(n), np.ones(n)
+    whole = DenseQp(n, 20, (1e6, 1e4)).solve(H, g, A, lba, low, high, soft)
+    qp = DenseQp(n, 20, (1e6, 1e4))
+    qp.start(H, g, low, high)
+    qp.add_rows(A[:5], lba[:5], soft[:5])
+    first = qp.resolve()
+    qp.add_rows(A[5:], lba[5:], soft[5:])
+    grown = qp.resolve()
+    assert whole is not None and first is not None and grown is not None
+    assert np.max(np.abs(grown - whole)) < 1e-8
+    assert np.max(np.abs(first - whole)) > 1e-3  # the later rows bind: a real repair
+    qp.start(H, g, low, high)
+    qp.add_rows(A[:5], lba[:5], soft[:5])
+    again = qp.resolve()
+    assert again is not None and np.max(np.abs(again - first)) < 1e-8
+    with pytest.raises(ValueError, match="21 rows"):
+        qp.add_rows(np.zeros((16, n)), np.zeros(16))
+
+
+def test_a_repair_starts_daqp_from_the_working_set_of_the_solve_before() -> None:
+    """The grown QP's second solve needs fewer DAQP iterations than the same QP solved from
+    nothing: it starts with the bounds and rows the first solve found active."""
+    H, g, A, lba, soft = _bound_heavy_qp()
+    n = H.shape[0]
+    low, high = -np.ones(n), np.ones(n)
+    qp = DenseQp(n, 20, (1e6, 1e4))
+    qp.start(H, g, low, high)
+    qp.add_rows(A[:5], lba[:5], soft[:5])
+    assert qp.resolve() is not None
+    qp.add_rows(A[5:], lba[5:], soft[5:])
+    assert qp.resolve() is not None
+    repaired = qp.iterations
+    qp.start(H, g, low, high)
+    qp.add_rows(np.concatenate([A[:5], A[5:]]), lba, soft)
+    assert qp.resolve() is not None
+    assert repaired < qp.iterations, (repaired, qp.iterations)
