@@ -52,6 +52,8 @@ class Rollout:
             B.append(ca.densify(Bk))
         outputs = [ca.horzcat(*X[1:]), ca.horzcat(*A), ca.horzcat(*B)]
         self.N = N
+        self.params = params
+        self.dt = dt
         self.per_agent = ca.Function(f"rollout_jacobians_{N}", [x0, U], outputs)
         """One agent's rollout and step Jacobians, as CasADi built it."""
         self._f = native.load(self.per_agent)
@@ -76,10 +78,22 @@ class Rollout:
         if agents not in self._mapped:
             self._mapped[agents] = BufferedFunction(self._f.map(agents))
 
-    def _evaluate(self, x0: FloatArray, inputs: FloatArray) -> tuple[FloatArray, FloatArray]:
-        agents, N = x0.shape[0], self.N
+    def jacobians(
+        self, x0: FloatArray, inputs: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Return the compiled function's buffers: the states after each step (agents, N, 8),
+        ``A_k`` and ``B_k`` (agents, N, 8, 8 and agents, N, 3, 8, each block column-major).
+
+        The buffers are the evaluation's own: its next call for as many agents overwrites them.
+        """
+        agents = x0.shape[0]
         self.prepare(agents)
         Xs, As, Bs = self._mapped[agents](x0.ravel(), inputs.transpose(1, 0, 2).ravel())
+        return Xs, As, Bs
+
+    def _evaluate(self, x0: FloatArray, inputs: FloatArray) -> tuple[FloatArray, FloatArray]:
+        agents, N = x0.shape[0], self.N
+        Xs, As, Bs = self.jacobians(x0, inputs)
         A = As.reshape(agents, N, NX, NX).transpose(0, 1, 3, 2)
         B = Bs.reshape(agents, N, NU, NX).transpose(0, 1, 3, 2)
         G = np.zeros((agents, N, NX, N * NU))
@@ -330,29 +344,47 @@ def row_lower_bound(slack: FloatArray, buffer: float) -> FloatArray:
     return np.asarray(np.clip(slack, 0.0, buffer) - slack)
 
 
+def position_sensitivities(G: FloatArray) -> FloatArray:
+    """Return ``d p_k / dU`` (agents, N, 3, 3N) of the stages 1..N, a view of ``G``."""
+    agents, n = G.shape[0], G.shape[-1]
+    return G.reshape(agents, -1, NX, n)[:, :, :3, :]
+
+
+def end_sensitivities(G: FloatArray) -> FloatArray:
+    """Return ``d (v_N, roll_N, pitch_N) / dU`` (agents, 5, 3N), a view of ``G``."""
+    agents, n = G.shape[0], G.shape[-1]
+    return G.reshape(agents, -1, NX, n)[:, -1, 3:, :]
+
+
 def linearised_rows(
-    rows: FloatArray, states: FloatArray, G: FloatArray, buffer: float, tolerance: float
+    rows: FloatArray,
+    states: FloatArray,
+    positions: FloatArray,
+    end: FloatArray,
+    buffer: float,
+    tolerance: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
     """Linearise every agent's corridor rows ``a . p_k >= b`` and terminal rows around its
     rollout, in one row matrix per agent.
 
     ``rows`` (N, agents, R, 4) are the corridor rows (:func:`cnmpc_node.separation.
-    corridor_rows`) of the agents whose rollout ``states`` (N+1, agents, 8) and ``G`` are
-    given. Returns per agent the row matrix (agents, N R + 10, 3N), the lower bounds of
-    ``A dU``, the slack of each row at the rollout (agents, N R + 10), and which rows exist
-    (the others read ``0 >= -1``). The corridor rows come first, then the ten rows of
-    :func:`terminal_rows`. Each corridor row's target is :func:`row_lower_bound`'s.
+    corridor_rows`) of the agents whose rollout ``states`` (N+1, agents, 8), position
+    sensitivities (agents, N, 3, 3N) and end-state sensitivities (agents, 5, 3N) are given
+    (:func:`position_sensitivities`, :func:`end_sensitivities`). Returns per agent the row
+    matrix (agents, N R + 10, 3N), the lower bounds of ``A dU``, the slack of each row at
+    the rollout (agents, N R + 10), and which rows exist (the others read ``0 >= -1``). The
+    corridor rows come first, then the ten rows of :func:`terminal_rows`. Each corridor
+    row's target is :func:`row_lower_bound`'s.
     """
     N, agents, R = rows.shape[:3]
-    n = G.shape[-1]
+    n = positions.shape[-1]
     a = rows[..., :3].transpose(1, 0, 2, 3)
     b = rows[..., 3].transpose(1, 0, 2)
     p = states[1:, :, :3].transpose(1, 0, 2)
-    Gp = G.reshape(agents, N, NX, n)[:, :, :3, :]
     corridor = N * R
     A = np.empty((agents, corridor + 2 * (NX - 3), n))
-    np.matmul(a, Gp, out=A[:, :corridor].reshape(agents, N, R, n))
-    end_A, end_lba, end_slack = terminal_rows(states, G, tolerance)
+    np.matmul(a, positions, out=A[:, :corridor].reshape(agents, N, R, n))
+    end_A, end_lba, end_slack = terminal_rows(states, end, tolerance)
     A[:, corridor:] = end_A
     slack = np.einsum("akrj,akj->akr", a, p) - b
     lba = row_lower_bound(slack, buffer)
@@ -366,17 +398,17 @@ def linearised_rows(
 
 
 def terminal_rows(
-    states: FloatArray, G: FloatArray, tolerance: float
+    states: FloatArray, end: FloatArray, tolerance: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Linearise ``|v_N|, |roll_N|, |pitch_N| <= tolerance`` (each as two rows) per agent.
 
     A plan that ends at rest stays safe when hover is appended to it, so the shifted plan
     that starts the next solve keeps every corridor row and that QP is feasible from its
-    start. Returns the rows (agents, 10, 3N), the lower bounds of ``A dU`` and the slacks.
+    start. ``end`` (agents, 5, 3N) are the end state's sensitivities
+    (:func:`end_sensitivities`). Returns the rows (agents, 10, 3N), the lower bounds of
+    ``A dU`` and the slacks.
     """
-    agents = states.shape[1]
-    end = states[-1, :, 3:]
-    G_end = G.reshape(agents, -1, NX, G.shape[-1])[:, -1, 3:, :]
-    slack = np.concatenate([tolerance + end, tolerance - end], axis=1)
-    A = np.concatenate([G_end, -G_end], axis=1)
+    end_state = states[-1, :, 3:]
+    slack = np.concatenate([tolerance + end_state, tolerance - end_state], axis=1)
+    A = np.concatenate([end, -end], axis=1)
     return A, -slack, slack

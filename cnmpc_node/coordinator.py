@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cnmpc_node.assembly import AgentQps
 from cnmpc_node.condensed import DenseQp, row_lower_bound, terminal_rows
 from cnmpc_node.model import NU, NX, FloatArray
 
@@ -117,9 +118,7 @@ class Coordinator:
     def middles(
         self,
         states: FloatArray,
-        G: FloatArray,
-        H: FloatArray,
-        g: FloatArray,
+        qps: AgentQps,
         planes: FloatArray,
         radius: FloatArray,
         lbx: FloatArray,
@@ -130,8 +129,8 @@ class Coordinator:
     ) -> FloatArray | None:
         """Return the pairs' predicted middles (N+1, pairs, 3), or None to keep the plan's.
 
-        ``states`` (N+1, agents, 8) and ``G`` are every agent's rollout and sensitivities,
-        ``H``, ``g``, ``lbx``, ``ubx`` their QP cost and bounds in ``dU``; ``planes`` the
+        ``states`` (N+1, agents, 8) are every agent's rollout, ``qps`` their sensitivities and
+        QP cost and ``lbx``, ``ubx`` their bounds in ``dU``; ``planes`` the
         pair planes (only their normals are used) and ``radius`` the clearance per interval
         and pair. Rows are targeted as in :func:`cnmpc_node.condensed.linearised_rows`
         (``buffer``, the current slack when smaller, zero for violated rows, which share
@@ -140,7 +139,7 @@ class Coordinator:
         N, agents, b = self.N, self.agents, self.width
         pi, pl = self.pairs
         p = states[..., :3]
-        Gp = G.reshape(agents, N, NX, G.shape[-1])[:, :, :3, :] @ self.basis
+        Gp = qps.positions @ self.basis
         stages = self.stages
         normals = planes[stages - 1, :, :3]
         d = p[stages][:, pi] - p[stages][:, pl]
@@ -150,7 +149,7 @@ class Coordinator:
             return None
         m = row.size
         normal = normals[row, pair]
-        end_A, end_lba, end_slack = terminal_rows(states, G, tolerance)
+        end_A, end_lba, end_slack = terminal_rows(states, qps.end, tolerance)
         ends = end_A @ self.basis
         A = np.zeros((m + ends.shape[0] * ends.shape[1], agents * b))
         columns = np.arange(b)
@@ -165,12 +164,12 @@ class Coordinator:
         for agent in range(agents):
             own = slice(agent * b, (agent + 1) * b)
             A[m + agent * per : m + (agent + 1) * per, own] = ends[agent]
-            Hr[own, own] = self.basis.T @ H[agent] @ self.basis
+            Hr[own, own] = self.basis.T @ qps.H[agent] @ self.basis
         near = slack[row, pair]
         lba = np.concatenate([row_lower_bound(near, buffer), end_lba.ravel()])
         soft = (np.concatenate([near, end_slack.ravel()]) < -soft_below).astype(float)
         low, high = self._block_bounds(lbx, ubx)
-        z = self._qp.solve(Hr, (g @ self.basis).ravel(), A, lba, low, high, soft)
+        z = self._qp.solve(Hr, (qps.g @ self.basis).ravel(), A, lba, low, high, soft)
         if z is None:
             return None
         q = p.copy()

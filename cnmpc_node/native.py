@@ -22,6 +22,7 @@ names, so every CNMPC pod evaluates them compiled. A controller tells which path
 from __future__ import annotations
 
 import argparse
+import ctypes
 import fcntl
 import hashlib
 import os
@@ -39,6 +40,11 @@ COMPILER = "gcc"
 FLAGS = ("-O2", "-shared", "-fPIC")
 BUILD_HORIZONS = (20, 40)
 """Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
+KERNELS = ("condense",)
+"""Hand-written C next to this module (``<name>.c``), built and found like the functions."""
+KERNEL_FLAGS = ("-O3", "-shared", "-fPIC")
+"""No ``-march``: the image's libraries run on any x86-64 node. -O3 vectorises the kernels'
+inner loops (SSE2)."""
 IMAGE_CACHE = "/opt/venv/share/cnmpc-fleet/native"
 """Where the Dockerfile builds them (inside the venv it copies into the final image)."""
 
@@ -87,8 +93,48 @@ def summary(functions: Mapping[str, bool], cache: Path) -> str:
     if compiled:
         parts.append(f"compiled from {cache}: {', '.join(compiled)}")
     if fallback:
-        parts.append(f"in CasADi's VM (no matching library in {cache}): {', '.join(fallback)}")
+        parts.append(
+            f"in CasADi's VM or numpy (no matching library in {cache}): {', '.join(fallback)}"
+        )
     return "; ".join(parts)
+
+
+def kernel_path(name: str) -> Path:
+    """Return where the compiled kernel ``name`` lives: a key of its source and flags."""
+    key = hashlib.sha256(Path(__file__).with_name(f"{name}.c").read_bytes())
+    for part in (COMPILER, *KERNEL_FLAGS):
+        key.update(part.encode())
+    return CACHE / f"{name}-{key.hexdigest()[:16]}.so"
+
+
+def load_kernel(name: str) -> ctypes.CDLL | None:
+    """Return the compiled kernel ``name``, or None when it was not built (the caller
+    falls back to numpy)."""
+    path = kernel_path(name)
+    compiled = path.exists()
+    _loaded[name] = compiled
+    return ctypes.CDLL(str(path)) if compiled else None
+
+
+def build_kernel(name: str) -> Path:
+    """Compile the kernel ``name`` and move the library into the cache atomically."""
+    path = kernel_path(name)
+    if path.exists():
+        return path
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="cnmpc-native-") as work:
+        library = Path(work) / path.name
+        source = Path(__file__).with_name(f"{name}.c")
+        subprocess.run(
+            [COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        staged = path.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(library, staged)
+        staged.replace(path)
+    return path
 
 
 def is_built(f: ca.Function) -> bool:
@@ -152,7 +198,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     failed = 1 if args.require else 0
     if shutil.which(COMPILER) is None:
-        print(f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM, slower")
+        print(
+            f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM and"
+            " assembles its QPs in numpy, slower"
+        )
         return failed
     CACHE.mkdir(parents=True, exist_ok=True)
     with open(CACHE / ".build.lock", "w") as lock:
@@ -167,7 +216,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             except subprocess.CalledProcessError as error:
                 print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
                 return failed
-    print(f"[native] {len(functions)} solver functions compiled in {CACHE}")
+        for name in KERNELS:
+            if kernel_path(name).exists():
+                continue
+            print(f"[native] compiling {name}.c with {COMPILER}")
+            try:
+                build_kernel(name)
+            except subprocess.CalledProcessError as error:
+                print(f"[native] {COMPILER} failed on {name}.c: {error.stderr.strip()}")
+                return failed
+    print(f"[native] {len(functions)} solver functions and {len(KERNELS)} kernels in {CACHE}")
     return 0
 
 

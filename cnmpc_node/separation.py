@@ -38,6 +38,11 @@ VERTICAL_BLEND = 0.5
 """Horizontal share of a normal below which its turn direction blends towards a fixed
 horizontal axis (a vertical normal has no "anticlockwise about z")."""
 _EPS = 1e-9
+PLANE_EPS = _EPS
+"""Smallest length [m] divided by in the plane geometry (for the compiled planes)."""
+FLAT_BELOW = 1e-6
+"""A relative chord passing closer than this [m] to the origin has no direction to point a
+plane's normal along: it gets the horizontal normal across the motion instead."""
 
 
 def pair_indices(agents: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +210,7 @@ def split_planes(
     d = pi - pl
     closest = closest_points(d[:-1], d[1:])
     norm = _length(closest)
-    flat = norm <= 1e-6
+    flat = norm <= FLAT_BELOW
     n = closest / np.maximum(norm, _EPS)[..., None]
     if np.any(flat):
         n[flat] = _perpendicular((d[1:] - d[:-1])[flat])

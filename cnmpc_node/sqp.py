@@ -33,13 +33,12 @@ import time
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node.assembly import AgentQps, QpAssembly
 from cnmpc_node.condensed import (
     CostMatrices,
     DenseQp,
     Rollout,
     agent_costs,
-    gauss_newton_qp,
-    linearised_rows,
 )
 from cnmpc_node.coordinator import Coordinator
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel
@@ -152,6 +151,7 @@ class CorridorSqp:
         self.rollout = Rollout(params, spec.sampling_time, self.N)
         self.model = NumericModel(params, spec.sampling_time)
         self.cost = CostMatrices.from_spec(spec)
+        self.assembly = QpAssembly(self.rollout, self.cost)
         self.pairs = pair_indices(agents)
         self.slots = all_pair_slots(agents)
         self.radius = spec.r_safe + between_sample_margin(spec)
@@ -169,7 +169,7 @@ class CorridorSqp:
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
         for movers in range(1, agents + 1):
-            self.rollout.prepare(movers)
+            self.assembly.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
 
     def forget(self) -> None:
@@ -211,14 +211,14 @@ class CorridorSqp:
                 status = "deadline" if best is None else status
                 break
             ids = np.flatnonzero(movers)
-            G = self.rollout.sensitivities(x0[ids], inputs[:, ids])
+            qps = self.assembly(x0[ids], inputs[:, ids], states[:, ids], refs[:, ids], u_prev[ids])
             stepped = self._step(
                 x0,
                 refs,
                 u_prev,
                 inputs,
                 states,
-                G,
+                qps,
                 d_goal,
                 radius + PLAN_BAND,
                 tie_break,
@@ -302,7 +302,7 @@ class CorridorSqp:
         u_prev: FloatArray,
         inputs: FloatArray,
         states: FloatArray,
-        G: FloatArray,
+        qps: AgentQps,
         d_goal: FloatArray,
         radius: FloatArray,
         tie_break: float,
@@ -313,8 +313,8 @@ class CorridorSqp:
         """Solve the corridor QP of the agents ``ids`` (every agent when None) once; agents
         whose QP fails or who are not solved keep their inputs.
 
-        ``states`` is the rollout of ``inputs`` and ``G`` the sensitivities of the agents
-        ``ids`` only. Returns the inputs, their rollout and whether every QP was solved, or
+        ``states`` is the rollout of ``inputs`` and ``qps`` the linearisation of the agents
+        ``ids`` only (:class:`cnmpc_node.assembly.QpAssembly`). Returns the inputs, their rollout and whether every QP was solved, or
         None when the deadline passed between two agents' QPs (a starved process overruns by
         one QP, not one iteration). The safety check on the combined rollout decides what
         may be kept: an agent whose QP failed flies its previous plan, which is what the
@@ -323,19 +323,17 @@ class CorridorSqp:
         """
         ids = np.arange(self.agents) if ids is None else ids
         own_states, own_inputs = states[:, ids], inputs[:, ids]
-        H, g = gauss_newton_qp(self.cost, own_states, G, own_inputs, refs[:, ids], u_prev[ids])
+        H, g = qps.H, qps.g
         movers, n = g.shape
         U = own_inputs.transpose(1, 0, 2).reshape(movers, n)
         trust = self.trust[None, :] * self.trust_scale[ids, None]
         lbx = np.maximum(self.u_lower[None, :] - U, -trust)
         ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
-        planes = split_planes(states, self.pairs, d_goal, radius, tie_break)
+        planes = self.assembly.planes(states, self.pairs, d_goal, radius, tie_break)
         if coordinate and movers == self.agents:
             middle = self.coordinator.middles(
                 states,
-                G,
-                H,
-                g,
+                qps,
                 planes,
                 radius,
                 lbx,
@@ -347,7 +345,9 @@ class CorridorSqp:
             if middle is not None:
                 planes = split_at(planes, middle)
         rows = corridor_rows(planes, self.pairs, self.slots[ids], radius, ids)
-        A, lba, slack, real = linearised_rows(rows, own_states, G, ROW_BUFFER, TERMINAL_TOLERANCE)
+        A, lba, slack, real = self.assembly.rows(
+            rows, own_states, qps, ROW_BUFFER, TERMINAL_TOLERANCE
+        )
         soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)
         du_all = np.zeros((movers, n))

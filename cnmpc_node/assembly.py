@@ -1,0 +1,283 @@
+"""Every solved agent's QP data in one compiled call: sensitivities, Hessian, gradient.
+
+Each SQP iteration needs, per agent solved, the condensed Gauss-Newton QP of Eq. 6 in the
+input change ``dU`` and the sensitivities of the positions (corridor rows) and of the end
+state (terminal rest rows). In numpy that is the compiled rollout with step Jacobians, then
+about 20 small batched products to chain ``G = dX/dU`` (agents x 8N x 3N), ``G' Q G`` in six
+blocks and the gradient (:func:`cnmpc_node.condensed.gauss_newton_qp`).
+
+``condense.c`` (built by ``make build-native``, :mod:`cnmpc_node.native`) does the same from
+the same compiled rollout's step Jacobians in one call for all agents: ``G`` forward with the
+Jacobians' zeros skipped, the Hessian by the backward recursion ``S_i = Q G_i + A_{i+1}'
+S_{i+1}``, ``H_ij = B_i' S_i[:, j]`` (lower blocks, about a quarter of the multiplications of
+the block product) and the gradient by the adjoint. The model stays CasADi's; the kernel is
+plain linear algebra. Without the library (no gcc) the numpy path runs, with the same answers
+to rounding; :func:`cnmpc_node.native.summary` says which one a controller took.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+
+import numpy as np
+
+from cnmpc_node import native
+from cnmpc_node.condensed import (
+    CostMatrices,
+    Rollout,
+    end_sensitivities,
+    gauss_newton_qp,
+    linearised_rows,
+    position_sensitivities,
+)
+from cnmpc_node.model import NU, NX, FloatArray
+from cnmpc_node.separation import (
+    BEHIND,
+    FLAT_BELOW,
+    PLANE_EPS,
+    TIE_BREAK_RAMP,
+    TIE_BREAK_RANGE,
+    VERTICAL_BLEND,
+    split_planes,
+)
+
+END_ROWS = NX - 3
+"""End-state components the terminal rows hold at rest: velocity (3), roll, pitch."""
+
+
+@dataclass(frozen=True)
+class AgentQps:
+    """The linearisation of the agents solved in one iteration.
+
+    The arrays may be buffers that the next call for as many agents overwrites: they hold for
+    one iteration.
+    """
+
+    H: FloatArray
+    """Gauss-Newton Hessians in ``dU`` (agents, 3N, 3N), with the regularisation."""
+    g: FloatArray
+    """Gradients in ``dU`` (agents, 3N)."""
+    positions: FloatArray
+    """``d p_k / dU`` for the stages k = 1..N (agents, N, 3, 3N)."""
+    end: FloatArray
+    """``d (v_N, roll_N, pitch_N) / dU`` (agents, 5, 3N)."""
+
+
+class _Buffers:
+    """The kernel's inputs, outputs and work space for one agent count, with their addresses."""
+
+    def __init__(self, agents: int, N: int) -> None:
+        n = NU * N
+        self.X = np.zeros((agents, N, NX))
+        self.refs = np.zeros((agents, N, NX))
+        self.U = np.zeros((agents, N, NU))
+        self.u_prev = np.zeros((agents, NU))
+        self.H = np.zeros((agents, n, n))
+        self.g = np.zeros((agents, n))
+        self.positions = np.zeros((agents, N, 3, n))
+        self.end = np.zeros((agents, END_ROWS, n))
+        self.work = np.zeros(N * NX * n + 2 * NX * n)
+        self.addresses = [
+            array.ctypes.data
+            for array in (
+                self.X,
+                self.refs,
+                self.U,
+                self.u_prev,
+                self.H,
+                self.g,
+                self.positions,
+                self.end,
+                self.work,
+            )
+        ]
+
+
+class QpAssembly:
+    """Every solved agent's :class:`AgentQps`, from the compiled kernel when it was built."""
+
+    def __init__(self, rollout: Rollout, cost: CostMatrices) -> None:
+        self.N = rollout.N
+        self.cost = cost
+        self.rollout = rollout
+        library = native.load_kernel("condense")
+        self.compiled = library is not None
+        """Whether ``condense.c`` assembles the QPs (else numpy does)."""
+        self._kernel = None if library is None else library.cnmpc_condense
+        if self._kernel is not None:
+            self._kernel.restype = None
+            self._kernel.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 13
+        self._weights = np.concatenate(
+            [cost.q_state[:NX], cost.q_rate[:NU], cost.hover[:NU], cost.u_hover[:NU]]
+        )
+        self._constant = np.ascontiguousarray(cost.constant_hessian)
+        self._buffers: dict[int, _Buffers] = {}
+        self._row_kernel = None if library is None else library.cnmpc_rows
+        if self._row_kernel is not None:
+            self._row_kernel.restype = None
+            self._row_kernel.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [
+                ctypes.c_double
+            ] * 2 + [ctypes.c_void_p] * 4
+        self._rows: dict[tuple[int, int], _RowBuffers] = {}
+        self._plane_kernel = None if library is None else library.cnmpc_planes
+        if self._plane_kernel is not None:
+            self._plane_kernel.restype = None
+            self._plane_kernel.argtypes = (
+                [ctypes.c_int] * 3
+                + [ctypes.c_void_p] * 5
+                + [ctypes.c_double] * 7
+                + [ctypes.c_void_p]
+            )
+
+    def prepare(self, agents: int) -> None:
+        """Build the evaluation for ``agents`` agents now rather than at its first use."""
+        self.rollout.prepare(agents)
+        if self.compiled and agents not in self._buffers:
+            self._buffers[agents] = _Buffers(agents, self.N)
+
+    def __call__(
+        self,
+        x0: FloatArray,
+        inputs: FloatArray,
+        states: FloatArray,
+        refs: FloatArray,
+        u_prev: FloatArray,
+    ) -> AgentQps:
+        """Linearise the agents of ``x0`` (agents, 8) with inputs (N, agents, 3), their
+        rollout ``states`` (N+1, agents, 8), ``refs`` (N, agents, 8) and ``u_prev``."""
+        if self._kernel is None:
+            G = self.rollout.sensitivities(x0, inputs)
+            return linearise(self.cost, G, states, inputs, refs, u_prev)
+        agents = x0.shape[0]
+        self.prepare(agents)
+        _, As, Bs = self.rollout.jacobians(x0, inputs)
+        b = self._buffers[agents]
+        np.copyto(b.X, states[1:].transpose(1, 0, 2))
+        np.copyto(b.refs, refs.transpose(1, 0, 2))
+        np.copyto(b.U, inputs.transpose(1, 0, 2))
+        np.copyto(b.u_prev, u_prev)
+        X_at, refs_at, U_at, u_prev_at, H_at, g_at, positions_at, end_at, work_at = b.addresses
+        self._kernel(
+            agents,
+            self.N,
+            As.ctypes.data,
+            Bs.ctypes.data,
+            X_at,
+            refs_at,
+            U_at,
+            u_prev_at,
+            self._weights.ctypes.data,
+            self._constant.ctypes.data,
+            H_at,
+            g_at,
+            positions_at,
+            end_at,
+            work_at,
+        )
+        return AgentQps(b.H, b.g, b.positions, b.end)
+
+
+    def rows(
+        self,
+        rows: FloatArray,
+        states: FloatArray,
+        qps: AgentQps,
+        buffer: float,
+        tolerance: float,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
+        """Return :func:`cnmpc_node.condensed.linearised_rows` of the agents ``qps`` holds,
+        in one compiled call when the kernel was built (buffers that hold for one
+        iteration, as :class:`AgentQps`)."""
+        if self._row_kernel is None:
+            return linearised_rows(rows, states, qps.positions, qps.end, buffer, tolerance)
+        N, agents, R = rows.shape[:3]
+        out = self._rows.get((agents, R))
+        if out is None:
+            out = self._rows[(agents, R)] = _RowBuffers(agents, N, R)
+        rows = np.ascontiguousarray(rows, dtype=float)
+        positions = np.ascontiguousarray(qps.positions, dtype=float)
+        end = np.ascontiguousarray(qps.end, dtype=float)
+        np.copyto(out.X, states[1:].transpose(1, 0, 2))
+        self._row_kernel(
+            agents,
+            N,
+            R,
+            rows.ctypes.data,
+            out.addresses[0],
+            positions.ctypes.data,
+            end.ctypes.data,
+            buffer,
+            tolerance,
+            *out.addresses[1:],
+        )
+        return out.A, out.lba, out.slack, out.exists
+
+
+    def planes(
+        self,
+        states: FloatArray,
+        pairs: tuple[np.ndarray, np.ndarray],
+        d_goal: FloatArray,
+        radius: FloatArray,
+        tie_break: float,
+    ) -> FloatArray:
+        """Return :func:`cnmpc_node.separation.split_planes`, in one compiled call when the
+        kernel was built."""
+        if self._plane_kernel is None:
+            return split_planes(states, pairs, d_goal, radius, tie_break)
+        intervals, agents = states.shape[0] - 1, states.shape[1]
+        count = pairs[0].size
+        states = np.ascontiguousarray(states, dtype=float)
+        first = np.ascontiguousarray(pairs[0], dtype=np.int64)
+        second = np.ascontiguousarray(pairs[1], dtype=np.int64)
+        goal = np.ascontiguousarray(d_goal, dtype=float)
+        clearance = np.ascontiguousarray(np.broadcast_to(radius, (intervals, count)), dtype=float)
+        out = np.empty((intervals, count, 5))
+        self._plane_kernel(
+            intervals,
+            agents,
+            count,
+            states.ctypes.data,
+            first.ctypes.data,
+            second.ctypes.data,
+            goal.ctypes.data,
+            clearance.ctypes.data,
+            tie_break,
+            TIE_BREAK_RAMP,
+            TIE_BREAK_RANGE,
+            BEHIND,
+            VERTICAL_BLEND,
+            PLANE_EPS,
+            FLAT_BELOW,
+            out.ctypes.data,
+        )
+        return out
+
+
+class _RowBuffers:
+    """The row kernel's outputs for one agent count and row count, with their addresses."""
+
+    def __init__(self, agents: int, N: int, R: int) -> None:
+        m, n = N * R + 2 * END_ROWS, NU * N
+        self.X = np.zeros((agents, N, NX))
+        self.A = np.zeros((agents, m, n))
+        self.lba = np.zeros((agents, m))
+        self.slack = np.zeros((agents, m))
+        self.exists = np.zeros((agents, m), dtype=bool)
+        self.addresses = [
+            array.ctypes.data for array in (self.X, self.A, self.lba, self.slack, self.exists)
+        ]
+
+
+def linearise(
+    cost: CostMatrices,
+    G: FloatArray,
+    states: FloatArray,
+    inputs: FloatArray,
+    refs: FloatArray,
+    u_prev: FloatArray,
+) -> AgentQps:
+    """Return :class:`AgentQps` from the whole sensitivities ``G`` (agents, 8N, 3N), in numpy."""
+    H, g = gauss_newton_qp(cost, states, G, inputs, refs, u_prev)
+    return AgentQps(H, g, position_sensitivities(G), end_sensitivities(G))
