@@ -39,6 +39,7 @@ from cnmpc_node.separation import (
     TIE_BREAK_RAMP,
     TIE_BREAK_RANGE,
     VERTICAL_BLEND,
+    corridor_rows,
     split_planes,
 )
 
@@ -116,10 +117,19 @@ class QpAssembly:
         self._row_kernel = None if library is None else library.cnmpc_rows
         if self._row_kernel is not None:
             self._row_kernel.restype = None
-            self._row_kernel.argtypes = [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [
-                ctypes.c_double
-            ] * 2 + [ctypes.c_void_p] * 4
+            self._row_kernel.argtypes = (
+                [ctypes.c_int] * 4
+                + [ctypes.c_void_p] * 8
+                + [ctypes.c_double] * 2
+                + [ctypes.c_void_p] * 4
+            )
         self._rows: dict[tuple[int, int], _RowBuffers] = {}
+        self._safe_kernel = None if library is None else library.cnmpc_safe
+        if self._safe_kernel is not None:
+            self._safe_kernel.restype = ctypes.c_int
+            self._safe_kernel.argtypes = (
+                [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [ctypes.c_double] * 2
+            )
         self._plane_kernel = None if library is None else library.cnmpc_planes
         if self._plane_kernel is not None:
             self._plane_kernel.restype = None
@@ -177,42 +187,57 @@ class QpAssembly:
         )
         return AgentQps(b.H, b.g, b.positions, b.end)
 
-
     def rows(
         self,
-        rows: FloatArray,
+        planes: FloatArray,
+        pairs: tuple[np.ndarray, np.ndarray],
+        slots: np.ndarray,
+        radius: FloatArray,
+        ids: np.ndarray,
         states: FloatArray,
         qps: AgentQps,
         buffer: float,
         tolerance: float,
     ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
-        """Return :func:`cnmpc_node.condensed.linearised_rows` of the agents ``qps`` holds,
-        in one compiled call when the kernel was built (buffers that hold for one
+        """Return the agents ``ids``' corridor rows (:func:`cnmpc_node.separation.
+        corridor_rows` of ``planes``) linearised as :func:`cnmpc_node.condensed.
+        linearised_rows` does, around their rollout ``states`` (N+1, len(ids), 8) and
+        ``qps``; in one compiled call when the kernel was built (buffers that hold for one
         iteration, as :class:`AgentQps`)."""
         if self._row_kernel is None:
+            rows = corridor_rows(planes, pairs, slots, radius, ids)
             return linearised_rows(rows, states, qps.positions, qps.end, buffer, tolerance)
-        N, agents, R = rows.shape[:3]
-        out = self._rows.get((agents, R))
+        N, agents, K = self.N, ids.size, slots.shape[1]
+        out = self._rows.get((agents, K))
         if out is None:
-            out = self._rows[(agents, R)] = _RowBuffers(agents, N, R)
-        rows = np.ascontiguousarray(rows, dtype=float)
-        positions = np.ascontiguousarray(qps.positions, dtype=float)
-        end = np.ascontiguousarray(qps.end, dtype=float)
+            out = self._rows[(agents, K)] = _RowBuffers(agents, N, 2 * K)
+        arrays = [
+            np.ascontiguousarray(array, dtype=dtype)
+            for array, dtype in (
+                (planes, float),
+                (pairs[0], np.int64),
+                (ids, np.int64),
+                (slots, np.int64),
+                (np.broadcast_to(radius, planes.shape[:2]), float),
+                (qps.positions, float),
+                (qps.end, float),
+            )
+        ]
         np.copyto(out.X, states[1:].transpose(1, 0, 2))
+        at = [array.ctypes.data for array in arrays]
         self._row_kernel(
             agents,
             N,
-            R,
-            rows.ctypes.data,
+            K,
+            planes.shape[1],
+            *at[:5],
             out.addresses[0],
-            positions.ctypes.data,
-            end.ctypes.data,
+            *at[5:],
             buffer,
             tolerance,
             *out.addresses[1:],
         )
         return out.A, out.lba, out.slack, out.exists
-
 
     def planes(
         self,
@@ -253,6 +278,32 @@ class QpAssembly:
             out.ctypes.data,
         )
         return out
+
+    def is_safe(
+        self,
+        states: FloatArray,
+        pairs: tuple[np.ndarray, np.ndarray],
+        radius: FloatArray,
+        tolerance: float,
+    ) -> bool | None:
+        """Tell whether every state is finite and every pair's chords between samples keep
+        ``radius - tolerance`` (intervals, pairs), in one compiled call; None when the kernel
+        was not built (the caller checks in numpy)."""
+        if self._safe_kernel is None:
+            return None
+        intervals, agents = states.shape[0] - 1, states.shape[1]
+        count = pairs[0].size
+        arrays = [
+            np.ascontiguousarray(array, dtype=dtype)
+            for array, dtype in (
+                (states, float),
+                (pairs[0], np.int64),
+                (pairs[1], np.int64),
+                (np.broadcast_to(radius, (intervals, count)), float),
+            )
+        ]
+        at = [array.ctypes.data for array in arrays]
+        return bool(self._safe_kernel(intervals, agents, count, *at, tolerance, PLANE_EPS))
 
 
 class _RowBuffers:

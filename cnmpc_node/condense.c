@@ -131,14 +131,18 @@ void cnmpc_condense(int agents, int N, const double *A, const double *B, const d
                  positions + (size_t)a * N * 3 * n, end + (size_t)a * 5 * n, G, S);
 }
 
-/* The agents' corridor and terminal rows linearised around their rollouts, as
- * condensed.linearised_rows: rows N x agents x R x 4 (a, b: a . p_k >= b), X agents x N x 8
- * (states 1..N), positions agents x N x 3 x n, end agents x 5 x n (cnmpc_condense's outputs).
- * Out per agent: A (N R + 10) x n, lba, slack (N R + 10) and exists (0/1). */
-void cnmpc_rows(int agents, int N, int R, const double *rows, const double *X,
+/* The agents' corridor rows (separation.corridor_rows) and terminal rows, linearised around
+ * their rollouts (condensed.linearised_rows), from the pair planes N x pairs x 5. ids: the
+ * agents solved (agents of them); first: each pair's first agent; slots: per solved agent its
+ * K pair indices (-1: none); radius N x pairs; X agents x N x 8 (states 1..N); positions
+ * agents x N x 3 x n, end agents x 5 x n (cnmpc_condense's outputs). Stage k's rows are the
+ * right ends of interval k-1's planes, then the left ends of interval k's (none after N).
+ * Out per agent: A (2 N K + 10) x n, lba, slack (2 N K + 10) and exists (0/1). */
+void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const long *first,
+                const long *ids, const long *slots, const double *radius, const double *X,
                 const double *positions, const double *end, double buffer, double tolerance,
                 double *A, double *lba, double *slack, unsigned char *exists) {
-  const int n = NU * N, m = N * R + 2 * (NX - 3);
+  const int n = NU * N, R = 2 * K, m = N * R + 2 * (NX - 3);
   for (int a = 0; a < agents; ++a) {
     double *Aa = A + (size_t)a * m * n;
     double *lba_a = lba + (size_t)a * m, *slack_a = slack + (size_t)a * m;
@@ -149,7 +153,18 @@ void cnmpc_rows(int agents, int N, int R, const double *rows, const double *X,
       const double *p = Xa + k * NX;
       const int width = NU * (k + 1);
       for (int r = 0; r < R; ++r) {
-        const double *row = rows + (((size_t)k * agents + a) * R + r) * 4;
+        const int left = r >= K, interval = k + left;
+        const long pair = slots[(size_t)a * K + (left ? r - K : r)];
+        double row[4] = {0.0, 0.0, 0.0, -1.0};
+        if (pair >= 0 && interval < N) {
+          const double *plane = planes + ((size_t)interval * pairs + pair) * 5;
+          const double sign = first[pair] == ids[a] ? 1.0 : -1.0;
+          const double half = radius[(size_t)interval * pairs + pair] / 2;
+          row[0] = plane[0] * sign;
+          row[1] = plane[1] * sign;
+          row[2] = plane[2] * sign;
+          row[3] = plane[left ? 3 : 4] * sign + half;
+        }
         const int at = k * R + r;
         double *out = Aa + (size_t)at * n;
         for (int c = 0; c < width; ++c)
@@ -252,4 +267,29 @@ void cnmpc_planes(int N, int agents, int pairs, const double *states, const long
       plane[4] = dot3(n, middle1);
     }
   }
+}
+
+/* sqp.CorridorSqp.is_safe: every state finite and every pair's relative chord between
+ * samples at least radius - tolerance from the origin (separation.stagewise_clearance).
+ * states (N+1) x agents x 8, radius N x pairs. Returns 1 when safe. */
+int cnmpc_safe(int N, int agents, int pairs, const double *states, const long *first,
+               const long *second, const double *radius, double tolerance, double eps) {
+  for (size_t i = 0; i < (size_t)(N + 1) * agents * NX; ++i)
+    if (!isfinite(states[i])) return 0;
+  for (int k = 0; k < N; ++k)
+    for (int q = 0; q < pairs; ++q) {
+      const double *pi0 = states + ((size_t)k * agents + first[q]) * NX;
+      const double *pl0 = states + ((size_t)k * agents + second[q]) * NX;
+      const double *pi1 = pi0 + (size_t)agents * NX, *pl1 = pl0 + (size_t)agents * NX;
+      double d0[3], ab[3], closest[3];
+      for (int j = 0; j < 3; ++j) {
+        d0[j] = pi0[j] - pl0[j];
+        ab[j] = (pi1[j] - pl1[j]) - d0[j];
+      }
+      double s = -dot3(d0, ab) / fmax(dot3(ab, ab), eps);
+      s = s < 0.0 ? 0.0 : (s > 1.0 ? 1.0 : s);
+      for (int j = 0; j < 3; ++j) closest[j] = ab[j] * s + d0[j];
+      if (!(sqrt(dot3(closest, closest)) >= radius[(size_t)k * pairs + q] - tolerance)) return 0;
+    }
+  return 1;
 }

@@ -136,7 +136,7 @@ class Coordinator:
         (``buffer``, the current slack when smaller, zero for violated rows, which share
         the slack). None when no pair row is near or the QP fails.
         """
-        N, agents, b = self.N, self.agents, self.width
+        agents, b = self.agents, self.width
         pi, pl = self.pairs
         p = states[..., :3]
         Gp = qps.positions @ self.basis

@@ -110,10 +110,13 @@ def kernel_path(name: str) -> Path:
 def load_kernel(name: str) -> ctypes.CDLL | None:
     """Return the compiled kernel ``name``, or None when it was not built (the caller
     falls back to numpy)."""
-    path = kernel_path(name)
-    compiled = path.exists()
-    _loaded[name] = compiled
-    return ctypes.CDLL(str(path)) if compiled else None
+    try:
+        path = kernel_path(name)
+        library = ctypes.CDLL(str(path)) if path.exists() else None
+    except OSError:  # no source next to the module, or a library this machine cannot load
+        library = None
+    _loaded[name] = library is not None
+    return library
 
 
 def build_kernel(name: str) -> Path:

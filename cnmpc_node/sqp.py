@@ -48,12 +48,10 @@ from cnmpc_node.separation import (
     TIE_BREAK_ANGLE,
     all_pair_slots,
     between_sample_margin,
-    corridor_rows,
     pair_indices,
     relative_positions,
     required_clearance,
     split_at,
-    split_planes,
     stagewise_clearance,
 )
 
@@ -285,6 +283,9 @@ class CorridorSqp:
 
     def is_safe(self, states: FloatArray, radius: FloatArray) -> bool:
         """Check every pair's chords between samples against the (recovery) radius."""
+        compiled = self.assembly.is_safe(states, self.pairs, radius, SAFETY_TOLERANCE)
+        if compiled is not None:
+            return compiled
         if not np.all(np.isfinite(states)):
             return False
         clearance = stagewise_clearance(states, self.pairs)
@@ -314,9 +315,10 @@ class CorridorSqp:
         whose QP fails or who are not solved keep their inputs.
 
         ``states`` is the rollout of ``inputs`` and ``qps`` the linearisation of the agents
-        ``ids`` only (:class:`cnmpc_node.assembly.QpAssembly`). Returns the inputs, their rollout and whether every QP was solved, or
-        None when the deadline passed between two agents' QPs (a starved process overruns by
-        one QP, not one iteration). The safety check on the combined rollout decides what
+        ``ids`` only (:class:`cnmpc_node.assembly.QpAssembly`, which also builds the planes
+        and rows). Returns the inputs, their rollout and whether every QP was solved, or None
+        when the deadline passed between two agents' QPs (a starved process overruns by one
+        QP, not one iteration). The safety check on the combined rollout decides what
         may be kept: an agent whose QP failed flies its previous plan, which is what the
         fallback would make it do. Everything but the QP calls themselves is batched over
         the agents, and only the agents solved are linearised.
@@ -344,9 +346,16 @@ class CorridorSqp:
             )
             if middle is not None:
                 planes = split_at(planes, middle)
-        rows = corridor_rows(planes, self.pairs, self.slots[ids], radius, ids)
         A, lba, slack, real = self.assembly.rows(
-            rows, own_states, qps, ROW_BUFFER, TERMINAL_TOLERANCE
+            planes,
+            self.pairs,
+            self.slots[ids],
+            radius,
+            ids,
+            own_states,
+            qps,
+            ROW_BUFFER,
+            TERMINAL_TOLERANCE,
         )
         soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)

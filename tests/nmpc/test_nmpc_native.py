@@ -74,7 +74,7 @@ def test_the_path_taken_and_its_log_line() -> None:
     assert native.path_taken({"a": True, "b": False}) == "mixed"
     assert native.path_taken({"a": False}) == "fallback"
     line = native.summary({"rollout_20": True, "rollout_jacobians_20": False}, cache)
-    assert line.startswith("mixed; compiled from /opt/lib: rollout_20; in CasADi's VM")
+    assert line.startswith("mixed; compiled from /opt/lib: rollout_20; in CasADi's VM or numpy")
     assert line.endswith(": rollout_jacobians_20")
     assert (
         native.summary({"rollout_20": True}, cache)
@@ -121,8 +121,9 @@ def test_a_controller_whose_horizon_was_not_built_solves_in_the_fallback(
     monkeypatch.setattr(native, "_loaded", {})
     controller = CnmpcController(NmpcSpec(horizon=horizon), (1, 2))  # warms up: one solve
     expected = {f"rollout_jacobians_{horizon}", f"rollout_{horizon}", f"rollout_{2 * horizon}"}
-    assert native.loaded() == dict.fromkeys(expected, False)
-    assert native.path_taken(native.loaded()) == "fallback"
+    kernel = native.kernel_path("condense").exists()  # any horizon: built or not by gcc alone
+    assert native.loaded() == dict.fromkeys(expected, False) | {"condense": kernel}
+    assert native.path_taken(native.loaded()) == ("mixed" if kernel else "fallback")
     x0 = np.zeros((2, NX))
     x0[:, 0], x0[:, 2] = (0.0, 2.0), 1.0
     refs = x0.copy()

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cnmpc_node import native
 from cnmpc_node.plan import Plan
 from cnmpc_node.sqp import CorridorSqp
 from record_sqp_problems import FILES, SPEC
@@ -31,11 +32,20 @@ def _solves(name: str) -> list[dict[str, np.ndarray]]:
     return [solves[i] for i in sorted(solves)]
 
 
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
 @pytest.mark.parametrize("name", FILES)
-def test_recorded_solves_return_the_recorded_plans(name: str) -> None:
+def test_recorded_solves_return_the_recorded_plans(
+    name: str, path: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With the compiled pieces of each iteration (condense.c) and without them (numpy)."""
+    if path == "numpy":
+        monkeypatch.setattr(native, "load_kernel", lambda name: None)
+    elif not native.kernel_path("condense").exists():
+        pytest.skip("condense.c is not built (make build-native builds it, about a second)")
     solves = _solves(name)
     assert len(solves) >= 5
     backend = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    assert backend.assembly.compiled is (path == "compiled")
     for number, solve in enumerate(solves):
         backend.trust_scale[:] = solve["trust"]
         guess = Plan(np.zeros((0,)), solve["guess"])

@@ -123,5 +123,7 @@ def test_node_commands_its_agents_every_sample_from_received_odometry(
     assert b'cnmpc_stalled{controller="cnmpc-7"} 0' in metrics
     assert not statuses[-1].stalled and statuses[-1].no_progress_seconds == 0.0
     # 1 exactly when the solver's rollouts were built (`make build-native`; the image's too)
-    built = all(native.is_built(f) for f in native.solver_functions(spec.horizon))
+    built = all(native.is_built(f) for f in native.solver_functions(spec.horizon)) and all(
+        native.kernel_path(name).exists() for name in native.KERNELS
+    )
     assert f'cnmpc_compiled_rollouts{{controller="cnmpc-7"}} {int(built)}'.encode() in metrics

@@ -1,0 +1,164 @@
+"""The compiled per-iteration pieces of sqp-corridor (condense.c) against their numpy originals.
+
+Each piece must give what numpy gives, to rounding: the QPs' Hessians, gradients and
+sensitivities, the corridor and terminal rows, the planes and the safety check. Without the
+library the solver takes the numpy path (and says so), which the recorded-solve test replays
+too (``test_nmpc_recorded.py``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import native, separation
+from cnmpc_node.assembly import QpAssembly, linearise
+from cnmpc_node.condensed import CostMatrices, Rollout, linearised_rows
+from cnmpc_node.model import NU, NX, ModelParameters, hover_input
+from cnmpc_node.sqp import PLAN_BAND, SAFETY_TOLERANCE, CorridorSqp
+
+RELATIVE = 1e-12
+"""Largest difference of a compiled result from numpy's, relative to the largest entry."""
+
+
+def _built() -> None:
+    if not native.kernel_path("condense").exists():
+        pytest.skip("condense.c is not built (make build-native builds it, about a second)")
+
+
+def _close(compiled: np.ndarray, expected: np.ndarray) -> None:
+    assert compiled.shape == expected.shape
+    scale = max(float(np.max(np.abs(expected))), 1e-300)
+    assert float(np.max(np.abs(compiled - expected))) <= RELATIVE * scale
+
+
+def _problem(agents: int, N: int, seed: int) -> tuple[CorridorSqp, dict[str, np.ndarray]]:
+    """A solver and one of its iterations' inputs: agents 1.5 m apart on a line, flying
+    random inputs near hover towards random goals (some pairs close, some swapping)."""
+    spec = NmpcSpec(horizon=N)
+    backend = CorridorSqp(spec, agents)
+    rng = np.random.default_rng(seed)
+    x0 = np.zeros((agents, NX))
+    x0[:, 0] = 1.5 * np.arange(agents)
+    x0[:, 2] = 2.0 + rng.uniform(-0.3, 0.3, agents)
+    x0[:, 3:6] = rng.uniform(-0.5, 0.5, (agents, 3))
+    params = ModelParameters.from_spec(spec)
+    inputs = hover_input(params) + rng.uniform(-0.2, 0.2, (N, agents, NU))
+    refs = np.zeros((N, agents, NX))
+    refs[:, :, :3] = x0[::-1, :3] + rng.uniform(-0.5, 0.5, (agents, 3))
+    u_prev = hover_input(params) + rng.uniform(-0.1, 0.1, (agents, NU))
+    states = backend.model.rollout(x0, inputs)
+    radius = backend._radius(states) + PLAN_BAND
+    d_goal = separation.relative_positions(refs[-1:], backend.pairs)[0]
+    problem = {"x0": x0, "inputs": inputs, "refs": refs, "u_prev": u_prev, "states": states}
+    return backend, problem | {"radius": radius, "d_goal": d_goal}
+
+
+@pytest.mark.parametrize(("agents", "N"), [(1, 20), (3, 20), (7, 20), (4, 13)])
+def test_the_compiled_qps_are_numpys(agents: int, N: int) -> None:
+    _built()
+    backend, p = _problem(agents, N, seed=agents + N)
+    assembly = backend.assembly
+    assert assembly.compiled
+    compiled = assembly(p["x0"], p["inputs"], p["states"], p["refs"], p["u_prev"])
+    G = Rollout(ModelParameters.from_spec(NmpcSpec(horizon=N)), 0.1, N).sensitivities(
+        p["x0"], p["inputs"]
+    )
+    expected = linearise(assembly.cost, G, p["states"], p["inputs"], p["refs"], p["u_prev"])
+    for name in ("H", "g", "positions", "end"):
+        _close(getattr(compiled, name), getattr(expected, name))
+
+
+def test_the_compiled_rows_are_numpys_for_a_subset_of_agents() -> None:
+    """Agents 0, 2, 3 of five: their slots, the signs of their pairs, empty rows after the
+    last stage, the terminal rows, and the rows' slack and targets."""
+    _built()
+    backend, p = _problem(5, 20, seed=3)
+    ids = np.array([0, 2, 3])
+    states, own = p["states"], p["states"][:, ids]
+    qps = backend.assembly(
+        p["x0"][ids], p["inputs"][:, ids], own, p["refs"][:, ids], p["u_prev"][ids]
+    )
+    planes = separation.split_planes(states, backend.pairs, p["d_goal"], p["radius"])
+    compiled = backend.assembly.rows(
+        planes, backend.pairs, backend.slots[ids], p["radius"], ids, own, qps, 0.01, 1e-3
+    )
+    rows = separation.corridor_rows(planes, backend.pairs, backend.slots[ids], p["radius"], ids)
+    expected = linearised_rows(rows, own, qps.positions, qps.end, 0.01, 1e-3)
+    for got, want in zip(compiled[:3], expected[:3], strict=True):
+        _close(got, want)
+    assert np.array_equal(compiled[3], expected[3])
+    assert not np.all(expected[3]) and np.any(expected[1] > 0.0)  # empty rows, rows to move
+
+
+def test_the_compiled_planes_are_numpys_flat_turned_and_stacked() -> None:
+    """A pair whose chord passes through the origin (flat: the normal across the motion), a
+    stacked pair (nearly vertical normals, which tilt towards x) and swapping pairs whose
+    planes turn (their goals lie behind them)."""
+    _built()
+    backend, p = _problem(4, 20, seed=5)
+    states = p["states"].copy()
+    states[:, 1, :3] = states[:, 0, :3] + [0.0, 0.0, 0.9]  # 1 stacked on 0
+    states[:, 2, :3] = np.linspace([-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], len(states))
+    states[:, 3, :3] = -states[:, 2, :3]  # the chord of (2, 3) through the origin
+    pairs = backend.pairs
+    d_goal = -separation.relative_positions(states[:1], pairs)[0]  # every pair swaps
+    radius = backend._radius(states) + PLAN_BAND
+    for tie_break in (0.0, separation.TIE_BREAK_ANGLE):
+        compiled = backend.assembly.planes(states, pairs, d_goal, radius, tie_break)
+        expected = separation.split_planes(states, pairs, d_goal, radius, tie_break)
+        _close(compiled, expected)
+    straight = separation.split_planes(states, pairs, d_goal, radius, 0.0)
+    assert not np.allclose(straight[..., :3], expected[..., :3])  # some planes turned
+
+
+def test_the_compiled_safety_check_is_numpys() -> None:
+    _built()
+    backend, p = _problem(4, 20, seed=7)
+    states = p["states"]
+    radius = backend._radius(states)
+    squeezed = states.copy()
+    squeezed[10:, 1, :3] = squeezed[10:, 0, :3] + [0.3, 0.0, 0.0]
+    broken = states.copy()
+    broken[5, 2, 4] = np.nan
+    verdicts = []
+    for candidate in (states, squeezed, broken):
+        compiled = backend.assembly.is_safe(candidate, backend.pairs, radius, SAFETY_TOLERANCE)
+        clearance = separation.stagewise_clearance(candidate, backend.pairs)
+        expected = bool(
+            np.all(np.isfinite(candidate)) and np.all(clearance >= radius - SAFETY_TOLERANCE)
+        )
+        assert compiled is expected
+        verdicts.append(compiled)
+    assert verdicts == [True, False, False]
+
+
+def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setattr(native, "CACHE", tmp_path)
+    monkeypatch.setattr(native, "_loaded", {})
+    spec = NmpcSpec(horizon=20)
+    assembly = QpAssembly(
+        Rollout(ModelParameters.from_spec(spec), spec.sampling_time, 20),
+        CostMatrices.from_spec(spec),
+    )
+    assert not assembly.compiled
+    assert native.loaded()["condense"] is False
+    assert "numpy" in native.summary(native.loaded(), tmp_path)
+    backend, p = _problem(3, 20, seed=1)
+    backend.assembly = assembly
+    assert assembly.is_safe(p["states"], backend.pairs, p["radius"], 0.0) is None
+    planes = assembly.planes(p["states"], backend.pairs, p["d_goal"], p["radius"], 1.5)
+    expected = separation.split_planes(p["states"], backend.pairs, p["d_goal"], p["radius"], 1.5)
+    assert np.array_equal(planes, expected)
+
+
+def test_the_kernels_key_holds_its_source_and_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    path = native.kernel_path("condense")
+    assert path.name.startswith("condense-") and path.parent == native.CACHE
+    monkeypatch.setattr(native, "KERNEL_FLAGS", (*native.KERNEL_FLAGS, "-DOTHER"))
+    assert native.kernel_path("condense") != path
