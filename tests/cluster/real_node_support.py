@@ -111,13 +111,13 @@ def container_cgroup(hierarchy: str, pod: dict[str, Any], cluster: KubeCluster) 
 
 
 @contextmanager
-def busy_loop_in(cgroup: Path, loops: int = 3) -> Iterator[list[int]]:
+def busy_loop_in(cgroup: Path, loops: int = 3, above: int = 10) -> Iterator[list[int]]:
     """``loops`` busy loops (children of the test) moved into a container's cgroup v1 ``cpu``
-    directory, at its first process's nice: they share that container's CFS quota with the
-    container's own processes, which are throttled as by a CPU-hungry sidecar. Killed on exit,
-    before the pod may go."""
+    directory, ``above`` nice levels above its first process's priority: they share that
+    container's CFS quota with the container's own processes, which get little of it, as
+    beside a CPU-hungry sidecar. Killed on exit, before the pod may go."""
     first = int((cgroup / "cgroup.procs").read_text().split()[0])
-    nice = os.getpriority(os.PRIO_PROCESS, first)
+    nice = max(os.getpriority(os.PRIO_PROCESS, first) - above, -20)
     with busy_loops(loops, nice=nice, cgroup=cgroup) as pids:
         yield pids
 

@@ -2,9 +2,10 @@
 
 A real CNMPC pod on the real node solves for two agents whose odometry the test publishes;
 its `/fleet/controller_status` (real solve times) reaches the real operator over DDS. Once the
-pod is Ready, a busy loop joins its container's CPU cgroup, as a CPU-hungry sidecar would: the
-container's CFS quota is spent by the loop, the controller is throttled and its solve-time
-p95 rises over the Fleet's threshold (0.2 x the period). The operator raises the controller's
+pod is Ready, busy loops join its container's CPU cgroup, as a CPU-hungry sidecar would, at a
+higher priority than the controller: the container's CFS quota is spent by the loops, the
+controller gets a small share of what is left and its solve-time p95 rises over the Fleet's
+threshold (0.2 x the period). The operator raises the controller's
 CPU through the pod's ``resize`` subresource, and the kubelet applies it to the running
 container's cgroup in place (same pod, no restart, the CFS quota the new limit). The loop
 stops once the raise is decided. The reaction time and the p95s heard are printed, not
@@ -13,6 +14,13 @@ asserted.
 Without the loop this test relied on the machine being slow: since the cluster's pods get
 their CPU weight (local_cluster/cpu_weights), a 2-agent solve's p95 (about 3.4 ms) stayed
 under even the lowest threshold (5 ms) and no raise came in 2 of 3 runs (07:02 UTC CI run).
+
+Loops at the controller's own priority were not enough once solves got faster: the kernel's
+scheduler (EEVDF) gave the woken controller a fair share, a 2-agent solve finished in the
+milliseconds after each quota refill, and a solve's clock starts only when it runs, so the
+throttled waits did not count: a CI run heard a p95 of 5.9 ms under three such loops, under
+the 20 ms threshold, and no raise came in 180 s. At ten nice levels above it the controller
+gets about a tenth of a CPU beside each loop, so a solve takes ten times its CPU time.
 """
 
 from __future__ import annotations
