@@ -48,34 +48,47 @@ def bench_file(
     budget: float,
     cold_budget: float,
     late_safe: bool = False,
+    repeats: int = 1,
 ) -> dict[str, Any]:
     """Fly one scenario file with one solver; return its entry of the report.
 
     ``late_safe`` flies it as `fleet cnmpc` does instead (:func:`closed_loop.simulate`
     with ``late_safe``): real solve times, the spec's own ``timeBudget``, an answer acting
     at the tick after its solve started and the flown plan continuing when it is late.
+    A lockstep flight that reached no deadline is flown ``repeats`` times and every solve's
+    time is the median of its repeats (`flight_repeats`); a late-safe flight, whose path
+    depends on its solve times, is flown once.
     """
     from cnmpc_node.bench_solver import MIGRATION_STEPS, cold_start, first_solves
-    from cnmpc_node.closed_loop import simulate
+    from cnmpc_node.closed_loop import ClosedLoopResult, simulate
+    from cnmpc_node.flight_repeats import median_flight
 
     nominal = NmpcSpec(horizon=horizon)
     spec = nominal if late_safe else dataclasses.replace(nominal, time_budget=budget)
     scenario = scenario_file.scenario
     cold, plan = cold_start(dataclasses.replace(spec, time_budget=cold_budget), scenario, solver)
     steps = max(1, round(scenario_file.seconds / spec.sampling_time))
-    result = simulate(
-        spec,
-        scenario,
-        steps,
-        solver,
-        delay=scenario_file.delay,
-        plant_rate=PLANT_RATE,
-        reach_tolerance=REACH,
-        handover=plan,
-        stop_after_arrival=SETTLE,
-        late_safe=late_safe,
-        migrations=() if late_safe else MIGRATION_STEPS,
-    )
+
+    def fly() -> ClosedLoopResult:
+        return simulate(
+            spec,
+            scenario,
+            steps,
+            solver,
+            delay=scenario_file.delay,
+            plant_rate=PLANT_RATE,
+            reach_tolerance=REACH,
+            handover=plan,
+            stop_after_arrival=SETTLE,
+            late_safe=late_safe,
+            migrations=() if late_safe else MIGRATION_STEPS,
+        )
+
+    flights = [fly()]
+    while not late_safe and len(flights) < repeats and flights[0].deadline_misses == 0:
+        flights.append(fly())
+    timed = median_flight(flights) if len(flights) > 1 else flights[0]
+    result = timed or flights[0]
     times = np.asarray(result.solve_times, dtype=float) * 1e3
     steady = times[1:] if times.size > 1 else times
     statuses: dict[str, int] = {}
@@ -95,10 +108,11 @@ def bench_file(
         "steps": len(result.solve_times),
         "min_separation_m": float(result.min_separation),
         "arrival_s": result.reach_time,
-        "solve_ms": {
-            "median": float(np.median(steady)),
-            "p95": float(np.percentile(steady, 95)),
-            "max": float(np.max(steady)),
+        "solve_ms": _spread(steady),
+        "repeats": {
+            "flights": len(flights),
+            "identical": timed is not None,
+            "first_flight_solve_ms": _spread(np.asarray(flights[0].solve_times[1:]) * 1e3),
         },
         **first_solves(result, steady),
         "cold_solve_ms": cold["cold_solve_s"] * 1e3,
@@ -110,6 +124,18 @@ def bench_file(
         "statuses": statuses,
         "worst_final_error_m": float(np.max(final)),
         "r_safe_m": nominal.r_safe,
+    }
+
+
+def _spread(times_ms: Any) -> dict[str, float]:
+    """Median, p95 and max of solve times [ms] (one solve alone stands for all three)."""
+    times = np.asarray(times_ms, dtype=float)
+    if times.size == 0:
+        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
+    return {
+        "median": float(np.median(times)),
+        "p95": float(np.percentile(times, 95)),
+        "max": float(np.max(times)),
     }
 
 
@@ -149,11 +175,12 @@ def run_scenarios(
     progress: Progress | None = None,
     notes: Sequence[str] = (),
     late_safe: bool = False,
+    repeats: int = 1,
 ) -> dict[str, Any]:
     """Fly every file with its solvers (by scenario name), write ``bench-scenarios.json``
     and ``bench-scenarios.png`` into ``out_dir``. With ``late_safe`` each file is flown once
     more by the default solver as `fleet cnmpc` flies it (entry ``mode`` "late-safe"; the
-    comparisons use the lockstep entries only)."""
+    comparisons use the lockstep entries only). ``repeats``: see :func:`bench_file`."""
     report_progress = progress or _quiet
     before = machine_load()
     entries: list[dict[str, Any]] = []
@@ -167,7 +194,9 @@ def run_scenarios(
         for solver, late in runs[scenario_file.scenario.name]:
             label = f"{scenario_file.scenario.name} {solver}{' late-safe' if late else ''}"
             report_progress(len(entries), total, label)
-            entries.append(bench_file(scenario_file, solver, horizon, budget, cold_budget, late))
+            entries.append(
+                bench_file(scenario_file, solver, horizon, budget, cold_budget, late, repeats)
+            )
     report_progress(total, total, "done")
     machine = {"before": before, "after": machine_load()}
     report = {
@@ -179,6 +208,7 @@ def run_scenarios(
         "machine": machine,
         "builds": build_targets(),
         "machine_busy": machine_was_busy(machine),
+        "repeats": repeats,
         "notes": list(notes),
         "results": entries,
         "comparisons": comparisons(entries),

@@ -491,6 +491,14 @@ def add_bench(subparsers: Any) -> None:
         "`fleet cnmpc` does (late-safe mode, real solve times, the spec's timeBudget)",
     )
     parser.add_argument(
+        "--repeats",
+        type=bounded_int(1, 100),
+        default=1,
+        help="with --scenario FILE: fly each lockstep run that reaches no deadline this many "
+        "times and time each solve by the median of its repeats (the runs are the same "
+        "flight; default 1)",
+    )
+    parser.add_argument(
         "--max-agents",
         type=_solver_limit,
         action="append",
@@ -634,6 +642,7 @@ def _main_files(args: argparse.Namespace, files: list[Any], console: Any) -> int
             progress,
             notes,
             args.late_safe,
+            args.repeats,
         )
     console.print(scenario_table(report))
     for c in report["comparisons"]:

@@ -115,7 +115,8 @@ def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
         " {start: [2, 0, 1], goal: [2, 0.3, 1]}, {start: [4, 0, 1], goal: [4, 0.3, 1]}]\n"
     )
     argv = ["bench", "solver", "--scenario", str(small), str(large), "--horizon", "8"]
-    argv += ["--solvers", "sqp-corridor,ipopt-warm", "--max-agents", "ipopt-warm=2"]
+    argv += ["--repeats", "2", "--solvers", "sqp-corridor,ipopt-warm"]
+    argv += ["--max-agents", "ipopt-warm=2"]
     assert main([*argv, "--late-safe", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench-scenarios.json").read_text())
     ran = [(e["scenario"], e["solver"], e["mode"]) for e in report["results"]]
@@ -128,6 +129,14 @@ def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
     ]
     assert any("ipopt-warm only on files with at most 2 agents" in n for n in report["notes"])
     assert [c["baseline"] for c in report["comparisons"]] == ["ipopt-warm"]
+    assert report["repeats"] == 2
+    flown = [
+        (e["mode"], e["repeats"]["flights"], e["repeats"]["identical"]) for e in report["results"]
+    ]
+    twice, once = ("lockstep", 2, True), ("late-safe", 1, True)
+    assert flown == [twice, twice, once, twice, once], (
+        "lockstep runs are the same flight twice; late-safe runs depend on time, flown once"
+    )
     assert all(e["min_separation_m"] >= e["r_safe_m"] for e in report["results"])
     with pytest.raises(SystemExit) as raised:
         main([*argv[:-1], "nothing=2", "--out", str(tmp_path)])

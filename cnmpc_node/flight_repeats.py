@@ -1,0 +1,60 @@
+"""One lockstep flight's solve times, each the median of the same solve timed in repeats. Pure.
+
+A scenario file flown in lockstep with a budget its solves never reach is deterministic: the
+plant waits for every solve, so the same solves happen whatever they cost. What a solve's
+wall time says about the solver is then blurred only by the machine: on a shared 2-core
+machine one preemption in the two or three solves that make a 45-solve flight's p95 moves
+that p95 by half. Flying the file again gives the same solves timed again; the median of
+each solve's times keeps what the solver costs and drops what happened to it once.
+
+Flights that differ in anything but time (a deadline reached, a rule that reads the clock)
+are not repeats of one flight: then the first flight's own times are kept, and it says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from cnmpc_node.closed_loop import ClosedLoopResult
+
+
+def same_flight(first: ClosedLoopResult, other: ClosedLoopResult) -> bool:
+    """Whether two flights made the same solves and flew the same path (times aside)."""
+    return (
+        first.iterations == other.iterations
+        and first.statuses == other.statuses
+        and first.fallbacks == other.fallbacks
+        and first.reach_time == other.reach_time
+        and len(first.positions) == len(other.positions)
+        and all(np.array_equal(a, b) for a, b in zip(first.positions, other.positions, strict=True))
+        and [m[0] for m in first.migrations] == [m[0] for m in other.migrations]
+    )
+
+
+def median_flight(flights: Sequence[ClosedLoopResult]) -> ClosedLoopResult | None:
+    """The first flight with every solve's wall and CPU time (and every hand-over's first
+    solve) the median over ``flights``; None when the flights are not all the same flight."""
+    first = flights[0]
+    if not all(same_flight(first, other) for other in flights[1:]):
+        return None
+    solve_times = np.median([f.solve_times for f in flights], axis=0)
+    cpu_times = np.median([f.cpu_times for f in flights], axis=0)
+    migrations = [
+        (
+            step,
+            float(np.median([f.migrations[i][1] for f in flights])),
+            float(np.median([f.migrations[i][2] for f in flights])),
+        )
+        for i, (step, _, _) in enumerate(first.migrations)
+    ]
+    return dataclasses.replace(
+        first,
+        solve_times=[float(t) for t in solve_times],
+        cpu_times=[float(t) for t in cpu_times],
+        migrations=migrations,
+    )

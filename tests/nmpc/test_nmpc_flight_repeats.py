@@ -1,0 +1,53 @@
+"""Repeated lockstep flights: each solve timed by the median of its repeats, or none when the
+flights differ in anything but time."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cnmpc_node.closed_loop import ClosedLoopResult
+from cnmpc_node.flight_repeats import median_flight
+
+
+def _flight(solve_times: list[float], shift: float = 0.0) -> ClosedLoopResult:
+    return ClosedLoopResult(
+        "swap",
+        "sqp-corridor",
+        solve_times=solve_times,
+        cpu_times=[t * 0.9 for t in solve_times],
+        iterations=[2, 1, 1],
+        statuses=["converged"] * 3,
+        reach_time=0.3,
+        positions=[np.array([[0.0, 0.0, 1.0 + shift]]), np.array([[0.1, 0.0, 1.0]])],
+        migrations=[(0, solve_times[0], solve_times[0] * 0.9)],
+    )
+
+
+def test_every_solve_is_the_median_of_its_repeats() -> None:
+    flights = [
+        _flight([0.004, 0.002, 0.009]),  # one preemption in the third solve
+        _flight([0.005, 0.002, 0.003]),
+        _flight([0.006, 0.001, 0.003]),
+    ]
+    timed = median_flight(flights)
+    assert timed is not None
+    assert timed.solve_times == pytest.approx([0.005, 0.002, 0.003])
+    assert timed.cpu_times == pytest.approx([0.0045, 0.0018, 0.0027])
+    assert timed.migrations == [(0, pytest.approx(0.005), pytest.approx(0.0045))]
+    assert timed.iterations == flights[0].iterations and timed.reach_time == 0.3
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        _flight([0.005, 0.002, 0.003], shift=1e-12),  # one plant position differs
+        dataclasses.replace(_flight([0.005, 0.002, 0.003]), statuses=["converged"] * 2 + ["max"]),
+        dataclasses.replace(_flight([0.005, 0.002, 0.003]), iterations=[2, 2, 1]),
+        dataclasses.replace(_flight([0.005, 0.002, 0.003]), reach_time=0.4),
+    ],
+)
+def test_flights_that_differ_but_in_time_are_not_repeats(other: ClosedLoopResult) -> None:
+    assert median_flight([_flight([0.004, 0.002, 0.009]), other]) is None
