@@ -61,7 +61,7 @@ def bench_file(
     """
     from cnmpc_node.bench_solver import MIGRATION_STEPS, cold_start, first_solves
     from cnmpc_node.closed_loop import ClosedLoopResult, simulate
-    from cnmpc_node.flight_repeats import median_flight
+    from cnmpc_node.flight_repeats import fly_repeated
 
     nominal = NmpcSpec(horizon=horizon)
     spec = nominal if late_safe else dataclasses.replace(nominal, time_budget=budget)
@@ -84,11 +84,8 @@ def bench_file(
             migrations=() if late_safe else MIGRATION_STEPS,
         )
 
-    flights = [fly()]
-    while not late_safe and len(flights) < repeats and flights[0].deadline_misses == 0:
-        flights.append(fly())
-    timed = median_flight(flights) if len(flights) > 1 else flights[0]
-    result = timed or flights[0]
+    repeated = fly_repeated(fly, 1 if late_safe else repeats)
+    result = repeated.result
     times = np.asarray(result.solve_times, dtype=float) * 1e3
     steady = times[1:] if times.size > 1 else times
     statuses: dict[str, int] = {}
@@ -108,12 +105,12 @@ def bench_file(
         "steps": len(result.solve_times),
         "min_separation_m": float(result.min_separation),
         "arrival_s": result.reach_time,
-        "solve_ms": _spread(steady),
-        "repeats": {
-            "flights": len(flights),
-            "identical": timed is not None,
-            "first_flight_solve_ms": _spread(np.asarray(flights[0].solve_times[1:]) * 1e3),
+        "solve_ms": {
+            "median": float(np.median(steady)),
+            "p95": float(np.percentile(steady, 95)),
+            "max": float(np.max(steady)),
         },
+        "repeats": repeated.summary(),
         **first_solves(result, steady),
         "cold_solve_ms": cold["cold_solve_s"] * 1e3,
         "deadline_misses": int(np.sum(times > nominal.time_budget * 1e3)),
@@ -124,18 +121,6 @@ def bench_file(
         "statuses": statuses,
         "worst_final_error_m": float(np.max(final)),
         "r_safe_m": nominal.r_safe,
-    }
-
-
-def _spread(times_ms: Any) -> dict[str, float]:
-    """Median, p95 and max of solve times [ms] (one solve alone stands for all three)."""
-    times = np.asarray(times_ms, dtype=float)
-    if times.size == 0:
-        return {"median": float("nan"), "p95": float("nan"), "max": float("nan")}
-    return {
-        "median": float(np.median(times)),
-        "p95": float(np.percentile(times, 95)),
-        "max": float(np.max(times)),
     }
 
 

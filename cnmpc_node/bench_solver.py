@@ -151,17 +151,29 @@ def summarize(result: ClosedLoopResult, nominal_budget: float) -> dict[str, Any]
 
 
 def bench_one(
-    horizon: int, agents: int, solver: str, steps: int, scenario_kind: str, budget: float
+    horizon: int,
+    agents: int,
+    solver: str,
+    steps: int,
+    scenario_kind: str,
+    budget: float,
+    repeats: int = 1,
 ) -> dict[str, Any]:
-    """Measure one (horizon, agents, solver) combination."""
+    """Measure one (horizon, agents, solver) combination (``repeats``: as for scenario
+    files, `flight_repeats`)."""
     from cnmpc_node.closed_loop import SCENARIOS, simulate
+    from cnmpc_node.flight_repeats import fly_repeated
 
     nominal = NmpcSpec(horizon=horizon)
     spec = dataclasses.replace(nominal, time_budget=budget, solver=solver)
     scenario = SCENARIOS[scenario_kind](agents)
     cold_spec = dataclasses.replace(spec, time_budget=max(budget, COLD_BUDGET))
     cold, plan = cold_start(cold_spec, scenario, solver)
-    result = simulate(spec, scenario, steps, solver, handover=plan, migrations=MIGRATION_STEPS)
+    repeated = fly_repeated(
+        lambda: simulate(spec, scenario, steps, solver, handover=plan, migrations=MIGRATION_STEPS),
+        repeats,
+    )
+    result = repeated.result
     row: dict[str, Any] = {
         "horizon": horizon,
         "agents": agents,
@@ -171,6 +183,7 @@ def bench_one(
     }
     row.update(cold)
     row.update(summarize(result, nominal.time_budget))
+    row["repeats"] = repeated.summary()
     row["cold_over_steady_p95"] = row["cold_solve_s"] * 1e3 / max(row["p95_ms"], 1e-9)
     from cnmpc_node.calibrate import resident_mib
 
@@ -277,6 +290,7 @@ def run(
     scenario: str = "lines",
     budget: float = MEASURE_BUDGET,
     say: Callable[[str], None] = print,
+    repeats: int = 1,
 ) -> dict[str, Any]:
     """Run the benchmark grid, write JSON and PNG into ``out_dir`` and return the report.
 
@@ -318,7 +332,7 @@ def run(
                         }
                     )
                     continue
-                row = bench_one(horizon, count, solver, steps, scenario, budget)
+                row = bench_one(horizon, count, solver, steps, scenario, budget, repeats)
                 rows.append(row)
                 if row["p95_ms"] > budget * 1e3:
                     too_slow.add(solver)
@@ -334,6 +348,7 @@ def run(
         "machine": machine,
         "builds": build_targets(),
         "machine_busy": machine_was_busy(machine),
+        "repeats": repeats,
         "results": rows,
         "speedup_default_over_baseline": speedups(rows),
         "growth": growth_exponents(rows),
@@ -494,9 +509,8 @@ def add_bench(subparsers: Any) -> None:
         "--repeats",
         type=bounded_int(1, 100),
         default=1,
-        help="with --scenario FILE: fly each lockstep run that reaches no deadline this many "
-        "times and time each solve by the median of its repeats (the runs are the same "
-        "flight; default 1)",
+        help="fly each lockstep run that reaches no deadline this many times and time each "
+        "solve by the median of its repeats (the runs are the same flight; default 1)",
     )
     parser.add_argument(
         "--max-agents",
@@ -573,6 +587,7 @@ def _main(args: argparse.Namespace) -> int:
             scenario=patterns[0],
             budget=args.time_budget,
             say=console.print,
+            repeats=args.repeats,
         )
     console.print(render_table(report))
     for speedup in report["speedup_default_over_baseline"]:

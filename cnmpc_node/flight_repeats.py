@@ -14,8 +14,9 @@ are not repeats of one flight: then the first flight's own times are kept, and i
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,3 +59,35 @@ def median_flight(flights: Sequence[ClosedLoopResult]) -> ClosedLoopResult | Non
         cpu_times=[float(t) for t in cpu_times],
         migrations=migrations,
     )
+
+
+@dataclass(frozen=True)
+class Repeated:
+    """A flight flown up to R times: ``result`` is timed by the medians when ``identical``."""
+
+    result: ClosedLoopResult
+    flights: list[ClosedLoopResult]
+    identical: bool
+
+    def summary(self) -> dict[str, Any]:
+        """What a bench entry says of its repeats (the first flight's own times included)."""
+        own = np.asarray(self.flights[0].solve_times[1:] or self.flights[0].solve_times) * 1e3
+        return {
+            "flights": len(self.flights),
+            "identical": self.identical,
+            "first_flight_solve_ms": {
+                "median": float(np.median(own)),
+                "p95": float(np.percentile(own, 95)),
+                "max": float(np.max(own)),
+            },
+        }
+
+
+def fly_repeated(fly: Callable[[], ClosedLoopResult], repeats: int) -> Repeated:
+    """Fly ``repeats`` times, or once when the first flight reached a deadline (its path then
+    depends on its solve times); time the solves by their medians if the flights agree."""
+    flights = [fly()]
+    while len(flights) < repeats and flights[0].deadline_misses == 0:
+        flights.append(fly())
+    timed = median_flight(flights) if len(flights) > 1 else flights[0]
+    return Repeated(timed or flights[0], flights, timed is not None)

@@ -24,6 +24,7 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
         tmp_path,
         lambda done, total, label: seen.append((done, total, label)),
         budget=60.0,  # what the bench runs, not how fast: no machine turns a solve into a miss
+        repeats=2,
     )
     assert seen[0][:2] == (0, 4) and seen[-1] == (4, 4, "done")
     written = json.loads((tmp_path / "bench-solver.json").read_text())
@@ -32,6 +33,7 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
     assert {r["solver"] for r in report["results"]} == {"ipopt", "sqp-corridor"}
     for row in report["results"]:
         assert row["min_separation_m"] >= 0.8 and row["fallbacks"] == 0
+        assert row["repeats"]["flights"] == 2 and row["repeats"]["identical"], row["repeats"]
     assert len(report["speedup_default_over_baseline"]) == 2
     assert render_table(report).row_count == 4
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cnmpc_node.closed_loop import ClosedLoopResult
-from cnmpc_node.flight_repeats import median_flight
+from cnmpc_node.flight_repeats import fly_repeated, median_flight
 
 
 def _flight(solve_times: list[float], shift: float = 0.0) -> ClosedLoopResult:
@@ -51,3 +51,22 @@ def test_every_solve_is_the_median_of_its_repeats() -> None:
 )
 def test_flights_that_differ_but_in_time_are_not_repeats(other: ClosedLoopResult) -> None:
     assert median_flight([_flight([0.004, 0.002, 0.009]), other]) is None
+
+
+def test_a_flight_that_reached_a_deadline_is_flown_once() -> None:
+    flown: list[int] = []
+
+    def fly() -> ClosedLoopResult:
+        flown.append(1)
+        return dataclasses.replace(_flight([0.004, 0.002, 2.0]), deadline_misses=1)
+
+    repeated = fly_repeated(fly, 5)
+    assert len(flown) == 1 and repeated.summary()["flights"] == 1
+    assert repeated.result.solve_times == [0.004, 0.002, 2.0]
+
+
+def test_differing_flights_keep_the_first_flights_own_times() -> None:
+    flights = iter([_flight([0.004, 0.002, 0.009]), _flight([0.005, 0.002, 0.003], shift=0.1)])
+    repeated = fly_repeated(lambda: next(flights), 2)
+    assert not repeated.identical and repeated.result.solve_times == [0.004, 0.002, 0.009]
+    assert repeated.summary()["first_flight_solve_ms"]["max"] == pytest.approx(9.0)
