@@ -24,6 +24,7 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
         tmp_path,
         lambda done, total, label: seen.append((done, total, label)),
         budget=60.0,  # what the bench runs, not how fast: no machine turns a solve into a miss
+        repeats=2,
     )
     assert seen[0][:2] == (0, 4) and seen[-1] == (4, 4, "done")
     written = json.loads((tmp_path / "bench-solver.json").read_text())
@@ -32,6 +33,7 @@ def test_a_tiny_benchmark_writes_json_and_a_plot_and_compares_with_the_baseline(
     assert {r["solver"] for r in report["results"]} == {"ipopt", "sqp-corridor"}
     for row in report["results"]:
         assert row["min_separation_m"] >= 0.8 and row["fallbacks"] == 0
+        assert row["repeats"]["flights"] == 2 and row["repeats"]["identical"], row["repeats"]
     assert len(report["speedup_default_over_baseline"]) == 2
     assert render_table(report).row_count == 4
 
@@ -115,7 +117,8 @@ def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
         " {start: [2, 0, 1], goal: [2, 0.3, 1]}, {start: [4, 0, 1], goal: [4, 0.3, 1]}]\n"
     )
     argv = ["bench", "solver", "--scenario", str(small), str(large), "--horizon", "8"]
-    argv += ["--solvers", "sqp-corridor,ipopt-warm", "--max-agents", "ipopt-warm=2"]
+    argv += ["--repeats", "2", "--solvers", "sqp-corridor,ipopt-warm"]
+    argv += ["--max-agents", "ipopt-warm=2"]
     assert main([*argv, "--late-safe", "--out", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench-scenarios.json").read_text())
     ran = [(e["scenario"], e["solver"], e["mode"]) for e in report["results"]]
@@ -128,6 +131,14 @@ def test_max_agents_leaves_a_baseline_out_and_late_safe_adds_the_deployed_mode(
     ]
     assert any("ipopt-warm only on files with at most 2 agents" in n for n in report["notes"])
     assert [c["baseline"] for c in report["comparisons"]] == ["ipopt-warm"]
+    assert report["repeats"] == 2
+    flown = [
+        (e["mode"], e["repeats"]["flights"], e["repeats"]["identical"]) for e in report["results"]
+    ]
+    twice, once = ("lockstep", 2, True), ("late-safe", 1, True)
+    assert flown == [twice, twice, once, twice, once], (
+        "lockstep runs are the same flight twice; late-safe runs depend on time, flown once"
+    )
     assert all(e["min_separation_m"] >= e["r_safe_m"] for e in report["results"])
     with pytest.raises(SystemExit) as raised:
         main([*argv[:-1], "nothing=2", "--out", str(tmp_path)])
