@@ -49,7 +49,8 @@ COPY mission_planner/ mission_planner/
 COPY sim/ sim/
 RUN /opt/venv/bin/pip install --no-compile --no-deps . \
     && /opt/venv/bin/python -m compileall -q -j 0 /opt/venv/lib/python3.11/site-packages > /dev/null
-# sqp-corridor's rollouts as C compiled by gcc (cnmpc_node/native.py), into the venv the final
+# sqp-corridor's rollouts and per-iteration kernel (cnmpc_node/condense.c, shipped in the wheel)
+# as C compiled by gcc (cnmpc_node/native.py), into the venv the final
 # stage copies, so that every CNMPC pod runs them compiled (its start-up log line "rollouts:"
 # and its cnmpc_compiled_rollouts metric say so). Built from this image's own sources, never
 # copied from the host; each library's name holds a hash of the function it implements, so a

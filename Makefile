@@ -69,8 +69,9 @@ build-quickstart-check:
 build-panoc-check: venv
 	$(BIN)/python -m cnmpc_node.panoc_prebuild
 
-# sqp-corridor's rollouts as C compiled by gcc (cnmpc_node/native.py; about 15 s cold, cached in
-# ~/.cache/cnmpc-fleet/native; without gcc one line, and the solver runs them in CasADi's VM).
+# sqp-corridor's rollouts and its per-iteration kernel (cnmpc_node/condense.c) as C compiled by
+# gcc (cnmpc_node/native.py; about 15 s cold, cached in ~/.cache/cnmpc-fleet/native; without gcc
+# one line, and the solver runs them in CasADi's VM and numpy).
 build-native: venv
 	$(BIN)/python -m cnmpc_node.native
 

@@ -13,6 +13,11 @@ for a library whose key matches the function (a hash of its serialised expressio
 CasADi version and the compiler flags) and falls back to the virtual machine when there is
 none: a changed model or horizon, or a machine without gcc, is slower but not wrong.
 
+The same build compiles the hand-written kernels of :data:`KERNELS` (``condense.c``: each SQP
+iteration's QP assembly, corridor rows, planes and safety check, :mod:`cnmpc_node.assembly`),
+keyed by their source and flags; :func:`load_kernel` returns None without one, and the solver
+does that work in numpy.
+
 The container image builds them the same way in its builder stage (``--require``: an image
 without them fails to build) into :data:`IMAGE_CACHE`, which its ``CNMPC_FLEET_NATIVE_CACHE``
 names, so every CNMPC pod evaluates them compiled. A controller tells which path it took
