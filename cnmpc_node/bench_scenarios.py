@@ -22,6 +22,7 @@ import numpy as np
 from cnmpc_fleet.bench.report import machine_load, machine_was_busy
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.panoc import build_targets
+from cnmpc_node.stats import spread
 
 REACH = 0.2
 """An agent has arrived within this distance [m] of its goal (``arrival_s``)."""
@@ -105,11 +106,7 @@ def bench_file(
         "steps": len(result.solve_times),
         "min_separation_m": float(result.min_separation),
         "arrival_s": result.reach_time,
-        "solve_ms": {
-            "median": float(np.median(steady)),
-            "p95": float(np.percentile(steady, 95)),
-            "max": float(np.max(steady)),
-        },
+        "solve_ms": spread(steady),
         "repeats": repeated.summary(),
         **first_solves(result, steady),
         "cold_solve_ms": cold["cold_solve_s"] * 1e3,

@@ -29,6 +29,7 @@ from cnmpc_fleet.bench.report import BUSY_HINT, machine_load, machine_was_busy
 from cnmpc_fleet.cli_support.argtypes import bounded_float, bounded_int, choice_list, int_list
 from cnmpc_fleet.spec.fields import field_info
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node.stats import spread
 
 if TYPE_CHECKING:
     from cnmpc_node.closed_loop import ClosedLoopResult, Scenario
@@ -94,11 +95,7 @@ def first_solves(result: ClosedLoopResult, steady_wall_ms: FloatArray) -> dict[s
             "median_wall_ms": float(np.median(wall)),
             "median_cpu_ms": float(np.median(cpu)),
         },
-        "cpu_ms": {
-            "median": float(np.median(steady_cpu)),
-            "p95": steady_cpu_p95,
-            "max": float(np.max(steady_cpu)),
-        },
+        "cpu_ms": spread(steady_cpu),
         "first_over_steady_p95": float(np.median(wall)) / max(steady_wall_p95, 1e-9),
         "first_over_steady_p95_cpu": float(np.median(cpu)) / max(steady_cpu_p95, 1e-9),
     }

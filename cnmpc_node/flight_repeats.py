@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cnmpc_node.stats import spread
+
 if TYPE_CHECKING:
     from cnmpc_node.closed_loop import ClosedLoopResult
 
@@ -75,11 +77,7 @@ class Repeated:
         return {
             "flights": len(self.flights),
             "identical": self.identical,
-            "first_flight_solve_ms": {
-                "median": float(np.median(own)),
-                "p95": float(np.percentile(own, 95)),
-                "max": float(np.max(own)),
-            },
+            "first_flight_solve_ms": spread(own),
         }
 
 

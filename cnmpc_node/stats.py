@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -11,6 +12,16 @@ WINDOW = 300
 """Solves kept for the percentiles: 30 s at 10 Hz."""
 BUCKETS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.08, 0.1, 0.2, 0.5, 1.0)
 """Upper bounds [s] of the solve-time histogram (since start); +Inf is implied."""
+
+
+def spread(times: Any) -> dict[str, float]:
+    """Median, p95 and max of some solve times (a benchmark entry's ``solve_ms``)."""
+    values = np.asarray(times, dtype=float)
+    return {
+        "median": float(np.median(values)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(np.max(values)),
+    }
 
 
 @dataclass(frozen=True)
