@@ -13,6 +13,11 @@ for a library whose key matches the function (a hash of its serialised expressio
 CasADi version and the compiler flags) and falls back to the virtual machine when there is
 none: a changed model or horizon, or a machine without gcc, is slower but not wrong.
 
+The same build compiles the hand-written kernels of :data:`KERNELS` (``condense.c``: each SQP
+iteration's QP assembly, corridor rows, planes and safety check, :mod:`cnmpc_node.assembly`),
+keyed by their source and flags; :func:`load_kernel` returns None without one, and the solver
+does that work in numpy.
+
 The container image builds them the same way in its builder stage (``--require``: an image
 without them fails to build) into :data:`IMAGE_CACHE`, which its ``CNMPC_FLEET_NATIVE_CACHE``
 names, so every CNMPC pod evaluates them compiled. A controller tells which path it took
@@ -22,6 +27,7 @@ names, so every CNMPC pod evaluates them compiled. A controller tells which path
 from __future__ import annotations
 
 import argparse
+import ctypes
 import fcntl
 import hashlib
 import os
@@ -39,6 +45,11 @@ COMPILER = "gcc"
 FLAGS = ("-O2", "-shared", "-fPIC")
 BUILD_HORIZONS = (20, 40)
 """Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
+KERNELS = ("condense",)
+"""Hand-written C next to this module (``<name>.c``), built and found like the functions."""
+KERNEL_FLAGS = ("-O3", "-shared", "-fPIC")
+"""No ``-march``: the image's libraries run on any x86-64 node. -O3 vectorises the kernels'
+inner loops (SSE2)."""
 IMAGE_CACHE = "/opt/venv/share/cnmpc-fleet/native"
 """Where the Dockerfile builds them (inside the venv it copies into the final image)."""
 
@@ -87,8 +98,51 @@ def summary(functions: Mapping[str, bool], cache: Path) -> str:
     if compiled:
         parts.append(f"compiled from {cache}: {', '.join(compiled)}")
     if fallback:
-        parts.append(f"in CasADi's VM (no matching library in {cache}): {', '.join(fallback)}")
+        parts.append(
+            f"in CasADi's VM or numpy (no matching library in {cache}): {', '.join(fallback)}"
+        )
     return "; ".join(parts)
+
+
+def kernel_path(name: str) -> Path:
+    """Return where the compiled kernel ``name`` lives: a key of its source and flags."""
+    key = hashlib.sha256(Path(__file__).with_name(f"{name}.c").read_bytes())
+    for part in (COMPILER, *KERNEL_FLAGS):
+        key.update(part.encode())
+    return CACHE / f"{name}-{key.hexdigest()[:16]}.so"
+
+
+def load_kernel(name: str) -> ctypes.CDLL | None:
+    """Return the compiled kernel ``name``, or None when it was not built (the caller
+    falls back to numpy)."""
+    try:
+        path = kernel_path(name)
+        library = ctypes.CDLL(str(path)) if path.exists() else None
+    except OSError:  # no source next to the module, or a library this machine cannot load
+        library = None
+    _loaded[name] = library is not None
+    return library
+
+
+def build_kernel(name: str) -> Path:
+    """Compile the kernel ``name`` and move the library into the cache atomically."""
+    path = kernel_path(name)
+    if path.exists():
+        return path
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="cnmpc-native-") as work:
+        library = Path(work) / path.name
+        source = Path(__file__).with_name(f"{name}.c")
+        subprocess.run(
+            [COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        staged = path.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(library, staged)
+        staged.replace(path)
+    return path
 
 
 def is_built(f: ca.Function) -> bool:
@@ -152,7 +206,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     failed = 1 if args.require else 0
     if shutil.which(COMPILER) is None:
-        print(f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM, slower")
+        print(
+            f"[native] no {COMPILER}: sqp-corridor runs its rollouts in CasADi's VM and"
+            " assembles its QPs in numpy, slower"
+        )
         return failed
     CACHE.mkdir(parents=True, exist_ok=True)
     with open(CACHE / ".build.lock", "w") as lock:
@@ -167,7 +224,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             except subprocess.CalledProcessError as error:
                 print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
                 return failed
-    print(f"[native] {len(functions)} solver functions compiled in {CACHE}")
+        for name in KERNELS:
+            if kernel_path(name).exists():
+                continue
+            print(f"[native] compiling {name}.c with {COMPILER}")
+            try:
+                build_kernel(name)
+            except subprocess.CalledProcessError as error:
+                print(f"[native] {COMPILER} failed on {name}.c: {error.stderr.strip()}")
+                return failed
+    print(f"[native] {len(functions)} solver functions and {len(KERNELS)} kernels in {CACHE}")
     return 0
 
 
