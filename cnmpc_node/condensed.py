@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -111,6 +112,11 @@ if tuned_build_runs_here():
         daqp = None
 else:  # daqp built for x86-64-v3 on a CPU without it (an image on an older node): the plugin
     daqp = None
+
+
+def daqp_package() -> Any | None:
+    """Return the ``daqp`` package the QPs go to, or None when CasADi's plugin solves them."""
+    return daqp
 
 
 def qp_backend() -> str:

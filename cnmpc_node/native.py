@@ -45,7 +45,7 @@ COMPILER = "gcc"
 FLAGS = ("-O2", "-shared", "-fPIC")
 BUILD_HORIZONS = (20, 40)
 """Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
-KERNELS = ("condense",)
+KERNELS = ("condense", "agentqp")
 """Hand-written C next to this module (``<name>.c``), built and found like the functions."""
 KERNEL_FLAGS = ("-O3", "-shared", "-fPIC")
 """No ``-march``: the image's libraries run on any x86-64 node. -O3 vectorises the kernels'

@@ -33,6 +33,7 @@ import time
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node.agent_qp import AgentQpBatch, compiled_agent_qp
 from cnmpc_node.assembly import AgentQps, QpAssembly
 from cnmpc_node.condensed import (
     CostMatrices,
@@ -164,6 +165,8 @@ class CorridorSqp:
         self.refine_stages = REFINE_STAGES
         most_rows = 2 * self.N * max(agents - 1, 1) + 10
         self._qp = DenseQp(NU * self.N, most_rows, SOFT_PENALTY)
+        self._compiled_qp = compiled_agent_qp(NU * self.N, most_rows)
+        """The agent QPs' loop in C (``agentqp.c``), or None: the Python loop runs."""
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
         for movers in range(1, agents + 1):
@@ -360,13 +363,12 @@ class CorridorSqp:
         soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)
         du_all = np.zeros((movers, n))
+        batch = AgentQpBatch(H, g, A, soft, lba, real, first, lbx, ubx)
         solved = True
         for j in range(movers):
             if time.perf_counter() > deadline:
                 return None
-            answer = self._agent_qp(
-                H[j], g[j], A[j], soft[j], lba[j], real[j], first[j], lbx[j], ubx[j]
-            )
+            answer = self._agent_qp(batch, j)
             if answer is None:
                 solved = False
                 continue
@@ -401,18 +403,7 @@ class CorridorSqp:
         factor = np.where(mismatch > 0.5 * change, 0.5, np.where(mismatch < 0.1 * change, 2.0, 1.0))
         self.trust_scale = np.clip(self.trust_scale * factor, *TRUST_LIMITS)
 
-    def _agent_qp(
-        self,
-        H: FloatArray,
-        g: FloatArray,
-        A: FloatArray,
-        soft: FloatArray,
-        lba: FloatArray,
-        real: np.ndarray,
-        active: np.ndarray,
-        lbx: FloatArray,
-        ubx: FloatArray,
-    ) -> FloatArray | None:
+    def _agent_qp(self, batch: AgentQpBatch, j: int) -> FloatArray | None:
         """Solve one agent's QP, adding back any left-out row its solution would violate.
 
         The rows marked ``soft`` (violated at the start point) share one slack variable
@@ -421,7 +412,13 @@ class CorridorSqp:
         rows out never changes the answer, only the time to reach it. A repair is the same
         QP with more rows: it keeps the cost and bounds already written and starts DAQP from
         the working set of the solve before (:meth:`cnmpc_node.condensed.DenseQp.resolve`).
+        The QP is agent ``j``'s of ``batch``. ``agentqp.c`` runs this loop when it was built
+        (:mod:`cnmpc_node.agent_qp`), with the same answers.
         """
+        if self._compiled_qp is not None:
+            return self._compiled_qp.solve(batch, j, SOFT_PENALTY, _MAX_REPAIRS)
+        H, g, A, soft, lba = batch.H[j], batch.g[j], batch.A[j], batch.soft[j], batch.lba[j]
+        real, active, lbx, ubx = batch.real[j], batch.active[j], batch.lbx[j], batch.ubx[j]
         self._qp.start(H, g, lbx, ubx)
         inside = active.copy()
         self._qp.add_rows(A[active], lba[active], soft[active])

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from cnmpc_fleet.spec.model import NmpcSpec
+from cnmpc_node import sqp
 from cnmpc_node.bench_solver import cold_start
 from cnmpc_node.closed_loop import simulate
 from cnmpc_node.scenario_file import load
@@ -89,6 +90,9 @@ def _record(name: str) -> list[dict[str, Any]]:
 
 
 def main() -> None:
+    # Each QP call is counted in the Python loop (_dense_qp); agentqp.c runs the same loop
+    # with the same answers (test_nmpc_recorded replays on both).
+    sqp.compiled_agent_qp = lambda n, rows: None  # type: ignore[assignment]
     arrays: dict[str, np.ndarray] = {}
     for name in FILES:
         calls = _record(name)

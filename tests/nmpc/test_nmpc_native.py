@@ -121,9 +121,10 @@ def test_a_controller_whose_horizon_was_not_built_solves_in_the_fallback(
     monkeypatch.setattr(native, "_loaded", {})
     controller = CnmpcController(NmpcSpec(horizon=horizon), (1, 2))  # warms up: one solve
     expected = {f"rollout_jacobians_{horizon}", f"rollout_{horizon}", f"rollout_{2 * horizon}"}
-    kernel = native.kernel_path("condense").exists()  # any horizon: built or not by gcc alone
-    assert native.loaded() == dict.fromkeys(expected, False) | {"condense": kernel}
-    assert native.path_taken(native.loaded()) == ("mixed" if kernel else "fallback")
+    # The kernels fit any horizon: built or not by gcc alone
+    kernels = {name: native.kernel_path(name).exists() for name in native.KERNELS}
+    assert native.loaded() == dict.fromkeys(expected, False) | kernels
+    assert native.path_taken(native.loaded()) == ("mixed" if any(kernels.values()) else "fallback")
     x0 = np.zeros((2, NX))
     x0[:, 0], x0[:, 2] = (0.0, 2.0), 1.0
     refs = x0.copy()

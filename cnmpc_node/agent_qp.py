@@ -1,0 +1,157 @@
+"""One agent's corridor QP with its repairs in one compiled call (``agentqp.c``).
+
+:meth:`cnmpc_node.sqp.CorridorSqp._agent_qp` solves an agent's QP, adds back the rows its
+answer violates and solves again, DAQP starting from the working set of the solve before.
+In Python each DAQP call costs about 40 us besides DAQP itself (the buffers, the row checks,
+the package's wrapper), as much as a third of DAQP's own time on these QPs; ``agentqp.c``
+runs the same loop on the same rows in C and calls DAQP's C API (``daqp_quadprog``, which the
+``daqp`` package's extension exports) directly. It is built with the other kernels by ``make
+build-native`` (:mod:`cnmpc_node.native`) and used only with the ``daqp`` package at the
+version whose structs it was written for (:data:`DAQP_VERSION`); otherwise, or without the
+library, the Python loop runs, with the same answers to rounding.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.metadata
+from dataclasses import dataclass
+
+import numpy as np
+
+from cnmpc_node import condensed, native
+from cnmpc_node.model import FloatArray
+
+
+@dataclass(frozen=True)
+class AgentQpBatch:
+    """The QPs of the agents solved in one iteration, one entry per agent along axis 0."""
+
+    H: FloatArray
+    g: FloatArray
+    A: FloatArray
+    soft: FloatArray
+    lba: FloatArray
+    real: np.ndarray
+    active: np.ndarray
+    lbx: FloatArray
+    ubx: FloatArray
+
+
+DAQP_VERSION = "0.11.0"
+"""The daqp release whose ``DAQPProblem`` and ``DAQPResult`` ``agentqp.c`` repeats."""
+
+
+def _quadprog_address() -> int | None:
+    """Return the address of the installed daqp's ``daqp_quadprog``, or None when the QPs
+    do not go to the daqp package or it is another version."""
+    package = condensed.daqp_package()
+    if package is None:
+        return None
+    try:
+        if importlib.metadata.version("daqp") != DAQP_VERSION:
+            return None
+        extension = ctypes.CDLL(package.__file__)
+        return ctypes.cast(extension.daqp_quadprog, ctypes.c_void_p).value
+    except (OSError, AttributeError, importlib.metadata.PackageNotFoundError):
+        return None
+
+
+class CompiledAgentQp:
+    """The compiled loop for QPs of ``n`` inputs and up to ``rows`` rows, with its buffers."""
+
+    def __init__(self, library: ctypes.CDLL, quadprog: int, n: int, rows: int) -> None:
+        self.n, self.rows = n, rows
+        self._kernel = library.cnmpc_agent_qp
+        self._kernel.restype = ctypes.c_int
+        self._kernel.argtypes = (
+            [ctypes.c_void_p]
+            + [ctypes.c_int] * 3
+            + [ctypes.c_void_p] * 9
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p] * 12
+        )
+        self._quadprog = quadprog
+        size = n + 1
+        self._h = np.zeros((size, size))
+        self._f = np.zeros(size)
+        self._a = np.zeros((rows, size))
+        self._upper = np.zeros(size + rows)
+        self._lower = np.zeros(size + rows)
+        self._sense = np.zeros(size + rows, dtype=np.intc)
+        self._x = np.zeros(size)
+        self._lam = np.zeros(size + rows)
+        self._inside = np.zeros(rows, dtype=np.uint8)
+        self._du = np.zeros(n)
+        self._counts = np.zeros(2, dtype=np.intc)
+        self._work = [
+            array.ctypes.data
+            for array in (self._h, self._f, self._a, self._upper, self._lower, self._sense)
+        ] + [array.ctypes.data for array in (self._x, self._lam, self._inside, self._du)]
+        self._calls = self._counts.ctypes.data
+        self._iterations = self._calls + self._counts.itemsize
+        self._batch: AgentQpBatch | None = None
+        self._kept: list[np.ndarray] = []
+        self._addresses: list[tuple[int, int]] = []
+        self._rows_now = 0
+
+    @property
+    def calls(self) -> int:
+        """DAQP calls made by this loop so far."""
+        return int(self._counts[0])
+
+    @property
+    def iterations(self) -> int:
+        """DAQP iterations of those calls."""
+        return int(self._counts[1])
+
+    def solve(
+        self,
+        batch: AgentQpBatch,
+        j: int,
+        slack_cost: tuple[float, float],
+        max_repairs: int,
+    ) -> FloatArray | None:
+        """Solve agent ``j``'s QP of ``batch`` as :meth:`cnmpc_node.sqp.CorridorSqp._agent_qp`
+        does in Python; None if DAQP failed. The batch's addresses are taken once, at its
+        first agent, so an agent costs the call and nothing else."""
+        if batch is not self._batch:
+            self._bind(batch)
+        solved = self._kernel(
+            self._quadprog,
+            self.n,
+            self._rows_now,
+            max_repairs,
+            *[base + j * stride for base, stride in self._addresses],
+            slack_cost[0],
+            slack_cost[1],
+            *self._work,
+            self._calls,
+            self._iterations,
+        )
+        return self._du.copy() if solved else None
+
+    def _bind(self, batch: AgentQpBatch) -> None:
+        agents, rows, n = batch.A.shape
+        if rows > self.rows or n != self.n:
+            raise ValueError(f"QPs of {rows} x {n} do not fit this loop's {self.rows} x {self.n}")
+        kept = [np.ascontiguousarray(a, dtype=float) for a in (batch.H, batch.g, batch.A)]
+        kept += [np.ascontiguousarray(a, dtype=float) for a in (batch.soft, batch.lba)]
+        kept += [np.ascontiguousarray(a, dtype=bool) for a in (batch.real, batch.active)]
+        kept += [np.ascontiguousarray(a, dtype=float) for a in (batch.lbx, batch.ubx)]
+        if any(a.shape[0] != agents for a in kept):
+            raise ValueError("the batch's arrays must have one entry per agent")
+        self._kept = kept
+        self._addresses = [(a.ctypes.data, a.strides[0]) for a in kept]
+        self._rows_now = rows
+        self._batch = batch
+
+
+def compiled_agent_qp(n: int, rows: int) -> CompiledAgentQp | None:
+    """Return the compiled loop, or None without its library or without daqp 0.11 (the
+    caller runs the Python loop)."""
+    library = native.load_kernel("agentqp")
+    quadprog = _quadprog_address()
+    if library is None or quadprog is None:
+        return None
+    return CompiledAgentQp(library, quadprog, n, rows)

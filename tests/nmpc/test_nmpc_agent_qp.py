@@ -1,0 +1,90 @@
+"""The agent QPs' repair loop in C (``agentqp.c``) against the same loop in Python."""
+
+from __future__ import annotations
+
+import importlib.metadata
+
+import numpy as np
+import pytest
+
+from cnmpc_node import agent_qp, native
+from cnmpc_node.plan import Plan
+from cnmpc_node.sqp import CorridorSqp
+from test_nmpc_recorded import _solves
+from record_sqp_problems import SPEC
+
+
+def _built() -> None:
+    if not native.kernel_path("agentqp").exists():
+        pytest.skip("agentqp.c is not built (make build-native builds it, about a second)")
+
+
+def test_the_compiled_loop_solves_the_busiest_recorded_solves_as_the_python_loop_does() -> None:
+    """Dense-grid-7's busiest recorded solves (repairs, second iterations): the same plans to
+    the bit, the same DAQP calls, more calls than agent QPs (the repairs ran in C)."""
+    _built()
+    solves = _solves("dense-grid-7")[1:4]
+    compiled = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    python = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    assert compiled._compiled_qp is not None
+    python._compiled_qp = None
+    agent_qps = [0]
+    counted = python._agent_qp
+
+    def counting(*args):  # type: ignore[no-untyped-def]
+        agent_qps[0] += 1
+        return counted(*args)
+
+    python._agent_qp = counting  # type: ignore[method-assign]
+    calls = [0]
+    dense = python._dense_qp
+
+    def calling():  # type: ignore[no-untyped-def]
+        calls[0] += 1
+        return dense()
+
+    python._dense_qp = calling  # type: ignore[method-assign]
+    for solve in solves:
+        answers = []
+        for backend in (compiled, python):
+            backend.trust_scale[:] = solve["trust"]
+            guess = Plan(np.zeros((0,)), solve["guess"])
+            result = backend.solve(solve["x0"], solve["refs"], solve["u_prev"], guess, np.inf)
+            assert result.plan is not None
+            answers.append(result.plan.inputs)
+        assert np.array_equal(answers[0], answers[1])
+    assert compiled._compiled_qp.calls == calls[0] > agent_qps[0]
+
+
+def test_the_compiled_loop_is_left_out_without_its_library_or_with_another_daqp(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Its structs are daqp 0.11's: another daqp release, or no library, runs the Python loop."""
+    _built()
+    assert agent_qp.compiled_agent_qp(60, 10) is not None
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.12.0")
+    assert agent_qp.compiled_agent_qp(60, 10) is None
+    monkeypatch.undo()
+    monkeypatch.setattr(native, "load_kernel", lambda name: None)
+    assert agent_qp.compiled_agent_qp(60, 10) is None
+    assert CorridorSqp(SPEC, 2)._compiled_qp is None
+
+
+def test_a_batch_that_does_not_fit_the_loop_is_refused() -> None:
+    _built()
+    loop = agent_qp.compiled_agent_qp(6, 4)
+    assert loop is not None
+    n, rows = 6, 5
+    batch = agent_qp.AgentQpBatch(
+        H=np.tile(np.eye(n), (1, 1, 1)),
+        g=np.zeros((1, n)),
+        A=np.zeros((1, rows, n)),
+        soft=np.zeros((1, rows)),
+        lba=np.zeros((1, rows)),
+        real=np.ones((1, rows), dtype=bool),
+        active=np.ones((1, rows), dtype=bool),
+        lbx=-np.ones((1, n)),
+        ubx=np.ones((1, n)),
+    )
+    with pytest.raises(ValueError, match="5 x 6"):
+        loop.solve(batch, 0, (1e6, 1e4), 4)
