@@ -1,18 +1,22 @@
-"""Every solved agent's QP data in one compiled call: sensitivities, Hessian, gradient.
+"""Each SQP iteration's per-agent work outside the QP solver, in compiled calls.
 
-Each SQP iteration needs, per agent solved, the condensed Gauss-Newton QP of Eq. 6 in the
-input change ``dU`` and the sensitivities of the positions (corridor rows) and of the end
-state (terminal rest rows). In numpy that is the compiled rollout with step Jacobians, then
-about 20 small batched products to chain ``G = dX/dU`` (agents x 8N x 3N), ``G' Q G`` in six
-blocks and the gradient (:func:`cnmpc_node.condensed.gauss_newton_qp`).
+Each iteration needs, per agent solved, the condensed Gauss-Newton QP of Eq. 6 in the input
+change ``dU`` and the sensitivities of the positions (corridor rows) and of the end state
+(terminal rest rows); then the pair planes, every agent's corridor rows linearised, the safety
+check of each candidate and the agents' costs for the trust regions. In numpy that is some
+hundred small array operations per iteration (:func:`cnmpc_node.condensed.gauss_newton_qp`,
+:func:`cnmpc_node.separation.split_planes`, ``corridor_rows``, ``linearised_rows``,
+``agent_costs``): 1-1.5 ms at 7 agents, about two thirds of a two-iteration solve's time
+outside DAQP.
 
-``condense.c`` (built by ``make build-native``, :mod:`cnmpc_node.native`) does the same from
-the same compiled rollout's step Jacobians in one call for all agents: ``G`` forward with the
-Jacobians' zeros skipped, the Hessian by the backward recursion ``S_i = Q G_i + A_{i+1}'
-S_{i+1}``, ``H_ij = B_i' S_i[:, j]`` (lower blocks, about a quarter of the multiplications of
-the block product) and the gradient by the adjoint. The model stays CasADi's; the kernel is
-plain linear algebra. Without the library (no gcc) the numpy path runs, with the same answers
-to rounding; :func:`cnmpc_node.native.summary` says which one a controller took.
+``condense.c`` (built by ``make build-native``, :mod:`cnmpc_node.native`) does each piece in
+one call for all agents. The QPs come from the compiled rollout's step Jacobians: ``G``
+forward with the Jacobians' zeros skipped (never stored for more than one agent), the
+Hessian by the backward recursion ``S_i = Q G_i + A_{i+1}' S_{i+1}``, ``H_ij = B_i' S_i[:, j]``
+(lower blocks, about a quarter of the multiplications of the block product) and the gradient
+by the adjoint. The model stays CasADi's; the kernel is plain linear algebra and geometry.
+Without the library (no gcc) each method runs the numpy original, with the same answers to
+rounding; :func:`cnmpc_node.native.summary` says which one a controller took.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from cnmpc_node import native
 from cnmpc_node.condensed import (
     CostMatrices,
     Rollout,
+    agent_costs,
     end_sensitivities,
     gauss_newton_qp,
     linearised_rows,
@@ -96,7 +101,9 @@ class _Buffers:
 
 
 class QpAssembly:
-    """Every solved agent's :class:`AgentQps`, from the compiled kernel when it was built."""
+    """One iteration's pieces for one solver: the agents' :class:`AgentQps` (calling it),
+    :meth:`rows`, :meth:`planes`, :meth:`is_safe` and :meth:`costs`, each from the compiled
+    kernel when it was built, else in numpy."""
 
     def __init__(self, rollout: Rollout, cost: CostMatrices) -> None:
         self.N = rollout.N
@@ -130,6 +137,10 @@ class QpAssembly:
             self._safe_kernel.argtypes = (
                 [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [ctypes.c_double] * 2
             )
+        self._cost_kernel = None if library is None else library.cnmpc_costs
+        if self._cost_kernel is not None:
+            self._cost_kernel.restype = None
+            self._cost_kernel.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 6
         self._plane_kernel = None if library is None else library.cnmpc_planes
         if self._plane_kernel is not None:
             self._plane_kernel.restype = None
@@ -304,6 +315,27 @@ class QpAssembly:
         ]
         at = [array.ctypes.data for array in arrays]
         return bool(self._safe_kernel(intervals, agents, count, *at, tolerance, PLANE_EPS))
+
+    def costs(
+        self, states: FloatArray, inputs: FloatArray, refs: FloatArray, u_prev: FloatArray
+    ) -> FloatArray:
+        """Return :func:`cnmpc_node.condensed.agent_costs`, in one compiled call when the
+        kernel was built."""
+        if self._cost_kernel is None:
+            return agent_costs(self.cost, states, inputs, refs, u_prev)
+        agents, N = states.shape[1], states.shape[0] - 1
+        arrays = [
+            np.ascontiguousarray(array, dtype=float) for array in (states, inputs, refs, u_prev)
+        ]
+        out = np.empty(agents)
+        self._cost_kernel(
+            agents,
+            N,
+            *(array.ctypes.data for array in arrays),
+            self._weights.ctypes.data,
+            out.ctypes.data,
+        )
+        return out
 
 
 class _RowBuffers:

@@ -293,3 +293,29 @@ int cnmpc_safe(int N, int agents, int pairs, const double *states, const long *f
     }
   return 1;
 }
+
+/* condensed.agent_costs: Eq. 6 of each agent. states (N+1) x agents x 8, inputs and refs
+ * N x agents x 3 and 8 (stage first, as the solver holds them), u_prev agents x 3, weights as
+ * cnmpc_condense's. */
+void cnmpc_costs(int agents, int N, const double *states, const double *inputs,
+                 const double *refs, const double *u_prev, const double *weights,
+                 double *out) {
+  const double *q = weights, *q_rate = weights + NX, *q_hover = weights + NX + NU;
+  const double *u_hover = weights + NX + 2 * NU;
+  for (int a = 0; a < agents; ++a) {
+    double tracking = 0.0, rate = 0.0, hover = 0.0;
+    for (int k = 0; k < N; ++k) {
+      const double *x = states + ((size_t)(k + 1) * agents + a) * NX;
+      const double *r = refs + ((size_t)k * agents + a) * NX;
+      for (int s = 0; s < NX; ++s) tracking += q[s] * (x[s] - r[s]) * (x[s] - r[s]);
+      const double *u = inputs + ((size_t)k * agents + a) * NU;
+      const double *before = k > 0 ? u - (size_t)agents * NU : u_prev + a * NU;
+      for (int i = 0; i < NU; ++i) {
+        const double step = u[i] - before[i], off = u[i] - u_hover[i];
+        rate += q_rate[i] * step * step;
+        hover += q_hover[i] * off * off;
+      }
+    }
+    out[a] = tracking + rate + hover;
+  }
+}

@@ -47,9 +47,10 @@ BUILD_HORIZONS = (20, 40)
 """Horizons :func:`main` builds for the default model: the default and the scale sweep's."""
 KERNELS = ("condense",)
 """Hand-written C next to this module (``<name>.c``), built and found like the functions."""
-KERNEL_FLAGS = ("-O3", "-shared", "-fPIC")
+KERNEL_FLAGS = ("-O3", "-funroll-loops", "-shared", "-fPIC")
 """No ``-march``: the image's libraries run on any x86-64 node. -O3 vectorises the kernels'
-inner loops (SSE2)."""
+inner loops (SSE2); unrolling them made the QP assembly's call 0.15 instead of 0.19 ms at 7
+agents (-O2: 0.25)."""
 IMAGE_CACHE = "/opt/venv/share/cnmpc-fleet/native"
 """Where the Dockerfile builds them (inside the venv it copies into the final image)."""
 

@@ -38,7 +38,6 @@ from cnmpc_node.condensed import (
     CostMatrices,
     DenseQp,
     Rollout,
-    agent_costs,
 )
 from cnmpc_node.coordinator import Coordinator
 from cnmpc_node.model import NU, NX, FloatArray, ModelParameters, NumericModel
@@ -394,8 +393,8 @@ class CorridorSqp:
         An agent not solved again (or whose QP failed) predicted no change and got none, so
         its region grows, as it did when its own small step agreed with its model.
         """
-        before = agent_costs(self.cost, states, inputs, refs, u_prev)
-        after = agent_costs(self.cost, new_states, new_inputs, refs, u_prev)
+        before = self.assembly.costs(states, inputs, refs, u_prev)
+        after = self.assembly.costs(new_states, new_inputs, refs, u_prev)
         change = np.abs(predicted) + 1e-6 * (1.0 + before)
         mismatch = np.abs(after - before - predicted)
         factor = np.where(mismatch > 0.5 * change, 0.5, np.where(mismatch < 0.1 * change, 2.0, 1.0))

@@ -16,7 +16,7 @@ import pytest
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node import native, separation
 from cnmpc_node.assembly import QpAssembly, linearise
-from cnmpc_node.condensed import CostMatrices, Rollout, linearised_rows
+from cnmpc_node.condensed import CostMatrices, Rollout, agent_costs, linearised_rows
 from cnmpc_node.model import NU, NX, ModelParameters, hover_input
 from cnmpc_node.sqp import PLAN_BAND, SAFETY_TOLERANCE, CorridorSqp
 
@@ -136,6 +136,15 @@ def test_the_compiled_safety_check_is_numpys() -> None:
     assert verdicts == [True, False, False]
 
 
+def test_the_compiled_costs_are_numpys() -> None:
+    _built()
+    backend, p = _problem(6, 20, seed=11)
+    compiled = backend.assembly.costs(p["states"], p["inputs"], p["refs"], p["u_prev"])
+    expected = agent_costs(backend.cost, p["states"], p["inputs"], p["refs"], p["u_prev"])
+    _close(compiled, expected)
+    assert np.all(expected > 0.0)
+
+
 def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
@@ -152,6 +161,9 @@ def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
     backend, p = _problem(3, 20, seed=1)
     backend.assembly = assembly
     assert assembly.is_safe(p["states"], backend.pairs, p["radius"], 0.0) is None
+    costs = assembly.costs(p["states"], p["inputs"], p["refs"], p["u_prev"])
+    expected_costs = agent_costs(assembly.cost, p["states"], p["inputs"], p["refs"], p["u_prev"])
+    assert np.array_equal(costs, expected_costs)
     planes = assembly.planes(p["states"], backend.pairs, p["d_goal"], p["radius"], 1.5)
     expected = separation.split_planes(p["states"], backend.pairs, p["d_goal"], p["radius"], 1.5)
     assert np.array_equal(planes, expected)
