@@ -159,9 +159,10 @@ def test_probes_bind_the_pod_ip_and_ready_waits_for_odometry(
 def test_the_image_s_controller_runs_its_rollouts_compiled(
     cluster: KubeCluster, two_agents: tuple[str, dict[str, Any]]
 ) -> None:
-    """The image compiles sqp-corridor's rollouts at build time (Dockerfile, `cnmpc_node.native`):
-    its pod says so in its start-up log and in ``/metrics``, not ``fallback`` (CasADi's VM);
-    and it solves its QPs with the DAQP the builder rebuilt for x86-64-v3."""
+    """The image compiles sqp-corridor's rollouts and its per-iteration kernel (condense.c) at
+    build time (Dockerfile, `cnmpc_node.native`): its pod says so in its start-up log and in
+    ``/metrics``, not ``fallback`` (CasADi's VM and numpy); and it solves its QPs with the DAQP
+    the builder rebuilt for x86-64-v3."""
     namespace, pod = two_agents
     ip, port = pod["status"]["podIP"], pod_port(pod)
 
@@ -178,7 +179,7 @@ def test_the_image_s_controller_runs_its_rollouts_compiled(
     logs = cluster.kubectl("-n", namespace, "logs", pod["metadata"]["name"]).stdout
     (line,) = [line for line in logs.splitlines() if "cnmpc_node: rollouts: " in line]
     assert "rollouts: compiled; compiled from /opt/venv/share/cnmpc-fleet/native: " in line, line
-    assert "rollout_jacobians_20" in line and "rollout_20" in line, line
+    assert "rollout_jacobians_20" in line and "rollout_20" in line and "condense" in line, line
     assert gauge.group(1) == "1", line
     # the image's builder rebuilt DAQP for x86-64-v3 (--require), and this node's CPU runs it
     (qp,) = [line for line in logs.splitlines() if "cnmpc_node: qp solver: " in line]
