@@ -10,8 +10,8 @@ import pytest
 from cnmpc_node import agent_qp, native
 from cnmpc_node.plan import Plan
 from cnmpc_node.sqp import CorridorSqp
-from test_nmpc_recorded import _solves
 from record_sqp_problems import SPEC
+from test_nmpc_recorded import _solves
 
 
 def _built() -> None:
