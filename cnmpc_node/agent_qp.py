@@ -148,10 +148,13 @@ class CompiledAgentQp:
 
 
 def compiled_agent_qp(n: int, rows: int) -> CompiledAgentQp | None:
-    """Return the compiled loop, or None without its library or without daqp 0.11 (the
-    caller runs the Python loop)."""
-    library = native.load_kernel("agentqp")
+    """Return the compiled loop, or None without its library or without the daqp package at
+    0.11 (the caller runs the Python loop; the kernel is then not loaded, and the controller's
+    start-up line lists it only when it runs)."""
     quadprog = _quadprog_address()
-    if library is None or quadprog is None:
+    if quadprog is None:  # not loaded at all, so the start-up line does not list it
+        return None
+    library = native.load_kernel("agentqp")
+    if library is None:
         return None
     return CompiledAgentQp(library, quadprog, n, rows)

@@ -62,8 +62,10 @@ def test_the_compiled_loop_is_left_out_without_its_library_or_with_another_daqp(
     """Its structs are daqp 0.11's: another daqp release, or no library, runs the Python loop."""
     _built()
     assert agent_qp.compiled_agent_qp(60, 10) is not None
+    monkeypatch.setattr(native, "_loaded", {})
     monkeypatch.setattr(importlib.metadata, "version", lambda name: "0.12.0")
     assert agent_qp.compiled_agent_qp(60, 10) is None
+    assert "agentqp" not in native.loaded()  # the start-up line does not claim it
     monkeypatch.undo()
     monkeypatch.setattr(native, "load_kernel", lambda name: None)
     assert agent_qp.compiled_agent_qp(60, 10) is None
