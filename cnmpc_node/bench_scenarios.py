@@ -14,8 +14,9 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +24,10 @@ from cnmpc_fleet.bench.report import machine_load, machine_was_busy
 from cnmpc_fleet.spec.model import NmpcSpec
 from cnmpc_node.panoc import build_targets
 from cnmpc_node.stats import spread
+
+if TYPE_CHECKING:
+    from cnmpc_node.closed_loop import ClosedLoopResult
+    from cnmpc_node.flight_repeats import Repeated
 
 REACH = 0.2
 """An agent has arrived within this distance [m] of its goal (``arrival_s``)."""
@@ -42,6 +47,63 @@ def _quiet(done: int, total: int, label: str) -> None:
     """Report nothing (the default progress callback)."""
 
 
+@dataclass(frozen=True)
+class Flight:
+    """One scenario file and solver, ready to fly: its spec, steps and cold-start plan."""
+
+    scenario_file: Any
+    solver: str
+    horizon: int
+    late_safe: bool
+    spec: NmpcSpec
+    steps: int
+    cold: dict[str, Any]
+    plan: Any
+
+    def fly(self) -> ClosedLoopResult:
+        """Fly the file once (:func:`closed_loop.simulate`)."""
+        from cnmpc_node.bench_solver import MIGRATION_STEPS
+        from cnmpc_node.closed_loop import simulate
+
+        return simulate(
+            self.spec,
+            self.scenario_file.scenario,
+            self.steps,
+            self.solver,
+            delay=self.scenario_file.delay,
+            plant_rate=PLANT_RATE,
+            reach_tolerance=REACH,
+            handover=self.plan,
+            stop_after_arrival=SETTLE,
+            late_safe=self.late_safe,
+            migrations=() if self.late_safe else MIGRATION_STEPS,
+        )
+
+
+def prepare(
+    scenario_file: Any,
+    solver: str,
+    horizon: int,
+    budget: float,
+    cold_budget: float,
+    late_safe: bool = False,
+) -> Flight:
+    """Build the solver, time its cold solve from hover and keep the plan it hands over.
+
+    ``late_safe`` flies as `fleet cnmpc` does (:func:`closed_loop.simulate` with
+    ``late_safe``): real solve times, the spec's own ``timeBudget``, an answer acting at the
+    tick after its solve started and the flown plan continuing when it is late.
+    """
+    from cnmpc_node.bench_solver import cold_start
+
+    nominal = NmpcSpec(horizon=horizon)
+    spec = nominal if late_safe else dataclasses.replace(nominal, time_budget=budget)
+    scenario = scenario_file.scenario
+    cold, plan = cold_start(dataclasses.replace(spec, time_budget=cold_budget), scenario, solver)
+    steps = max(1, round(scenario_file.seconds / spec.sampling_time))
+    return Flight(scenario_file, solver, horizon, late_safe, spec, steps, cold, plan)
+
+
 def bench_file(
     scenario_file: Any,
     solver: str,
@@ -51,42 +113,25 @@ def bench_file(
     late_safe: bool = False,
     repeats: int = 1,
 ) -> dict[str, Any]:
-    """Fly one scenario file with one solver; return its entry of the report.
+    """Fly one scenario file with one solver (:func:`prepare`); return its entry.
 
-    ``late_safe`` flies it as `fleet cnmpc` does instead (:func:`closed_loop.simulate`
-    with ``late_safe``): real solve times, the spec's own ``timeBudget``, an answer acting
-    at the tick after its solve started and the flown plan continuing when it is late.
-    A lockstep flight that reached no deadline is flown ``repeats`` times and every solve's
-    time is the median of its repeats (`flight_repeats`); a late-safe flight, whose path
-    depends on its solve times, is flown once.
+    A lockstep flight that reached no deadline is flown ``repeats`` times back to back and
+    every solve's time is the median of its repeats (`flight_repeats`); a late-safe flight,
+    whose path depends on its solve times, is flown once.
     """
-    from cnmpc_node.bench_solver import MIGRATION_STEPS, cold_start, first_solves
-    from cnmpc_node.closed_loop import ClosedLoopResult, simulate
     from cnmpc_node.flight_repeats import fly_repeated
 
-    nominal = NmpcSpec(horizon=horizon)
-    spec = nominal if late_safe else dataclasses.replace(nominal, time_budget=budget)
-    scenario = scenario_file.scenario
-    cold, plan = cold_start(dataclasses.replace(spec, time_budget=cold_budget), scenario, solver)
-    steps = max(1, round(scenario_file.seconds / spec.sampling_time))
+    flight = prepare(scenario_file, solver, horizon, budget, cold_budget, late_safe)
+    return entry(flight, fly_repeated(flight.fly, 1 if late_safe else repeats))
 
-    def fly() -> ClosedLoopResult:
-        return simulate(
-            spec,
-            scenario,
-            steps,
-            solver,
-            delay=scenario_file.delay,
-            plant_rate=PLANT_RATE,
-            reach_tolerance=REACH,
-            handover=plan,
-            stop_after_arrival=SETTLE,
-            late_safe=late_safe,
-            migrations=() if late_safe else MIGRATION_STEPS,
-        )
 
-    repeated = fly_repeated(fly, 1 if late_safe else repeats)
+def entry(flight: Flight, repeated: Repeated) -> dict[str, Any]:
+    """The report's entry of one file and solver from its flights."""
+    from cnmpc_node.bench_solver import first_solves
+
     result = repeated.result
+    scenario = flight.scenario_file.scenario
+    nominal = NmpcSpec(horizon=flight.horizon)
     times = np.asarray(result.solve_times, dtype=float) * 1e3
     steady = times[1:] if times.size > 1 else times
     statuses: dict[str, int] = {}
@@ -96,20 +141,20 @@ def bench_file(
     final = np.linalg.norm(result.positions[-1] - scenario.goals, axis=1)
     return {
         "scenario": scenario.name,
-        "family": scenario_file.family,
-        "solver": solver,
-        "mode": "late-safe" if late_safe else "lockstep",
+        "family": flight.scenario_file.family,
+        "solver": flight.solver,
+        "mode": "late-safe" if flight.late_safe else "lockstep",
         "agents": scenario.agents,
-        "horizon": horizon,
-        "seconds": scenario_file.seconds,
-        "delay": scenario_file.delay,
+        "horizon": flight.horizon,
+        "seconds": flight.scenario_file.seconds,
+        "delay": flight.scenario_file.delay,
         "steps": len(result.solve_times),
         "min_separation_m": float(result.min_separation),
         "arrival_s": result.reach_time,
         "solve_ms": spread(steady),
         "repeats": repeated.summary(),
         **first_solves(result, steady),
-        "cold_solve_ms": cold["cold_solve_s"] * 1e3,
+        "cold_solve_ms": flight.cold["cold_solve_s"] * 1e3,
         "deadline_misses": int(np.sum(times > nominal.time_budget * 1e3)),
         "fallbacks": int(result.fallbacks),
         "stalls": int(result.stalls),
@@ -119,6 +164,27 @@ def bench_file(
         "worst_final_error_m": float(np.max(final)),
         "r_safe_m": nominal.r_safe,
     }
+
+
+def fly_rounds(
+    flights: Sequence[Flight], repeats: int, progress: Progress, total: int
+) -> list[Repeated]:
+    """Fly every flight once per round, ``repeats`` rounds (late-safe flights and flights
+    whose first round reached a deadline only in the first): a slow phase of the machine
+    lasting seconds then falls on one round of many entries, not on every repeat of one."""
+    from cnmpc_node.flight_repeats import repeated_from
+
+    flown: list[list[ClosedLoopResult]] = [[] for _ in flights]
+    done = 0
+    for round_ in range(repeats):
+        for i, flight in enumerate(flights):
+            if round_ and (flight.late_safe or flown[i][0].deadline_misses):
+                continue
+            label = f"{flight.scenario_file.scenario.name} {flight.solver}"
+            progress(done, total, f"{label}{' late-safe' if flight.late_safe else ''}")
+            flown[i].append(flight.fly())
+            done += 1
+    return [repeated_from(f) for f in flown]
 
 
 def comparisons(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -162,23 +228,24 @@ def run_scenarios(
     """Fly every file with its solvers (by scenario name), write ``bench-scenarios.json``
     and ``bench-scenarios.png`` into ``out_dir``. With ``late_safe`` each file is flown once
     more by the default solver as `fleet cnmpc` flies it (entry ``mode`` "late-safe"; the
-    comparisons use the lockstep entries only). ``repeats``: see :func:`bench_file`."""
+    comparisons use the lockstep entries only). Every solver is built and cold-started first;
+    then with ``repeats`` the lockstep flights are flown in rounds (:func:`fly_rounds`) and
+    every solve is timed by the median of its rounds (`flight_repeats`)."""
     report_progress = progress or _quiet
     before = machine_load()
-    entries: list[dict[str, Any]] = []
     runs = {
         f.scenario.name: [(s, False) for s in solvers[f.scenario.name]]
         + ([(DEFAULT, True)] if late_safe else [])
         for f in files
     }
-    total = sum(len(r) for r in runs.values())
-    for scenario_file in files:
-        for solver, late in runs[scenario_file.scenario.name]:
-            label = f"{scenario_file.scenario.name} {solver}{' late-safe' if late else ''}"
-            report_progress(len(entries), total, label)
-            entries.append(
-                bench_file(scenario_file, solver, horizon, budget, cold_budget, late, repeats)
-            )
+    flights = [
+        prepare(scenario_file, solver, horizon, budget, cold_budget, late)
+        for scenario_file in files
+        for solver, late in runs[scenario_file.scenario.name]
+    ]
+    total = len(flights) * repeats
+    repeated = fly_rounds(flights, repeats, report_progress, total)
+    entries = [entry(flight, r) for flight, r in zip(flights, repeated, strict=True)]
     report_progress(total, total, "done")
     machine = {"before": before, "after": machine_load()}
     report = {

@@ -507,7 +507,8 @@ def add_bench(subparsers: Any) -> None:
         type=bounded_int(1, 100),
         default=1,
         help="fly each lockstep run that reaches no deadline this many times and time each "
-        "solve by the median of its repeats (the runs are the same flight; default 1)",
+        "solve by the median of its repeats (the runs are the same flight; with --scenario "
+        "FILE flown in rounds over all files and solvers; default 1)",
     )
     parser.add_argument(
         "--max-agents",

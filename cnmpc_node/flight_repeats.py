@@ -87,5 +87,10 @@ def fly_repeated(fly: Callable[[], ClosedLoopResult], repeats: int) -> Repeated:
     flights = [fly()]
     while len(flights) < repeats and flights[0].deadline_misses == 0:
         flights.append(fly())
+    return repeated_from(flights)
+
+
+def repeated_from(flights: list[ClosedLoopResult]) -> Repeated:
+    """The flights of one file and solver, timed by their medians if they agree."""
     timed = median_flight(flights) if len(flights) > 1 else flights[0]
     return Repeated(timed or flights[0], flights, timed is not None)

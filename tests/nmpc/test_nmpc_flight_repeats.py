@@ -70,3 +70,28 @@ def test_differing_flights_keep_the_first_flights_own_times() -> None:
     repeated = fly_repeated(lambda: next(flights), 2)
     assert not repeated.identical and repeated.result.solve_times == [0.004, 0.002, 0.009]
     assert repeated.summary()["first_flight_solve_ms"]["max"] == pytest.approx(9.0)
+
+
+def test_rounds_fly_every_lockstep_flight_once_per_round() -> None:
+    """A slow phase of the machine falls on one round of many entries, not on one entry."""
+    from types import SimpleNamespace
+
+    from cnmpc_node.bench_scenarios import fly_rounds
+
+    order: list[str] = []
+
+    def flight(name: str, late_safe: bool, misses: int) -> SimpleNamespace:
+        def fly() -> ClosedLoopResult:
+            order.append(name)
+            return dataclasses.replace(_flight([0.004, 0.002, 0.003]), deadline_misses=misses)
+
+        scenario_file = SimpleNamespace(scenario=SimpleNamespace(name=name))
+        return SimpleNamespace(
+            scenario_file=scenario_file, solver="s", late_safe=late_safe, fly=fly
+        )
+
+    flights = [flight("a", False, 0), flight("capped", False, 3), flight("late", True, 0)]
+    flights.append(flight("b", False, 0))
+    repeated = fly_rounds(flights, 3, lambda done, total, label: None, 12)  # type: ignore[arg-type]
+    assert order == ["a", "capped", "late", "b", "a", "b", "a", "b"]
+    assert [r.summary()["flights"] for r in repeated] == [3, 1, 1, 3]
