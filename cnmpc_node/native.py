@@ -134,16 +134,17 @@ def build_kernel(name: str) -> Path:
     with tempfile.TemporaryDirectory(prefix="cnmpc-native-") as work:
         library = Path(work) / path.name
         source = Path(__file__).with_name(f"{name}.c")
-        subprocess.run(
-            [COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        staged = path.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(library, staged)
-        staged.replace(path)
+        _compile([COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)], library, path)
     return path
+
+
+def _compile(command: list[str], library: Path, path: Path) -> None:
+    """Run the compiler (which writes ``library``) and move the library to ``path`` in the
+    cache atomically, so a concurrent loader never sees half a file."""
+    subprocess.run(command, check=True, capture_output=True, text=True)
+    staged = path.with_suffix(f".{os.getpid()}.tmp")
+    shutil.copyfile(library, staged)
+    staged.replace(path)
 
 
 def is_built(f: ca.Function) -> bool:
@@ -163,15 +164,7 @@ def build(f: ca.Function) -> Path:
         generator = ca.CodeGenerator(source.name, {"with_header": False})
         generator.add(f)
         generator.generate(f"{work}/")
-        subprocess.run(
-            [COMPILER, *FLAGS, str(source), "-o", str(library), "-lm"],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        staged = path.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(library, staged)
-        staged.replace(path)
+        _compile([COMPILER, *FLAGS, str(source), "-o", str(library), "-lm"], library, path)
     return path
 
 
