@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -112,44 +113,39 @@ class QpAssembly:
         library = native.load_kernel("condense")
         self.compiled = library is not None
         """Whether ``condense.c`` assembles the QPs (else numpy does)."""
-        self._kernel = None if library is None else library.cnmpc_condense
-        if self._kernel is not None:
-            self._kernel.restype = None
-            self._kernel.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 13
+        self._kernel = _function(
+            library, "cnmpc_condense", None, [ctypes.c_int] * 2 + [ctypes.c_void_p] * 13
+        )
         self._weights = np.concatenate(
             [cost.q_state[:NX], cost.q_rate[:NU], cost.hover[:NU], cost.u_hover[:NU]]
         )
         self._constant = np.ascontiguousarray(cost.constant_hessian)
         self._buffers: dict[int, _Buffers] = {}
-        self._row_kernel = None if library is None else library.cnmpc_rows
-        if self._row_kernel is not None:
-            self._row_kernel.restype = None
-            self._row_kernel.argtypes = (
-                [ctypes.c_int] * 4
-                + [ctypes.c_void_p] * 8
-                + [ctypes.c_double] * 2
-                + [ctypes.c_void_p] * 4
-            )
+        self._row_kernel = _function(
+            library,
+            "cnmpc_rows",
+            None,
+            [ctypes.c_int] * 4
+            + [ctypes.c_void_p] * 8
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p] * 4,
+        )
         self._rows: dict[tuple[int, int], _RowBuffers] = {}
-        self._safe_kernel = None if library is None else library.cnmpc_safe
-        if self._safe_kernel is not None:
-            self._safe_kernel.restype = ctypes.c_int
-            self._safe_kernel.argtypes = (
-                [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [ctypes.c_double] * 2
-            )
-        self._cost_kernel = None if library is None else library.cnmpc_costs
-        if self._cost_kernel is not None:
-            self._cost_kernel.restype = None
-            self._cost_kernel.argtypes = [ctypes.c_int] * 2 + [ctypes.c_void_p] * 6
-        self._plane_kernel = None if library is None else library.cnmpc_planes
-        if self._plane_kernel is not None:
-            self._plane_kernel.restype = None
-            self._plane_kernel.argtypes = (
-                [ctypes.c_int] * 3
-                + [ctypes.c_void_p] * 5
-                + [ctypes.c_double] * 7
-                + [ctypes.c_void_p]
-            )
+        self._safe_kernel = _function(
+            library,
+            "cnmpc_safe",
+            ctypes.c_int,
+            [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [ctypes.c_double] * 2,
+        )
+        self._cost_kernel = _function(
+            library, "cnmpc_costs", None, [ctypes.c_int] * 2 + [ctypes.c_void_p] * 6
+        )
+        self._plane_kernel = _function(
+            library,
+            "cnmpc_planes",
+            None,
+            [ctypes.c_int] * 3 + [ctypes.c_void_p] * 5 + [ctypes.c_double] * 7 + [ctypes.c_void_p],
+        )
 
     def prepare(self, agents: int) -> None:
         """Build the evaluation for ``agents`` agents now rather than at its first use."""
@@ -336,6 +332,15 @@ class QpAssembly:
             out.ctypes.data,
         )
         return out
+
+
+def _function(library: ctypes.CDLL | None, name: str, restype: Any, argtypes: list[Any]) -> Any:
+    """The kernel's function ``name`` with its C signature, or None without the library."""
+    if library is None:
+        return None
+    function = getattr(library, name)
+    function.restype, function.argtypes = restype, argtypes
+    return function
 
 
 class _RowBuffers:
