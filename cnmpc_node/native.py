@@ -29,12 +29,13 @@ from __future__ import annotations
 import argparse
 import ctypes
 import fcntl
+import functools
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -210,22 +211,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         fcntl.flock(lock, fcntl.LOCK_EX)
         keyed = {library_path(f): f for h in BUILD_HORIZONS for f in solver_functions(h)}
         functions = list(keyed.values())
-        missing = [f for f in functions if not is_built(f)]
-        for f in missing:
-            print(f"[native] compiling {f.name()} with {COMPILER}")
+        jobs: list[tuple[str, Callable[[], Path]]] = [
+            (f.name(), functools.partial(build, f)) for f in functions if not is_built(f)
+        ]
+        jobs += [
+            (f"{name}.c", functools.partial(build_kernel, name))
+            for name in KERNELS
+            if not kernel_path(name).exists()
+        ]
+        for label, job in jobs:
+            print(f"[native] compiling {label} with {COMPILER}")
             try:
-                build(f)
+                job()
             except subprocess.CalledProcessError as error:
-                print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
-                return failed
-        for name in KERNELS:
-            if kernel_path(name).exists():
-                continue
-            print(f"[native] compiling {name}.c with {COMPILER}")
-            try:
-                build_kernel(name)
-            except subprocess.CalledProcessError as error:
-                print(f"[native] {COMPILER} failed on {name}.c: {error.stderr.strip()}")
+                print(f"[native] {COMPILER} failed on {label}: {error.stderr.strip()}")
                 return failed
     print(f"[native] {len(functions)} solver functions and {len(KERNELS)} kernels in {CACHE}")
     return 0
