@@ -115,14 +115,13 @@ def bench_file(
 ) -> dict[str, Any]:
     """Fly one scenario file with one solver (:func:`prepare`); return its entry.
 
-    A lockstep flight that reached no deadline is flown ``repeats`` times back to back and
-    every solve's time is the median of its repeats (`flight_repeats`); a late-safe flight,
-    whose path depends on its solve times, is flown once.
+    A lockstep flight that reached no deadline is flown ``repeats`` times back to back (the
+    rounds of :func:`fly_rounds` for one flight) and every solve's time is the median of its
+    repeats (`flight_repeats`); a late-safe flight, whose path depends on its solve times, is
+    flown once.
     """
-    from cnmpc_node.flight_repeats import fly_repeated
-
     flight = prepare(scenario_file, solver, horizon, budget, cold_budget, late_safe)
-    return entry(flight, fly_repeated(flight.fly, 1 if late_safe else repeats))
+    return entry(flight, fly_rounds([flight], repeats, _quiet, repeats)[0])
 
 
 def entry(flight: Flight, repeated: Repeated) -> dict[str, Any]:
@@ -172,13 +171,13 @@ def fly_rounds(
     """Fly every flight once per round, ``repeats`` rounds (late-safe flights and flights
     whose first round reached a deadline only in the first): a slow phase of the machine
     lasting seconds then falls on one round of many entries, not on every repeat of one."""
-    from cnmpc_node.flight_repeats import repeated_from
+    from cnmpc_node.flight_repeats import may_repeat, repeated_from
 
     flown: list[list[ClosedLoopResult]] = [[] for _ in flights]
     done = 0
     for round_ in range(repeats):
         for i, flight in enumerate(flights):
-            if round_ and (flight.late_safe or flown[i][0].deadline_misses):
+            if round_ and (flight.late_safe or not may_repeat(flown[i][0])):
                 continue
             label = f"{flight.scenario_file.scenario.name} {flight.solver}"
             progress(done, total, f"{label}{' late-safe' if flight.late_safe else ''}")

@@ -85,9 +85,15 @@ def fly_repeated(fly: Callable[[], ClosedLoopResult], repeats: int) -> Repeated:
     """Fly ``repeats`` times, or once when the first flight reached a deadline (its path then
     depends on its solve times); time the solves by their medians if the flights agree."""
     flights = [fly()]
-    while len(flights) < repeats and flights[0].deadline_misses == 0:
+    while len(flights) < repeats and may_repeat(flights[0]):
         flights.append(fly())
     return repeated_from(flights)
+
+
+def may_repeat(first: ClosedLoopResult) -> bool:
+    """Whether a flight can be flown again as the same flight: it reached no deadline (a
+    flight that did took a path its solve times chose)."""
+    return first.deadline_misses == 0
 
 
 def repeated_from(flights: list[ClosedLoopResult]) -> Repeated:
