@@ -190,28 +190,9 @@ class DenseQp:
         ``A`` may have fewer rows than the solver. With a slack, ``soft`` (rows,) is the
         slack's coefficient in each row and the answer is ``x`` without it.
         """
-        m, n, size = A.shape[0], self.n, self._size
-        if m > self.rows:
-            raise ValueError(f"{m} rows, more than the {self.rows} this QP was built for")
-        self._h[:n, :n] = H
-        self._g[:n] = g
-        self._a[:m, :n] = A
-        if self.soft:
-            self._a[:m, n] = 0.0 if soft is None else soft
-        self._lower[:n] = lbx
-        self._upper[:n] = ubx
-        self._lower[size : size + m] = lba
-        if daqp is None:
-            x = self._plugin_solve(m)
-        else:
-            sense = np.zeros(size + m, dtype=np.intc)
-            upper, lower = self._upper[: size + m], self._lower[: size + m]
-            x, _, exitflag, _ = daqp.solve(self._h, self._g, self._a[:m], upper, lower, sense)
-            if exitflag != 1:
-                return None
-        if x is None or not np.all(np.isfinite(x)):
-            return None
-        return np.asarray(x[:n], dtype=float)
+        self.start(H, g, lbx, ubx)
+        self.add_rows(A, lba, soft)
+        return self.resolve()
 
     def start(self, H: FloatArray, g: FloatArray, lbx: FloatArray, ubx: FloatArray) -> None:
         """Begin a QP whose rows come in later (:meth:`add_rows`), solved with :meth:`resolve`
