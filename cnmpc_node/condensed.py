@@ -53,8 +53,6 @@ class Rollout:
             B.append(ca.densify(Bk))
         outputs = [ca.horzcat(*X[1:]), ca.horzcat(*A), ca.horzcat(*B)]
         self.N = N
-        self.params = params
-        self.dt = dt
         self.per_agent = ca.Function(f"rollout_jacobians_{N}", [x0, U], outputs)
         """One agent's rollout and step Jacobians, as CasADi built it."""
         self._f = native.load(self.per_agent)
