@@ -37,9 +37,8 @@ a plane narrows its slab, which far-apart pairs neither need nor can always affo
 VERTICAL_BLEND = 0.5
 """Horizontal share of a normal below which its turn direction blends towards a fixed
 horizontal axis (a vertical normal has no "anticlockwise about z")."""
-_EPS = 1e-9
-PLANE_EPS = _EPS
-"""Smallest length [m] divided by in the plane geometry (for the compiled planes)."""
+PLANE_EPS = 1e-9
+"""Smallest length [m] divided by in the plane geometry (here and in the compiled planes)."""
 FLAT_BELOW = 1e-6
 """A relative chord passing closer than this [m] to the origin has no direction to point a
 plane's normal along: it gets the horizontal normal across the motion instead."""
@@ -90,7 +89,7 @@ def relative_positions(states: FloatArray, pairs: tuple[np.ndarray, np.ndarray])
 def closest_points(a: FloatArray, b: FloatArray) -> FloatArray:
     """Return the point of each segment ``a -> b`` closest to the origin (rows of 3)."""
     ab = b - a
-    s = -_dot(a, ab) / np.maximum(_dot(ab, ab), _EPS)
+    s = -_dot(a, ab) / np.maximum(_dot(ab, ab), PLANE_EPS)
     s = np.clip(s, 0.0, 1.0)
     ab *= s[..., None]
     ab += a
@@ -102,7 +101,7 @@ def _perpendicular(ab: FloatArray) -> FloatArray:
     side = np.stack([ab[..., 1], -ab[..., 0], np.zeros_like(ab[..., 0])], axis=-1)
     norm = np.linalg.norm(side, axis=-1, keepdims=True)
     unit_x = np.broadcast_to(np.array([1.0, 0.0, 0.0]), side.shape)
-    return np.where(norm > _EPS, side / np.maximum(norm, _EPS), unit_x)
+    return np.where(norm > PLANE_EPS, side / np.maximum(norm, PLANE_EPS), unit_x)
 
 
 def _turn_direction(n: FloatArray) -> FloatArray:
@@ -121,7 +120,7 @@ def _turn_direction(n: FloatArray) -> FloatArray:
     raw = raw - _dot(raw, n)[..., None] * n
     norm = np.linalg.norm(raw, axis=-1, keepdims=True)
     fallback = np.broadcast_to(np.array([0.0, 1.0, 0.0]), raw.shape)
-    return np.where(norm > _EPS, raw / np.maximum(norm, _EPS), fallback)
+    return np.where(norm > PLANE_EPS, raw / np.maximum(norm, PLANE_EPS), fallback)
 
 
 def _turn(n: FloatArray, angle: FloatArray) -> FloatArray:
@@ -211,7 +210,7 @@ def split_planes(
     closest = closest_points(d[:-1], d[1:])
     norm = _length(closest)
     flat = norm <= FLAT_BELOW
-    n = closest / np.maximum(norm, _EPS)[..., None]
+    n = closest / np.maximum(norm, PLANE_EPS)[..., None]
     if np.any(flat):
         n[flat] = _perpendicular((d[1:] - d[:-1])[flat])
     turn = _tie_break_turn(n, d_goal, norm, radius, tie_break)
