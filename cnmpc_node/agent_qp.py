@@ -9,6 +9,14 @@ runs the same loop on the same rows in C and calls DAQP's C API (``daqp_quadprog
 build-native`` (:mod:`cnmpc_node.native`) and used only with the ``daqp`` package at the
 version whose structs it was written for (:data:`DAQP_VERSION`); otherwise, or without the
 library, the Python loop runs, with the same answers to rounding.
+
+A repair only appends rows (H, g and the bounds stay), so the compiled loop keeps DAQP's
+workspace across an agent QP's rounds (:attr:`CompiledAgentQp.keep_work`): the factor of H,
+the rows of ``M = A R^-1`` already formed and the working set's factors stay, and a repair
+forms only its new rows. A fresh ``daqp_quadprog`` per round redid all of it (its setup was
+36 us plus 0.3 us a row, about a third of a repair's DAQP time is then what is left). The
+answers agree with fresh solves to DAQP's tolerance (the new rows round differently, and the
+working set's factors were built in another order).
 """
 
 from __future__ import annotations
@@ -42,9 +50,20 @@ DAQP_VERSION = "0.11.0"
 """The daqp release whose ``DAQPProblem`` and ``DAQPResult`` ``agentqp.c`` repeats."""
 
 
-def _quadprog_address() -> int | None:
-    """Return the address of the installed daqp's ``daqp_quadprog``, or None when the QPs
-    do not go to the daqp package or it is another version."""
+DAQP_FUNCTIONS = (
+    "daqp_quadprog",
+    "setup_daqp_main",
+    "daqp_solve",
+    "daqp_update_d",
+    "free_daqp_workspace",
+    "free_daqp_ldp",
+)
+"""The functions of DAQP's C API that ``agentqp.c`` calls, in the order it takes them."""
+
+
+def _daqp_addresses() -> list[int] | None:
+    """Return the addresses of :data:`DAQP_FUNCTIONS` in the installed daqp, or None when
+    the QPs do not go to the daqp package or it is another version."""
     package = condensed.daqp_package()
     if package is None:
         return None
@@ -52,26 +71,38 @@ def _quadprog_address() -> int | None:
         if importlib.metadata.version("daqp") != DAQP_VERSION:
             return None
         extension = ctypes.CDLL(package.__file__)
-        return ctypes.cast(extension.daqp_quadprog, ctypes.c_void_p).value
+        addresses = [
+            ctypes.cast(getattr(extension, name), ctypes.c_void_p).value for name in DAQP_FUNCTIONS
+        ]
     except (OSError, AttributeError, importlib.metadata.PackageNotFoundError):
         return None
+    found = [address for address in addresses if address is not None]
+    return found if len(found) == len(DAQP_FUNCTIONS) else None
 
 
 class CompiledAgentQp:
-    """The compiled loop for QPs of ``n`` inputs and up to ``rows`` rows, with its buffers."""
+    """The compiled loop for QPs of ``n`` inputs and up to ``rows`` rows, with its buffers.
 
-    def __init__(self, library: ctypes.CDLL, quadprog: int, n: int, rows: int) -> None:
+    ``daqp``: the addresses of :data:`DAQP_FUNCTIONS`."""
+
+    keep_work = True
+    """Keep DAQP's workspace across an agent QP's repairs (False: a fresh ``daqp_quadprog``
+    per round, as before; the same QPs)."""
+
+    def __init__(self, library: ctypes.CDLL, daqp: list[int], n: int, rows: int) -> None:
         self.n, self.rows = n, rows
         self._kernel = library.cnmpc_agent_qp
         self._kernel.restype = ctypes.c_int
         self._kernel.argtypes = (
-            [ctypes.c_void_p]
+            [ctypes.c_void_p] * 2
             + [ctypes.c_int] * 3
             + [ctypes.c_void_p] * 9
             + [ctypes.c_double] * 2
-            + [ctypes.c_void_p] * 12
+            + [ctypes.c_void_p] * 13
         )
-        self._quadprog = quadprog
+        self._quadprog = daqp[0]
+        self._daqp_kept = (ctypes.c_void_p * 5)(*daqp[1:])
+        self._kept_address = ctypes.addressof(self._daqp_kept)
         size = n + 1
         self._h = np.zeros((size, size))
         self._f = np.zeros(size)
@@ -83,13 +114,14 @@ class CompiledAgentQp:
         self._lam = np.zeros(size + rows)
         self._inside = np.zeros(rows, dtype=np.uint8)
         self._du = np.zeros(n)
-        self._counts = np.zeros(2, dtype=np.intc)
+        self._counts = np.zeros(3, dtype=np.intc)
         self._work = [
             array.ctypes.data
             for array in (self._h, self._f, self._a, self._upper, self._lower, self._sense)
         ] + [array.ctypes.data for array in (self._x, self._lam, self._inside, self._du)]
         self._calls = self._counts.ctypes.data
         self._iterations = self._calls + self._counts.itemsize
+        self._kept_rounds = self._calls + 2 * self._counts.itemsize
         self._batch: AgentQpBatch | None = None
         self._kept: list[np.ndarray] = []
         self._addresses: list[tuple[int, int]] = []
@@ -105,6 +137,11 @@ class CompiledAgentQp:
         """DAQP iterations of those calls."""
         return int(self._counts[1])
 
+    @property
+    def kept_rounds(self) -> int:
+        """Repairs of those calls that DAQP solved in the workspace it kept."""
+        return int(self._counts[2])
+
     def solve(
         self,
         batch: AgentQpBatch,
@@ -119,6 +156,7 @@ class CompiledAgentQp:
             self._bind(batch)
         solved = self._kernel(
             self._quadprog,
+            self._kept_address if self.keep_work else None,
             self.n,
             self._rows_now,
             max_repairs,
@@ -128,6 +166,7 @@ class CompiledAgentQp:
             *self._work,
             self._calls,
             self._iterations,
+            self._kept_rounds,
         )
         return self._du.copy() if solved else None
 
@@ -151,10 +190,10 @@ def compiled_agent_qp(n: int, rows: int) -> CompiledAgentQp | None:
     """Return the compiled loop, or None without its library or without the daqp package at
     0.11 (the caller runs the Python loop; the kernel is then not loaded, and the controller's
     start-up line lists it only when it runs)."""
-    quadprog = _quadprog_address()
-    if quadprog is None:  # not loaded at all, so the start-up line does not list it
+    daqp = _daqp_addresses()
+    if daqp is None:  # not loaded at all, so the start-up line does not list it
         return None
     library = native.load_kernel("agentqp")
     if library is None:
         return None
-    return CompiledAgentQp(library, quadprog, n, rows)
+    return CompiledAgentQp(library, daqp, n, rows)

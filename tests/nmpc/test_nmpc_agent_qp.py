@@ -20,13 +20,15 @@ def _built() -> None:
 
 
 def test_the_compiled_loop_solves_the_busiest_recorded_solves_as_the_python_loop_does() -> None:
-    """Dense-grid-7's busiest recorded solves (repairs, second iterations): the same plans to
-    the bit, the same DAQP calls, more calls than agent QPs (the repairs ran in C)."""
+    """Dense-grid-7's busiest recorded solves (repairs, second iterations): with a fresh DAQP
+    setup per round, as the Python loop does, the same plans to the bit, the same DAQP calls,
+    more calls than agent QPs (the repairs ran in C)."""
     _built()
     solves = _solves("dense-grid-7")[1:4]
     compiled = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
     python = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
     assert compiled._compiled_qp is not None
+    compiled._compiled_qp.keep_work = False
     python._compiled_qp = None
     agent_qps = [0]
     counted = python._agent_qp
@@ -54,6 +56,68 @@ def test_the_compiled_loop_solves_the_busiest_recorded_solves_as_the_python_loop
             answers.append(result.plan.inputs)
         assert np.array_equal(answers[0], answers[1])
     assert compiled._compiled_qp.calls == calls[0] > agent_qps[0]
+
+
+def test_repairs_in_the_kept_daqp_workspace_give_the_fresh_setups_answers() -> None:
+    """Dense-grid-7's recorded solves with DAQP's workspace kept across repairs against a
+    fresh daqp_quadprog per round: the plans agree to DAQP's tolerance (the new rows of M
+    round differently), with the same DAQP calls, and the repairs ran in the kept workspace."""
+    _built()
+    solves = _solves("dense-grid-7")
+    kept = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    fresh = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    assert kept._compiled_qp is not None and fresh._compiled_qp is not None
+    assert kept._compiled_qp.keep_work
+    fresh._compiled_qp.keep_work = False
+    for solve in solves:
+        answers = []
+        for backend in (kept, fresh):
+            backend.trust_scale[:] = solve["trust"]
+            guess = Plan(np.zeros((0,)), solve["guess"])
+            result = backend.solve(solve["x0"], solve["refs"], solve["u_prev"], guess, np.inf)
+            assert result.plan is not None
+            answers.append(result.plan.inputs)
+        np.testing.assert_allclose(answers[0], answers[1], rtol=0.0, atol=1e-6)
+    assert kept._compiled_qp.calls == fresh._compiled_qp.calls
+    assert fresh._compiled_qp.kept_rounds == 0
+    assert 0 < kept._compiled_qp.kept_rounds < kept._compiled_qp.calls
+
+
+def _one_row_batch(g: list[float], coupling: float = 1.0) -> agent_qp.AgentQpBatch:
+    """min 1/2 x'Hx + g x over |x_i| <= 1 (H = [[2, c], [c, 2]]), with the row x_1 >= 0.5 left
+    out of the first QP."""
+    return agent_qp.AgentQpBatch(
+        H=np.array([[[2.0, coupling], [coupling, 2.0]]]),
+        g=np.array([g]),
+        A=np.array([[[0.0, 1.0]]]),
+        soft=np.zeros((1, 1)),
+        lba=np.array([[0.5]]),
+        real=np.ones((1, 1), dtype=bool),
+        active=np.zeros((1, 1), dtype=bool),
+        lbx=-np.ones((1, 2)),
+        ubx=np.ones((1, 2)),
+    )
+
+
+def test_a_repair_continues_in_the_kept_workspace_or_falls_back_to_a_fresh_setup() -> None:
+    """A bound active in the first QP, or its unconstrained optimum: the repair appends its row
+    to the kept workspace. A diagonal H (DAQP keeps no R^-1, a case append_rows leaves out):
+    the repair sets DAQP up afresh. All give the QP's answer."""
+    _built()
+    loop = agent_qp.compiled_agent_qp(2, 1)
+    assert loop is not None
+    du = loop.solve(_one_row_batch([-5.0, 0.0]), 0, (1e6, 1e4), 4)
+    assert du is not None
+    np.testing.assert_allclose(du, [1.0, 0.5], atol=1e-9)
+    assert (loop.calls, loop.kept_rounds) == (2, 1)
+    du = loop.solve(_one_row_batch([0.0, 0.0]), 0, (1e6, 1e4), 4)
+    assert du is not None
+    np.testing.assert_allclose(du, [-0.25, 0.5], atol=1e-9)
+    assert (loop.calls, loop.kept_rounds) == (4, 2)
+    du = loop.solve(_one_row_batch([-5.0, 0.0], coupling=0.0), 0, (1e6, 1e4), 4)
+    assert du is not None
+    np.testing.assert_allclose(du, [1.0, 0.5], atol=1e-9)
+    assert (loop.calls, loop.kept_rounds) == (6, 2)
 
 
 def test_the_compiled_loop_is_left_out_without_its_library_or_with_another_daqp(
