@@ -210,12 +210,14 @@ static int append_rows(Session *s, DAQPProblem *qp, int capacity) {
   for (int i = old; i < qp->m; ++i) {
     const double *a = qp->A + (size_t)(i - ms) * n;
     double *row = w->M + (size_t)(i - ms) * n;
-    /* daqp_update_M with Rinv normalised: the bounds' scaling undone, then a Rinv */
-    for (int j = 0; j < n; ++j) row[j] = j < ms ? a[j] / w->scaling[j] : a[j];
-    for (int k = n - 1; k >= 0; --k) {
-      double sum = 0.0;
-      for (int j = k; j >= 0; --j) sum += row[j] * w->Rinv[R_OFFSET(j, n) + k];
-      row[k] = sum;
+    /* daqp_update_M with Rinv normalised: the bounds' scaling undone, then a Rinv, summed
+     * along Rinv's rows (packed upper triangular, row-major), which the compiler vectorises */
+    memset(row, 0, sizeof(double) * (size_t)n);
+    for (int j = 0; j < n; ++j) {
+      const double t = j < ms ? a[j] / w->scaling[j] : a[j];
+      if (t == 0.0) continue;
+      const double *r = w->Rinv + R_OFFSET(j, n);
+      for (int k = j; k < n; ++k) row[k] += t * r[k];
     }
     double norm = 0.0;
     for (int j = 0; j < n; ++j) norm += row[j] * row[j];
