@@ -38,6 +38,9 @@ class AgentQpBatch:
     ubx: FloatArray
 
 
+_BATCH_DTYPES = (float, float, float, float, float, bool, bool, float, float)
+"""The C types :func:`agentqp.c` reads the arrays of an :class:`AgentQpBatch` as, in order."""
+
 DAQP_VERSION = "0.11.0"
 """The daqp release whose ``DAQPProblem`` and ``DAQPResult`` ``agentqp.c`` repeats."""
 
@@ -91,7 +94,8 @@ class CompiledAgentQp:
         self._calls = self._counts.ctypes.data
         self._iterations = self._calls + self._counts.itemsize
         self._batch: AgentQpBatch | None = None
-        self._kept: list[np.ndarray] = []
+        self._sources: list[np.ndarray | None] = []
+        self._kept: list[np.ndarray | None] = []
         self._addresses: list[tuple[int, int]] = []
         self._rows_now = 0
 
@@ -135,14 +139,23 @@ class CompiledAgentQp:
         agents, rows, n = batch.A.shape
         if rows > self.rows or n != self.n:
             raise ValueError(f"QPs of {rows} x {n} do not fit this loop's {self.rows} x {self.n}")
-        kept = [np.ascontiguousarray(a, dtype=float) for a in (batch.H, batch.g, batch.A)]
-        kept += [np.ascontiguousarray(a, dtype=float) for a in (batch.soft, batch.lba)]
-        kept += [np.ascontiguousarray(a, dtype=bool) for a in (batch.real, batch.active)]
-        kept += [np.ascontiguousarray(a, dtype=float) for a in (batch.lbx, batch.ubx)]
-        if any(a.shape[0] != agents for a in kept):
+        arrays: tuple[np.ndarray, ...] = (batch.H, batch.g, batch.A, batch.soft, batch.lba)
+        arrays += (batch.real, batch.active, batch.lbx, batch.ubx)
+        if any(a.shape[0] != agents for a in arrays):
             raise ValueError("the batch's arrays must have one entry per agent")
-        self._kept = kept
-        self._addresses = [(a.ctypes.data, a.strides[0]) for a in kept]
+        # An array passed as it is (no copy) that the batch before had in the same place has
+        # the same address: the QP and row buffers come back every iteration.
+        if len(self._sources) != len(arrays):
+            self._sources = [None] * len(arrays)
+            self._kept = [None] * len(arrays)
+            self._addresses = [(0, 0)] * len(arrays)
+        for slot, (array, dtype) in enumerate(zip(arrays, _BATCH_DTYPES, strict=True)):
+            if array is self._sources[slot]:
+                continue
+            kept = np.ascontiguousarray(array, dtype=dtype)
+            self._sources[slot] = array if kept is array else None
+            self._kept[slot] = kept
+            self._addresses[slot] = (kept.ctypes.data, kept.strides[0])
         self._rows_now = rows
         self._batch = batch
 

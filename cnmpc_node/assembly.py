@@ -71,6 +71,41 @@ class AgentQps:
     """``d (v_N, roll_N, pitch_N) / dU`` (agents, 5, 3N)."""
 
 
+class _Arguments:
+    """The addresses of one kernel call's array arguments, each made C-contiguous of its
+    dtype; an argument that is the very array of the call before keeps its address.
+
+    ``ndarray.ctypes`` costs about 1 us an array, and a solve passes some fifty, most of them
+    the same buffers again (the pairs, the QP and row buffers, an iteration's radii). An
+    array's data never moves, so the address of an array passed as it was (no copy) holds as
+    long as the array is referenced, here until the slot sees another one; a copy made for
+    an argument is held until then too, and is never reused (its source could change).
+    """
+
+    def __init__(self, *dtypes: Any) -> None:
+        self._dtypes = dtypes
+        self._seen: list[Any] = [None] * len(dtypes)
+        self._held: list[Any] = [None] * len(dtypes)
+        self._at = [0] * len(dtypes)
+
+    def __call__(self, *arrays: Any) -> list[int]:
+        at = self._at
+        for slot, array in enumerate(arrays):
+            if array is self._seen[slot]:
+                continue
+            contiguous = np.ascontiguousarray(array, dtype=self._dtypes[slot])
+            self._seen[slot] = array if contiguous is array else None
+            self._held[slot] = contiguous
+            at[slot] = contiguous.ctypes.data
+        return at
+
+
+def _full(radius: FloatArray, shape: tuple[int, ...]) -> FloatArray:
+    """``radius`` broadcast to ``shape`` (intervals, pairs); itself when it has that shape,
+    so that :class:`_Arguments` sees the same array again."""
+    return radius if radius.shape == shape else np.broadcast_to(radius, shape)
+
+
 class _Buffers:
     """The kernel's inputs, outputs and work space for one agent count, with their addresses."""
 
@@ -120,6 +155,13 @@ class QpAssembly:
             [cost.q_state[:NX], cost.q_rate[:NU], cost.hover[:NU], cost.u_hover[:NU]]
         )
         self._constant = np.ascontiguousarray(cost.constant_hessian)
+        self._weights_at = self._weights.ctypes.data
+        self._constant_at = self._constant.ctypes.data
+        self._jacobians = _Arguments(float, float)
+        self._row_arguments = _Arguments(float, np.int64, np.int64, np.int64, float, float, float)
+        self._plane_arguments = _Arguments(float, np.int64, np.int64, float, float)
+        self._safe_arguments = _Arguments(float, np.int64, np.int64, float)
+        self._cost_arguments = _Arguments(float, float, float, float)
         self._buffers: dict[int, _Buffers] = {}
         self._row_kernel = _function(
             library,
@@ -175,17 +217,18 @@ class QpAssembly:
         np.copyto(b.U, inputs.transpose(1, 0, 2))
         np.copyto(b.u_prev, u_prev)
         X_at, refs_at, U_at, u_prev_at, H_at, g_at, positions_at, end_at, work_at = b.addresses
+        As_at, Bs_at = self._jacobians(As, Bs)
         self._kernel(
             agents,
             self.N,
-            As.ctypes.data,
-            Bs.ctypes.data,
+            As_at,
+            Bs_at,
             X_at,
             refs_at,
             U_at,
             u_prev_at,
-            self._weights.ctypes.data,
-            self._constant.ctypes.data,
+            self._weights_at,
+            self._constant_at,
             H_at,
             g_at,
             positions_at,
@@ -218,20 +261,10 @@ class QpAssembly:
         out = self._rows.get((agents, K))
         if out is None:
             out = self._rows[(agents, K)] = _RowBuffers(agents, N, 2 * K)
-        arrays = [
-            np.ascontiguousarray(array, dtype=dtype)
-            for array, dtype in (
-                (planes, float),
-                (pairs[0], np.int64),
-                (ids, np.int64),
-                (slots, np.int64),
-                (np.broadcast_to(radius, planes.shape[:2]), float),
-                (qps.positions, float),
-                (qps.end, float),
-            )
-        ]
+        at = self._row_arguments(
+            planes, pairs[0], ids, slots, _full(radius, planes.shape[:2]), qps.positions, qps.end
+        )
         np.copyto(out.X, states[1:].transpose(1, 0, 2))
-        at = [array.ctypes.data for array in arrays]
         self._row_kernel(
             agents,
             N,
@@ -260,21 +293,19 @@ class QpAssembly:
             return split_planes(states, pairs, d_goal, radius, tie_break)
         intervals, agents = states.shape[0] - 1, states.shape[1]
         count = pairs[0].size
-        states = np.ascontiguousarray(states, dtype=float)
-        first = np.ascontiguousarray(pairs[0], dtype=np.int64)
-        second = np.ascontiguousarray(pairs[1], dtype=np.int64)
-        goal = np.ascontiguousarray(d_goal, dtype=float)
-        clearance = np.ascontiguousarray(np.broadcast_to(radius, (intervals, count)), dtype=float)
+        states_at, first_at, second_at, goal_at, clearance_at = self._plane_arguments(
+            states, pairs[0], pairs[1], d_goal, _full(radius, (intervals, count))
+        )
         out = np.empty((intervals, count, 5))
         self._plane_kernel(
             intervals,
             agents,
             count,
-            states.ctypes.data,
-            first.ctypes.data,
-            second.ctypes.data,
-            goal.ctypes.data,
-            clearance.ctypes.data,
+            states_at,
+            first_at,
+            second_at,
+            goal_at,
+            clearance_at,
             tie_break,
             TIE_BREAK_RAMP,
             TIE_BREAK_RANGE,
@@ -300,16 +331,7 @@ class QpAssembly:
             return None
         intervals, agents = states.shape[0] - 1, states.shape[1]
         count = pairs[0].size
-        arrays = [
-            np.ascontiguousarray(array, dtype=dtype)
-            for array, dtype in (
-                (states, float),
-                (pairs[0], np.int64),
-                (pairs[1], np.int64),
-                (np.broadcast_to(radius, (intervals, count)), float),
-            )
-        ]
-        at = [array.ctypes.data for array in arrays]
+        at = self._safe_arguments(states, pairs[0], pairs[1], _full(radius, (intervals, count)))
         return bool(self._safe_kernel(intervals, agents, count, *at, tolerance, PLANE_EPS))
 
     def costs(
@@ -320,15 +342,12 @@ class QpAssembly:
         if self._cost_kernel is None:
             return agent_costs(self.cost, states, inputs, refs, u_prev)
         agents, N = states.shape[1], states.shape[0] - 1
-        arrays = [
-            np.ascontiguousarray(array, dtype=float) for array in (states, inputs, refs, u_prev)
-        ]
         out = np.empty(agents)
         self._cost_kernel(
             agents,
             N,
-            *(array.ctypes.data for array in arrays),
-            self._weights.ctypes.data,
+            *self._cost_arguments(states, inputs, refs, u_prev),
+            self._weights_at,
             out.ctypes.data,
         )
         return out

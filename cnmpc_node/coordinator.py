@@ -106,10 +106,12 @@ class Coordinator:
         at rest and not home (see the module docstring)."""
         if self.pairs[0].size == 0:
             return False
+        speed = np.linalg.norm(x0[:, 3:6], axis=-1)
+        if np.count_nonzero(speed < START_SPEED) < 2:  # no pair at rest: nothing else to test
+            return False
         i, l_ = self.pairs
         p = x0[:, :3]
         gap = np.linalg.norm(p[i] - p[l_], axis=-1) - radius
-        speed = np.linalg.norm(x0[:, 3:6], axis=-1)
         away = np.linalg.norm(goals - p, axis=-1)
         rest = np.maximum(speed[i], speed[l_]) < START_SPEED
         to_go = np.maximum(away[i], away[l_]) > START_AWAY

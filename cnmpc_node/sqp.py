@@ -198,6 +198,7 @@ class CorridorSqp:
         inputs = np.clip(guess.inputs, self.u_lower[:NU], self.u_upper[:NU])
         states = self.model.rollout(x0, inputs)
         radius = self._radius(states)
+        corridor_radius = radius + PLAN_BAND
         best = Plan(states, inputs) if self.is_safe(states, radius) else None
         status = "kept"
         tie_break = TIE_BREAK_ANGLE
@@ -220,7 +221,7 @@ class CorridorSqp:
                 states,
                 qps,
                 d_goal,
-                radius + PLAN_BAND,
+                corridor_radius,
                 tie_break,
                 deadline,
                 ids,
@@ -400,7 +401,9 @@ class CorridorSqp:
         change = np.abs(predicted) + 1e-6 * (1.0 + before)
         mismatch = np.abs(after - before - predicted)
         factor = np.where(mismatch > 0.5 * change, 0.5, np.where(mismatch < 0.1 * change, 2.0, 1.0))
-        self.trust_scale = np.clip(self.trust_scale * factor, *TRUST_LIMITS)
+        self.trust_scale = np.minimum(
+            np.maximum(self.trust_scale * factor, TRUST_LIMITS[0]), TRUST_LIMITS[1]
+        )
 
     def _agent_qp(self, batch: AgentQpBatch, j: int) -> FloatArray | None:
         """Solve one agent's QP, adding back any left-out row its solution would violate.

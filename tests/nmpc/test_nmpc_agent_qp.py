@@ -90,3 +90,48 @@ def test_a_batch_that_does_not_fit_the_loop_is_refused() -> None:
     )
     with pytest.raises(ValueError, match="5 x 6"):
         loop.solve(batch, 0, (1e6, 1e4), 4)
+
+
+def test_a_batch_of_the_same_arrays_changed_in_place_is_solved_anew() -> None:
+    """The loop keeps the addresses of the arrays the batch before passed as they were: a
+    new batch of the same arrays with other bounds (changed in place, one of them an array
+    the loop had to copy) and a batch with one array replaced give the Python loop's
+    answers, not the first one's."""
+    _built()
+    n, rows = 6, 3
+    rng = np.random.default_rng(2)
+    root = rng.normal(size=(2, n, n))
+    H = root @ root.transpose(0, 2, 1) + n * np.eye(n)
+    arrays = {
+        "H": H,
+        "g": rng.normal(size=(2, n)),
+        "A": rng.normal(size=(2, rows, n)),
+        "soft": np.zeros((2, rows)),
+        "lba": np.full((2, rows), -0.5),
+        "real": np.ones((2, rows), dtype=bool),
+        "active": np.ones((2, rows), dtype=bool),
+        "lbx": np.asfortranarray(-np.ones((2, n))),  # not C-contiguous: copied, never reused
+        "ubx": np.ones((2, n)),
+    }
+    compiled = agent_qp.compiled_agent_qp(n, rows)
+    assert compiled is not None
+    python = CorridorSqp(SPEC, 2)
+    python._compiled_qp = None
+    small = python._qp = type(python._qp)(n, rows, (1e6, 1e4))
+    assert small is python._qp
+    answers = []
+    for change in ("none", "bounds in place", "new gradient"):
+        if change == "bounds in place":
+            arrays["ubx"][:] = 0.05
+            arrays["lbx"][:] = -0.05
+        elif change == "new gradient":
+            arrays = arrays | {"g": -arrays["g"]}
+        batch = agent_qp.AgentQpBatch(**arrays)
+        for j in range(2):
+            got = compiled.solve(batch, j, (1e6, 1e4), 4)
+            want = python._agent_qp(batch, j)
+            assert got is not None and want is not None
+            assert np.allclose(got, want, atol=1e-9)
+            answers.append(got)
+    assert np.max(np.abs(answers[2])) <= 0.05 + 1e-12 < np.max(np.abs(answers[0]))
+    assert not np.allclose(answers[2], answers[4])

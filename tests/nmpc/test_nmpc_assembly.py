@@ -145,6 +145,31 @@ def test_the_compiled_costs_are_numpys() -> None:
     assert np.all(expected > 0.0)
 
 
+def test_an_argument_passed_again_is_read_again_and_a_copy_is_never_reused() -> None:
+    """The kernels keep the address of an array passed as it was (the same buffers come back
+    every iteration): its contents changed in place are what the next call reads. An argument
+    that had to be copied (not contiguous) is copied again, so a change to its source shows."""
+    _built()
+    backend, p = _problem(4, 20, seed=13)
+    states, inputs, u_prev = p["states"].copy(), p["inputs"].copy(), p["u_prev"].copy()
+    refs_by_agent = np.ascontiguousarray(p["refs"].transpose(1, 0, 2))
+    refs = refs_by_agent.transpose(1, 0, 2)  # (N, agents, 8) but not contiguous: copied
+    assert not refs.flags.c_contiguous
+    costs = backend.assembly.costs
+    first = costs(states, inputs, refs, u_prev).copy()
+    _close(first, agent_costs(backend.cost, states, inputs, refs, u_prev))
+    states[5:, 1, :3] += 0.7  # the same array, changed in place
+    refs_by_agent[2, :, 0] -= 1.3  # the copied argument's source, changed in place
+    again = costs(states, inputs, refs, u_prev)
+    expected = agent_costs(backend.cost, states, inputs, refs, u_prev)
+    _close(again, expected)
+    assert again[1] != first[1] and again[2] != first[2] and again[0] == first[0]
+    radius = p["radius"].copy()
+    assert backend.assembly.is_safe(p["states"], backend.pairs, radius, 0.0)
+    radius[7, 2] = 50.0  # the same radius array, now out of reach for one pair
+    assert not backend.assembly.is_safe(p["states"], backend.pairs, radius, 0.0)
+
+
 def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:

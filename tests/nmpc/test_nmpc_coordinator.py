@@ -137,7 +137,10 @@ def test_the_coordinator_runs_only_for_a_tight_crowd_at_rest_that_still_has_to_g
     assert not coordinator.due(apart, goals, radius)
     moving = x.copy()
     moving[:2, 3] = 1.0
-    assert not coordinator.due(moving, goals, radius)
+    assert not coordinator.due(moving, goals, radius)  # one agent at rest: no pair is
+    one_moving = x.copy()
+    one_moving[1, 3] = 1.0  # two agents at rest (0 and 2) but not the tight pair (0, 1)
+    assert not coordinator.due(one_moving, goals, radius)
     assert not coordinator.due(x, x[:, :3] + [0.3, 0.0, 0.0], radius)
     assert not Coordinator(SPEC.horizon, 1, pair_indices(1), (1e6, 1e4)).due(
         x[:1], goals[:1], radius
