@@ -36,6 +36,9 @@ class AgentQpBatch:
     active: np.ndarray
     lbx: FloatArray
     ubx: FloatArray
+    positions: FloatArray | None = None
+    """With ``normals``: the agents' position sensitivities (agents, N, 3, n) for lazy rows."""
+    normals: FloatArray | None = None
 
 
 DAQP_VERSION = "0.11.0"
@@ -94,6 +97,11 @@ class CompiledAgentQp:
         self._kept: list[np.ndarray] = []
         self._addresses: list[tuple[int, int]] = []
         self._rows_now = 0
+        self._lazy = library.cnmpc_agent_qp_lazy
+        self._lazy.restype = ctypes.c_int
+        self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
+        self._dp = np.zeros(n)
+        self._lazy_addresses: list[tuple[int, int]] = []
 
     @property
     def calls(self) -> int:
@@ -117,6 +125,25 @@ class CompiledAgentQp:
         first agent, so an agent costs the call and nothing else."""
         if batch is not self._batch:
             self._bind(batch)
+        if self._lazy_addresses:
+            N = self.n // 3
+            solved = self._lazy(
+                self._quadprog,
+                self.n,
+                self._rows_now,
+                max_repairs,
+                *[base + j * stride for base, stride in self._addresses],
+                slack_cost[0],
+                slack_cost[1],
+                *self._work,
+                self._calls,
+                self._iterations,
+                N,
+                (self._rows_now - 10) // N,
+                *[base + j * stride for base, stride in self._lazy_addresses],
+                self._dp.ctypes.data,
+            )
+            return self._du.copy() if solved else None
         solved = self._kernel(
             self._quadprog,
             self.n,
@@ -143,6 +170,11 @@ class CompiledAgentQp:
             raise ValueError("the batch's arrays must have one entry per agent")
         self._kept = kept
         self._addresses = [(a.ctypes.data, a.strides[0]) for a in kept]
+        self._lazy_addresses = []
+        if batch.positions is not None and batch.normals is not None:
+            lazy = [np.ascontiguousarray(a, dtype=float) for a in (batch.positions, batch.normals)]
+            kept += lazy
+            self._lazy_addresses = [(a.ctypes.data, a.strides[0]) for a in lazy]
         self._rows_now = rows
         self._batch = batch
 

@@ -136,3 +136,113 @@ int cnmpc_agent_qp(void *quadprog, int n, int rows, int max_repairs, const doubl
   }
   return 0;
 }
+
+/* cnmpc_agent_qp with the rows of cnmpc_rows_lazy: the corridor rows r < N R that are not in
+ * the QP are checked as normal_r . (P_k du) (k = r / R, P_k the stage's position
+ * sensitivities, 3 x n) instead of A_r du, and a row is built from its normal and P_k when a
+ * repair adds it (the same products as cnmpc_rows, so the same row); the terminal rows are
+ * dense (always built). dp: work of 3 N doubles. */
+static void position_change(int N, int n, const double *P, const double *du, double *dp) {
+  for (int k = 0; k < N; ++k) {
+    const int width = 3 * (k + 1);
+    for (int j = 0; j < 3; ++j) {
+      const double *Pk = P + ((size_t)k * 3 + j) * n;
+      double v = 0.0;
+      for (int c = 0; c < width; ++c) v += Pk[c] * du[c];
+      dp[3 * k + j] = v;
+    }
+  }
+}
+
+static double lazy_value(int n, int N, int R, int r, const double *A, const double *normals,
+                         const double *dp, const double *du) {
+  if (r < N * R) {
+    const double *nr = normals + (size_t)r * 3;
+    const double *d = dp + 3 * (r / R);
+    return nr[0] * d[0] + nr[1] * d[1] + nr[2] * d[2];
+  }
+  const double *Ar = A + (size_t)r * n;
+  double value = 0.0;
+  for (int i = 0; i < n; ++i) value += Ar[i] * du[i];
+  return value;
+}
+
+static void add_lazy_row(int n, int N, int R, int r, const double *A, const double *P,
+                         const double *normals, const double *soft, const double *lba,
+                         double *a, double *upper, double *lower, int *sense, int *m) {
+  if (r >= N * R) {
+    add_row(n, r, A, soft, lba, a, upper, lower, sense, m);
+    return;
+  }
+  const int size = n + 1, k = r / R, width = 3 * (k + 1);
+  const double *nr = normals + (size_t)r * 3;
+  const double *Pk = P + (size_t)k * 3 * n;
+  double *row = a + (size_t)(*m) * size;
+  for (int c = 0; c < width; ++c) row[c] = nr[0] * Pk[c] + nr[1] * Pk[n + c] + nr[2] * Pk[2 * n + c];
+  for (int c = width; c < n; ++c) row[c] = 0.0;
+  row[n] = soft[r];
+  lower[size + *m] = lba[r];
+  upper[size + *m] = INF;
+  sense[size + *m] = 0;
+  ++*m;
+}
+
+int cnmpc_agent_qp_lazy(void *quadprog, int n, int rows, int max_repairs, const double *H,
+                        const double *g, const double *A, const double *soft, const double *lba,
+                        const unsigned char *real, const unsigned char *active, const double *lbx,
+                        const double *ubx, double slack_linear, double slack_quadratic,
+                        double *h, double *f, double *a, double *upper, double *lower,
+                        int *sense, double *x, double *lam, unsigned char *inside, double *du,
+                        int *calls, int *iterations, int N, int R, const double *P,
+                        const double *normals, double *dp) {
+  const daqp_quadprog_t solve = (daqp_quadprog_t)quadprog;
+  const int size = n + 1;
+  int m = 0;
+  memset(h, 0, sizeof(double) * (size_t)size * size);
+  for (int i = 0; i < n; ++i) {
+    memcpy(h + (size_t)i * size, H + (size_t)i * n, sizeof(double) * (size_t)n);
+    f[i] = g[i];
+    lower[i] = lbx[i];
+    upper[i] = ubx[i];
+    sense[i] = 0;
+  }
+  h[(size_t)n * size + n] = slack_quadratic;
+  f[n] = slack_linear;
+  lower[n] = 0.0;
+  upper[n] = INF;
+  sense[n] = 0;
+  for (int r = 0; r < rows; ++r) {
+    inside[r] = active[r] ? 1 : 0;
+    if (inside[r]) add_row(n, r, A, soft, lba, a, upper, lower, sense, &m);
+  }
+  for (int repair = 0; repair <= max_repairs; ++repair) {
+    DAQPProblem problem = {size, size + m, size, h, f, a, upper, lower, sense, NULL, 0, 0};
+    DAQPResult result = {x, lam, 0.0, 0.0, 0, 0, 0, 0.0, 0.0};
+    solve(&result, &problem, NULL);
+    ++*calls;
+    *iterations += result.iter;
+    if (result.exitflag != 1) return 0;
+    for (int i = 0; i < n; ++i) {
+      if (!isfinite(x[i])) return 0;
+      du[i] = x[i] < lbx[i] ? lbx[i] : (x[i] > ubx[i] ? ubx[i] : x[i]);
+    }
+    position_change(N, n, P, du, dp);
+    int missed = 0;
+    for (int r = 0; r < rows && !missed; ++r) {
+      if (!real[r] || inside[r]) continue;
+      missed = lazy_value(n, N, R, r, A, normals, dp, du) < lba[r] - VIOLATED;
+    }
+    if (!missed) return 1;
+    for (int i = 0; i < size + m; ++i)
+      sense[i] = lam[i] > 0.0 ? ACTIVE : (lam[i] < 0.0 ? ACTIVE | LOWER : 0);
+    const int everything = repair == max_repairs - 1;
+    for (int r = 0; r < rows; ++r) {
+      if (!real[r] || inside[r]) continue;
+      if (everything || lazy_value(n, N, R, r, A, normals, dp, du) < lba[r] - VIOLATED) {
+        inside[r] = 1;
+        add_lazy_row(n, N, R, r, A, P, normals, soft, lba, a, upper, lower, sense, &m);
+      }
+    }
+  }
+  return 0;
+}

@@ -131,6 +131,15 @@ class QpAssembly:
                 + [ctypes.c_void_p] * 4
             )
         self._rows: dict[tuple[int, int], _RowBuffers] = {}
+        self._lazy_kernel = None if library is None else library.cnmpc_rows_lazy
+        if self._lazy_kernel is not None:
+            self._lazy_kernel.restype = None
+            self._lazy_kernel.argtypes = self._row_kernel.argtypes + [
+                ctypes.c_double,
+                ctypes.c_void_p,
+            ]
+        self.normals: FloatArray | None = None
+        """The last :meth:`rows` call's row normals (agents, rows, 3) when it was lazy."""
         self._safe_kernel = None if library is None else library.cnmpc_safe
         if self._safe_kernel is not None:
             self._safe_kernel.restype = ctypes.c_int
@@ -209,6 +218,7 @@ class QpAssembly:
         qps: AgentQps,
         buffer: float,
         tolerance: float,
+        lazy: float | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
         """Return the agents ``ids``' corridor rows (:func:`cnmpc_node.separation.
         corridor_rows` of ``planes``) linearised as :func:`cnmpc_node.condensed.
@@ -236,6 +246,24 @@ class QpAssembly:
         ]
         np.copyto(out.X, states[1:].transpose(1, 0, 2))
         at = [array.ctypes.data for array in arrays]
+        if lazy is not None and self._lazy_kernel is not None:
+            self._lazy_kernel(
+                agents,
+                N,
+                K,
+                planes.shape[1],
+                *at[:5],
+                out.addresses[0],
+                *at[5:],
+                buffer,
+                tolerance,
+                *out.addresses[1:],
+                lazy,
+                out.normals.ctypes.data,
+            )
+            self.normals = out.normals
+            return out.A, out.lba, out.slack, out.exists
+        self.normals = None
         self._row_kernel(
             agents,
             N,
@@ -348,6 +376,7 @@ class _RowBuffers:
         self.lba = np.zeros((agents, m))
         self.slack = np.zeros((agents, m))
         self.exists = np.zeros((agents, m), dtype=bool)
+        self.normals = np.zeros((agents, m, 3))
         self.addresses = [
             array.ctypes.data for array in (self.X, self.A, self.lba, self.slack, self.exists)
         ]

@@ -194,6 +194,73 @@ void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const
   }
 }
 
+/* cnmpc_rows with the dense rows written only where the row's slack is below active_slack
+ * (and always for the terminal rows): the rows left out of an agent QP's first solve are
+ * checked from the position changes (agentqp.c's cnmpc_agent_qp_lazy) and built only when a
+ * repair adds them. normals (2 N K + 10) x 3 per agent: each corridor row's signed normal. */
+void cnmpc_rows_lazy(int agents, int N, int K, int pairs, const double *planes, const long *first,
+                     const long *ids, const long *slots, const double *radius, const double *X,
+                     const double *positions, const double *end, double buffer, double tolerance,
+                     double *A, double *lba, double *slack, unsigned char *exists,
+                     double active_slack, double *normals) {
+  const int n = NU * N, R = 2 * K, m = N * R + 2 * (NX - 3);
+  for (int a = 0; a < agents; ++a) {
+    double *Aa = A + (size_t)a * m * n;
+    double *lba_a = lba + (size_t)a * m, *slack_a = slack + (size_t)a * m;
+    double *normal_a = normals + (size_t)a * m * 3;
+    unsigned char *exists_a = exists + (size_t)a * m;
+    const double *Xa = X + (size_t)a * N * NX;
+    for (int k = 0; k < N; ++k) {
+      const double *P = positions + ((size_t)a * N + k) * 3 * n;
+      const double *p = Xa + k * NX;
+      const int width = NU * (k + 1);
+      for (int r = 0; r < R; ++r) {
+        const int left = r >= K, interval = k + left;
+        const long pair = slots[(size_t)a * K + (left ? r - K : r)];
+        double row[4] = {0.0, 0.0, 0.0, -1.0};
+        if (pair >= 0 && interval < N) {
+          const double *plane = planes + ((size_t)interval * pairs + pair) * 5;
+          const double sign = first[pair] == ids[a] ? 1.0 : -1.0;
+          const double half = radius[(size_t)interval * pairs + pair] / 2;
+          row[0] = plane[0] * sign;
+          row[1] = plane[1] * sign;
+          row[2] = plane[2] * sign;
+          row[3] = plane[left ? 3 : 4] * sign + half;
+        }
+        const int at = k * R + r;
+        const double s = row[0] * p[0] + row[1] * p[1] + row[2] * p[2] - row[3];
+        normal_a[at * 3] = row[0];
+        normal_a[at * 3 + 1] = row[1];
+        normal_a[at * 3 + 2] = row[2];
+        if (s < active_slack) {
+          double *out = Aa + (size_t)at * n;
+          for (int c = 0; c < width; ++c)
+            out[c] = row[0] * P[c] + row[1] * P[n + c] + row[2] * P[2 * n + c];
+          for (int c = width; c < n; ++c) out[c] = 0.0;
+        }
+        const double target = s < 0.0 ? 0.0 : (s > buffer ? buffer : s);
+        slack_a[at] = s;
+        lba_a[at] = target - s;
+        exists_a[at] = row[0] != 0.0 || row[1] != 0.0 || row[2] != 0.0;
+      }
+    }
+    const double *E = end + (size_t)a * (NX - 3) * n;
+    const double *x_end = Xa + (N - 1) * NX + 3;
+    for (int i = 0; i < NX - 3; ++i) {
+      const int low = N * R + i, high = N * R + (NX - 3) + i;
+      for (int c = 0; c < n; ++c) {
+        Aa[(size_t)low * n + c] = E[i * n + c];
+        Aa[(size_t)high * n + c] = -E[i * n + c];
+      }
+      slack_a[low] = tolerance + x_end[i];
+      slack_a[high] = tolerance - x_end[i];
+      lba_a[low] = -slack_a[low];
+      lba_a[high] = -slack_a[high];
+      exists_a[low] = exists_a[high] = 1;
+    }
+  }
+}
+
 /* separation.split_planes: one plane per sample interval and pair, n (unit) and the offsets
  * of the pair's middle at both ends. states (N+1) x agents x 8; first, second: the pairs'
  * agents; d_goal pairs x 3; radius N x pairs; out N x pairs x 5. The constants are

@@ -168,6 +168,8 @@ class CorridorSqp:
         """The agent QPs' loop in C (``agentqp.c``), or None: the Python loop runs."""
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
+        self.lazy_rows = False
+        """Build only the rows of each agent QP's first solve (prototype, issue-12s)."""
         for movers in range(1, agents + 1):
             self.assembly.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -358,11 +360,26 @@ class CorridorSqp:
             qps,
             ROW_BUFFER,
             TERMINAL_TOLERANCE,
+            ACTIVE_SLACK if self.lazy_rows and self._compiled_qp is not None else None,
         )
+        normals = self.assembly.normals
         soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)
         du_all = np.zeros((movers, n))
-        batch = AgentQpBatch(H, g, A, soft, lba, real, first, lbx, ubx)
+        lazy = normals is not None
+        batch = AgentQpBatch(
+            H,
+            g,
+            A,
+            soft,
+            lba,
+            real,
+            first,
+            lbx,
+            ubx,
+            qps.positions if lazy else None,
+            normals,
+        )
         solved = True
         for j in range(movers):
             if time.perf_counter() > deadline:
