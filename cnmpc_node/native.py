@@ -29,12 +29,13 @@ from __future__ import annotations
 import argparse
 import ctypes
 import fcntl
+import functools
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -134,16 +135,17 @@ def build_kernel(name: str) -> Path:
     with tempfile.TemporaryDirectory(prefix="cnmpc-native-") as work:
         library = Path(work) / path.name
         source = Path(__file__).with_name(f"{name}.c")
-        subprocess.run(
-            [COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        staged = path.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(library, staged)
-        staged.replace(path)
+        _compile([COMPILER, *KERNEL_FLAGS, str(source), "-o", str(library)], library, path)
     return path
+
+
+def _compile(command: list[str], library: Path, path: Path) -> None:
+    """Run the compiler (which writes ``library``) and move the library to ``path`` in the
+    cache atomically, so a concurrent loader never sees half a file."""
+    subprocess.run(command, check=True, capture_output=True, text=True)
+    staged = path.with_suffix(f".{os.getpid()}.tmp")
+    shutil.copyfile(library, staged)
+    staged.replace(path)
 
 
 def is_built(f: ca.Function) -> bool:
@@ -163,15 +165,7 @@ def build(f: ca.Function) -> Path:
         generator = ca.CodeGenerator(source.name, {"with_header": False})
         generator.add(f)
         generator.generate(f"{work}/")
-        subprocess.run(
-            [COMPILER, *FLAGS, str(source), "-o", str(library), "-lm"],
-            check=True,
-            capture_output=True,
-            text=True,
-        )
-        staged = path.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copyfile(library, staged)
-        staged.replace(path)
+        _compile([COMPILER, *FLAGS, str(source), "-o", str(library), "-lm"], library, path)
     return path
 
 
@@ -217,22 +211,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         fcntl.flock(lock, fcntl.LOCK_EX)
         keyed = {library_path(f): f for h in BUILD_HORIZONS for f in solver_functions(h)}
         functions = list(keyed.values())
-        missing = [f for f in functions if not is_built(f)]
-        for f in missing:
-            print(f"[native] compiling {f.name()} with {COMPILER}")
+        jobs: list[tuple[str, Callable[[], Path]]] = [
+            (f.name(), functools.partial(build, f)) for f in functions if not is_built(f)
+        ]
+        jobs += [
+            (f"{name}.c", functools.partial(build_kernel, name))
+            for name in KERNELS
+            if not kernel_path(name).exists()
+        ]
+        for label, job in jobs:
+            print(f"[native] compiling {label} with {COMPILER}")
             try:
-                build(f)
+                job()
             except subprocess.CalledProcessError as error:
-                print(f"[native] {COMPILER} failed on {f.name()}: {error.stderr.strip()}")
-                return failed
-        for name in KERNELS:
-            if kernel_path(name).exists():
-                continue
-            print(f"[native] compiling {name}.c with {COMPILER}")
-            try:
-                build_kernel(name)
-            except subprocess.CalledProcessError as error:
-                print(f"[native] {COMPILER} failed on {name}.c: {error.stderr.strip()}")
+                print(f"[native] {COMPILER} failed on {label}: {error.stderr.strip()}")
                 return failed
     print(f"[native] {len(functions)} solver functions and {len(KERNELS)} kernels in {CACHE}")
     return 0
