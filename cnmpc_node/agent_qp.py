@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cnmpc_node import condensed, native
-from cnmpc_node.model import FloatArray
+from cnmpc_node.model import NX, FloatArray
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,11 @@ class AgentQpBatch:
     lbx: FloatArray
     ubx: FloatArray
     positions: FloatArray | None = None
-    """With ``normals``: the agents' position sensitivities (agents, N, 3, n) for lazy rows."""
+    """With ``normals``: the agents' position sensitivities (agents, N, 3, n)."""
     normals: FloatArray | None = None
+    """Lazy rows (:meth:`cnmpc_node.assembly.QpAssembly.rows` with ``lazy``): each corridor
+    row's normal (agents, rows, 3); ``A`` then holds only the rows marked ``active`` and
+    the terminal rows, and only the compiled loop can solve the batch."""
 
 
 DAQP_VERSION = "0.11.0"
@@ -100,8 +103,10 @@ class CompiledAgentQp:
         self._lazy = library.cnmpc_agent_qp_lazy
         self._lazy.restype = ctypes.c_int
         self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
-        self._dp = np.zeros(n)
+        self._position_change = np.zeros(n)
+        """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
         self._lazy_addresses: list[tuple[int, int]] = []
+        self._stages = self._row_pairs = 0
 
     @property
     def calls(self) -> int:
@@ -126,7 +131,6 @@ class CompiledAgentQp:
         if batch is not self._batch:
             self._bind(batch)
         if self._lazy_addresses:
-            N = self.n // 3
             solved = self._lazy(
                 self._quadprog,
                 self.n,
@@ -138,10 +142,10 @@ class CompiledAgentQp:
                 *self._work,
                 self._calls,
                 self._iterations,
-                N,
-                (self._rows_now - 10) // N,
+                self._stages,
+                self._row_pairs,
                 *[base + j * stride for base, stride in self._lazy_addresses],
-                self._dp.ctypes.data,
+                self._position_change.ctypes.data,
             )
             return self._du.copy() if solved else None
         solved = self._kernel(
@@ -171,10 +175,21 @@ class CompiledAgentQp:
         self._kept = kept
         self._addresses = [(a.ctypes.data, a.strides[0]) for a in kept]
         self._lazy_addresses = []
-        if batch.positions is not None and batch.normals is not None:
+        if batch.normals is not None:
+            if batch.positions is None:
+                raise ValueError("lazy rows need the agents' position sensitivities")
             lazy = [np.ascontiguousarray(a, dtype=float) for a in (batch.positions, batch.normals)]
+            stages = lazy[0].shape[1]
+            corridor = rows - 2 * (NX - 3)  # the terminal rows' speeds and attitude, both sides
+            if (
+                lazy[0].shape != (agents, stages, 3, n)
+                or lazy[1].shape != (agents, rows, 3)
+                or corridor % stages
+            ):
+                raise ValueError("the lazy rows' normals or sensitivities do not fit the QPs")
             kept += lazy
             self._lazy_addresses = [(a.ctypes.data, a.strides[0]) for a in lazy]
+            self._stages, self._row_pairs = stages, corridor // stages
         self._rows_now = rows
         self._batch = batch
 

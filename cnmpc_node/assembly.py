@@ -223,7 +223,14 @@ class QpAssembly:
         corridor_rows` of ``planes``) linearised as :func:`cnmpc_node.condensed.
         linearised_rows` does, around their rollout ``states`` (N+1, len(ids), 8) and
         ``qps``; in one compiled call when the kernel was built (buffers that hold for one
-        iteration, as :class:`AgentQps`)."""
+        iteration, as :class:`AgentQps`).
+
+        With ``lazy`` (a slack [m]) and the kernel, the dense corridor rows are written only
+        where a row's slack is below ``lazy`` (the terminal rows always): the others hold
+        whatever an earlier call left there, and :attr:`normals` holds every corridor row's
+        normal instead, from which ``agentqp.c``'s lazy loop checks and builds them. Without
+        ``lazy`` or the kernel every row is written and :attr:`normals` is None."""
+        self.normals = None
         if self._row_kernel is None:
             rows = corridor_rows(planes, pairs, slots, radius, ids)
             return linearised_rows(rows, states, qps.positions, qps.end, buffer, tolerance)
@@ -262,7 +269,6 @@ class QpAssembly:
             )
             self.normals = out.normals
             return out.A, out.lba, out.slack, out.exists
-        self.normals = None
         self._row_kernel(
             agents,
             N,

@@ -69,6 +69,13 @@ ROW_BUFFER = 0.01
 ACTIVE_SLACK = 0.2
 """Corridor rows with more slack [m] than this start outside the QP; they are added back and
 the QP is solved again whenever its solution would violate them, so none is ever dropped."""
+LAZY_ROWS = True
+"""Write the dense corridor rows of an agent QP only for the rows of its first solve (slack
+below :data:`ACTIVE_SLACK`); the compiled repair loop checks the others from the agent's
+position changes and builds a row only when a repair adds it (``cnmpc_rows_lazy`` in
+``condense.c``, ``cnmpc_agent_qp_lazy`` in ``agentqp.c``). The same rows from the same
+products, so the same QPs: in lockstep on all 24 shipped files the plans were identical to
+the bit. Only with the compiled loop: the Python loop reads every row, so it gets them all."""
 SOFT_PENALTY = (1e6, 1e4)
 """Linear [1/m] and quadratic [1/m^2] cost of the QP's one slack on the rows its start point
 already violates: the QP is never infeasible, and an iterate that needed the slack fails
@@ -168,8 +175,9 @@ class CorridorSqp:
         """The agent QPs' loop in C (``agentqp.c``), or None: the Python loop runs."""
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
-        self.lazy_rows = False
-        """Build only the rows of each agent QP's first solve (prototype, issue-12s)."""
+        self.lazy_rows = LAZY_ROWS
+        """Build only the rows of each agent QP's first solve (:data:`LAZY_ROWS`); it takes
+        effect only while the compiled loop runs the agent QPs."""
         for movers in range(1, agents + 1):
             self.assembly.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -366,20 +374,8 @@ class CorridorSqp:
         soft = (slack < -SOFT_BELOW).astype(float)
         first = real & (slack < ACTIVE_SLACK)
         du_all = np.zeros((movers, n))
-        lazy = normals is not None
-        batch = AgentQpBatch(
-            H,
-            g,
-            A,
-            soft,
-            lba,
-            real,
-            first,
-            lbx,
-            ubx,
-            qps.positions if lazy else None,
-            normals,
-        )
+        positions = None if normals is None else qps.positions
+        batch = AgentQpBatch(H, g, A, soft, lba, real, first, lbx, ubx, positions, normals)
         solved = True
         for j in range(movers):
             if time.perf_counter() > deadline:
@@ -433,6 +429,8 @@ class CorridorSqp:
         """
         if self._compiled_qp is not None:
             return self._compiled_qp.solve(batch, j, SOFT_PENALTY, _MAX_REPAIRS)
+        if batch.normals is not None:
+            raise ValueError("a batch of lazy rows needs the compiled loop (agentqp.c)")
         H, g, A, soft, lba = batch.H[j], batch.g[j], batch.A[j], batch.soft[j], batch.lba[j]
         real, active, lbx, ubx = batch.real[j], batch.active[j], batch.lbx[j], batch.ubx[j]
         self._qp.start(H, g, lbx, ubx)

@@ -9,8 +9,8 @@ import pytest
 
 from cnmpc_node import agent_qp, native
 from cnmpc_node.plan import Plan
-from cnmpc_node.sqp import CorridorSqp
-from record_sqp_problems import SPEC
+from cnmpc_node.sqp import ACTIVE_SLACK, CorridorSqp
+from record_sqp_problems import FILES, SPEC
 from test_nmpc_recorded import _solves
 
 
@@ -90,3 +90,120 @@ def test_a_batch_that_does_not_fit_the_loop_is_refused() -> None:
     )
     with pytest.raises(ValueError, match="5 x 6"):
         loop.solve(batch, 0, (1e6, 1e4), 4)
+
+
+def _replay(backend: CorridorSqp, solve: dict[str, np.ndarray]) -> tuple[np.ndarray, int]:
+    backend.trust_scale[:] = solve["trust"]
+    guess = Plan(np.zeros((0,)), solve["guess"])
+    result = backend.solve(solve["x0"], solve["refs"], solve["u_prev"], guess, np.inf)
+    assert result.plan is not None
+    return result.plan.inputs, result.iterations
+
+
+def _unbuilt_rows_poisoned(backend: CorridorSqp) -> None:
+    """Overwrite the rows the lazy row kernel leaves out with large random numbers, so that
+    checking or adding one of them (rather than its built copy) changes the plan (NaN would
+    not: a NaN row never counts as violated)."""
+    rows = backend.assembly.rows
+    noise = np.random.default_rng(12)
+
+    def poisoning(*args, **kwargs):  # type: ignore[no-untyped-def]
+        A, lba, slack, real = rows(*args, **kwargs)
+        assert backend.assembly.normals is not None  # the lazy kernel ran
+        corridor = A.shape[1] - 10
+        left_out = slack[:, :corridor] >= ACTIVE_SLACK
+        A[:, :corridor][left_out] = 1e3 * noise.standard_normal((int(left_out.sum()), A.shape[2]))
+        return A, lba, slack, real
+
+    backend.assembly.rows = poisoning  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_lazy_rows_give_the_plans_of_dense_rows_without_reading_the_rows_left_out(
+    name: str,
+) -> None:
+    """Every recorded solve: the same plans to the bit, the same iterations and DAQP calls,
+    though the rows a first solve leaves out are noise in ``A`` (built only when added)."""
+    _built()
+    solves = _solves(name)
+    lazy = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    dense = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    assert lazy.lazy_rows and lazy._compiled_qp is not None and dense._compiled_qp is not None
+    dense.lazy_rows = False
+    _unbuilt_rows_poisoned(lazy)
+    for solve in solves:
+        lazy_inputs, lazy_iterations = _replay(lazy, solve)
+        dense_inputs, dense_iterations = _replay(dense, solve)
+        assert np.array_equal(lazy_inputs, dense_inputs)
+        assert lazy_iterations == dense_iterations
+    assert lazy._compiled_qp.calls == dense._compiled_qp.calls
+
+
+def _recording(backend: CorridorSqp) -> list[dict[str, np.ndarray]]:
+    """Record each agent QP's rows (the batch's, and those the loop's last QP had)."""
+    loop, calls = backend._compiled_qp, []
+    assert loop is not None
+    solve = loop.solve
+
+    def recording(batch, j, *args):  # type: ignore[no-untyped-def]
+        du = solve(batch, j, *args)
+        rows = batch.A.shape[1]
+        inside = loop._inside[:rows].astype(bool)
+        calls.append(
+            {
+                "A": batch.A[j].copy(),
+                "added": inside & ~batch.active[j],
+                "qp": loop._a[: int(inside.sum()), : loop.n].copy(),
+            }
+        )
+        return du
+
+    loop.solve = recording  # type: ignore[method-assign]
+    return calls
+
+
+def test_a_repair_builds_the_lazy_row_it_adds_as_the_dense_row() -> None:
+    """Dense-grid-7's busiest recorded solves: repairs add corridor rows the first solves
+    left out, and each such row the lazy loop built is the dense kernel's row to the bit."""
+    _built()
+    solves = _solves("dense-grid-7")
+    lazy = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    dense = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
+    dense.lazy_rows = False
+    _unbuilt_rows_poisoned(lazy)
+    lazy_calls, dense_calls = _recording(lazy), _recording(dense)
+    for solve in solves:
+        _replay(lazy, solve)
+        _replay(dense, solve)
+    assert len(lazy_calls) == len(dense_calls)
+    built = 0
+    for lazy_call, dense_call in zip(lazy_calls, dense_calls, strict=True):
+        assert np.array_equal(lazy_call["added"], dense_call["added"])
+        corridor = lazy_call["added"].size - 10
+        for r in np.flatnonzero(lazy_call["added"][:corridor]):
+            row = dense_call["A"][r]
+            assert not np.array_equal(lazy_call["A"][r], row)  # left out: noise in A
+            assert np.any(np.all(lazy_call["qp"] == row, axis=1)), f"row {r} not built"
+            built += 1
+    assert built > 100
+
+
+def test_the_python_loop_refuses_a_batch_of_lazy_rows() -> None:
+    """Its row checks read every row of ``A``, which lazy rows leave unwritten."""
+    _built()
+    solve = _solves("dense-grid-7")[1]
+    backend = CorridorSqp(SPEC, solve["x0"].shape[0])
+    compiled = backend._compiled_qp
+    assert compiled is not None
+
+    def python_loop(batch, j, *args):  # type: ignore[no-untyped-def]
+        assert batch.normals is not None
+        backend._compiled_qp = None
+        try:
+            return backend._agent_qp(batch, j)
+        finally:
+            backend._compiled_qp = compiled
+
+    compiled.solve = python_loop  # type: ignore[method-assign]
+    with pytest.raises(ValueError, match="needs the compiled loop"):
+        _replay(backend, solve)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cnmpc_node import native
+from cnmpc_node import native, sqp
 from cnmpc_node.plan import Plan
 from cnmpc_node.sqp import CorridorSqp
 from record_sqp_problems import FILES, SPEC
@@ -32,20 +32,35 @@ def _solves(name: str) -> list[dict[str, np.ndarray]]:
     return [solves[i] for i in sorted(solves)]
 
 
-@pytest.mark.parametrize("path", ["compiled", "numpy"])
+@pytest.mark.parametrize("path", ["compiled", "dense-rows", "python-loop", "numpy"])
 @pytest.mark.parametrize("name", FILES)
 def test_recorded_solves_return_the_recorded_plans(
     name: str, path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With the compiled pieces of each iteration (condense.c) and without them (numpy)."""
+    """With the compiled pieces of each iteration (condense.c, agentqp.c) and lazy rows (the
+    default), with every row built, with the Python repair loop (which gets every row), and
+    with no compiled piece (numpy)."""
     if path == "numpy":
         monkeypatch.setattr(native, "load_kernel", lambda name: None)
-    elif not native.kernel_path("condense").exists():
-        pytest.skip("condense.c is not built (make build-native builds it, about a second)")
+    elif not native.kernel_path("condense").exists() or not native.kernel_path("agentqp").exists():
+        pytest.skip("the kernels are not built (make build-native builds them, a few seconds)")
+    if path == "python-loop":
+        monkeypatch.setattr(sqp, "compiled_agent_qp", lambda n, rows: None)
     solves = _solves(name)
     assert len(solves) >= 5
     backend = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
-    assert backend.assembly.compiled is (path == "compiled")
+    assert backend.assembly.compiled is (path != "numpy")
+    assert (backend._compiled_qp is None) is (path in ("python-loop", "numpy"))
+    backend.lazy_rows = path != "dense-rows"
+    rows = backend.assembly.rows
+    lazy = [False]
+
+    def noting(*args, **kwargs):  # type: ignore[no-untyped-def]
+        answer = rows(*args, **kwargs)
+        lazy[0] |= backend.assembly.normals is not None
+        return answer
+
+    backend.assembly.rows = noting  # type: ignore[method-assign]
     for number, solve in enumerate(solves):
         backend.trust_scale[:] = solve["trust"]
         guess = Plan(np.zeros((0,)), solve["guess"])
@@ -56,3 +71,4 @@ def test_recorded_solves_return_the_recorded_plans(
         difference = float(np.max(np.abs(result.plan.inputs - solve["inputs"])))
         assert difference <= INPUT_TOLERANCE, f"{name} solve {number}: inputs off by {difference}"
         assert np.allclose(backend.trust_scale, solve["trust_after"]), f"{name} solve {number}"
+    assert lazy[0] is (path == "compiled")
