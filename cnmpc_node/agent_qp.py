@@ -175,6 +175,7 @@ class CompiledAgentQp:
         if self._lazy_addresses:
             solved = self._lazy(
                 self._quadprog,
+                self._kept_address if self.keep_work else None,
                 self.n,
                 self._rows_now,
                 max_repairs,
@@ -184,6 +185,7 @@ class CompiledAgentQp:
                 *self._work,
                 self._calls,
                 self._iterations,
+                self._kept_rounds,
                 self._stages,
                 self._row_pairs,
                 *[base + j * stride for base, stride in self._lazy_addresses],

@@ -233,6 +233,21 @@ static int append_rows(Session *s, DAQPProblem *qp, int capacity) {
   return 1;
 }
 
+/* One DAQP call of a loop: a fresh daqp_quadprog without kept, else the repair's rows
+ * appended to the kept workspace, or (the first round, or a state append_rows leaves out) a
+ * fresh setup that is kept. */
+static void daqp_round(Session *s, void *quadprog, DAQPResult *result, DAQPProblem *qp,
+                       int capacity, int *kept_rounds) {
+  if (s->kept == NULL) {
+    ((daqp_quadprog_t)quadprog)(result, qp, NULL);
+  } else if (append_rows(s, qp, capacity)) {
+    ((daqp_solve_t)s->kept[1])(result, &s->work);
+    ++*kept_rounds;
+  } else {
+    session_start(s, result, qp);
+  }
+}
+
 /* Returns 1 with the step in du, 0 when DAQP failed or rows were still violated after the
  * last round. H: n x n, g: n, A: rows x n (row-major), soft, lba: rows; real, active: rows
  * (0/1); lbx, ubx: n. Work (sizes with size = n + 1): h size^2, f size, a rows x size,
@@ -247,7 +262,6 @@ int cnmpc_agent_qp(void *quadprog, void *const *kept, int n, int rows, int max_r
                    double *f, double *a, double *upper, double *lower, int *sense, double *x,
                    double *lam, unsigned char *inside, double *du, int *calls, int *iterations,
                    int *kept_rounds) {
-  const daqp_quadprog_t solve = (daqp_quadprog_t)quadprog;
   const int size = n + 1;
   int m = 0;
   memset(h, 0, sizeof(double) * (size_t)size * size);
@@ -273,13 +287,7 @@ int cnmpc_agent_qp(void *quadprog, void *const *kept, int n, int rows, int max_r
   for (int repair = 0; repair <= max_repairs; ++repair) {
     problem.m = size + m;
     DAQPResult result = {x, lam, 0.0, 0.0, 0, 0, 0, 0.0, 0.0};
-    if (kept == NULL)
-      solve(&result, &problem, NULL);
-    else if (append_rows(&session, &problem, size + rows)) {
-      ((daqp_solve_t)kept[1])(&result, &session.work);
-      ++*kept_rounds;
-    } else
-      session_start(&session, &result, &problem);
+    daqp_round(&session, quadprog, &result, &problem, size + rows, kept_rounds);
     ++*calls;
     *iterations += result.iter;
     if (result.exitflag != 1) break;
@@ -373,15 +381,15 @@ static void add_lazy_row(int n, int N, int R, int r, const double *A, const doub
   ++*m;
 }
 
-int cnmpc_agent_qp_lazy(void *quadprog, int n, int rows, int max_repairs, const double *H,
-                        const double *g, const double *A, const double *soft, const double *lba,
-                        const unsigned char *real, const unsigned char *active, const double *lbx,
-                        const double *ubx, double slack_linear, double slack_quadratic,
-                        double *h, double *f, double *a, double *upper, double *lower,
-                        int *sense, double *x, double *lam, unsigned char *inside, double *du,
-                        int *calls, int *iterations, int N, int R, const double *P,
+int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int max_repairs,
+                        const double *H, const double *g, const double *A, const double *soft,
+                        const double *lba, const unsigned char *real,
+                        const unsigned char *active, const double *lbx, const double *ubx,
+                        double slack_linear, double slack_quadratic, double *h, double *f,
+                        double *a, double *upper, double *lower, int *sense, double *x,
+                        double *lam, unsigned char *inside, double *du, int *calls,
+                        int *iterations, int *kept_rounds, int N, int R, const double *P,
                         const double *normals, double *dp) {
-  const daqp_quadprog_t solve = (daqp_quadprog_t)quadprog;
   const int size = n + 1;
   int m = 0;
   memset(h, 0, sizeof(double) * (size_t)size * size);
@@ -401,24 +409,32 @@ int cnmpc_agent_qp_lazy(void *quadprog, int n, int rows, int max_repairs, const 
     inside[r] = active[r] ? 1 : 0;
     if (inside[r]) add_row(n, r, A, soft, lba, a, upper, lower, sense, &m);
   }
+  Session session = {kept, {0}, 0, 0};
+  DAQPProblem problem = {size, size, size, h, f, a, upper, lower, sense, NULL, 0, 0};
+  int solved = 0;
   for (int repair = 0; repair <= max_repairs; ++repair) {
-    DAQPProblem problem = {size, size + m, size, h, f, a, upper, lower, sense, NULL, 0, 0};
+    problem.m = size + m;
     DAQPResult result = {x, lam, 0.0, 0.0, 0, 0, 0, 0.0, 0.0};
-    solve(&result, &problem, NULL);
+    daqp_round(&session, quadprog, &result, &problem, size + rows, kept_rounds);
     ++*calls;
     *iterations += result.iter;
-    if (result.exitflag != 1) return 0;
+    if (result.exitflag != 1) break;
+    int finite = 1;
     for (int i = 0; i < n; ++i) {
-      if (!isfinite(x[i])) return 0;
+      finite = finite && isfinite(x[i]);
       du[i] = x[i] < lbx[i] ? lbx[i] : (x[i] > ubx[i] ? ubx[i] : x[i]);
     }
+    if (!finite) break;
     position_change(N, n, P, du, dp);
     int missed = 0;
     for (int r = 0; r < rows && !missed; ++r) {
       if (!real[r] || inside[r]) continue;
       missed = lazy_value(n, N, R, r, A, normals, dp, du) < lba[r] - VIOLATED;
     }
-    if (!missed) return 1;
+    if (!missed) {
+      solved = 1;
+      break;
+    }
     for (int i = 0; i < size + m; ++i)
       sense[i] = lam[i] > 0.0 ? ACTIVE : (lam[i] < 0.0 ? ACTIVE | LOWER : 0);
     const int everything = repair == max_repairs - 1;
@@ -430,5 +446,6 @@ int cnmpc_agent_qp_lazy(void *quadprog, int n, int rows, int max_repairs, const 
       }
     }
   }
-  return 0;
+  session_end(&session);
+  return solved;
 }
