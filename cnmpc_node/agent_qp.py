@@ -13,10 +13,11 @@ library, the Python loop runs, with the same answers to rounding.
 A repair only appends rows (H, g and the bounds stay), so the compiled loop keeps DAQP's
 workspace across an agent QP's rounds (:attr:`CompiledAgentQp.keep_work`): the factor of H,
 the rows of ``M = A R^-1`` already formed and the working set's factors stay, and a repair
-forms only its new rows. A fresh ``daqp_quadprog`` per round redid all of it (its setup was
-36 us plus 0.3 us a row, about a third of a repair's DAQP time is then what is left). The
-answers agree with fresh solves to DAQP's tolerance (the new rows round differently, and the
-working set's factors were built in another order).
+forms only its new rows. A fresh ``daqp_quadprog`` per round redid all of it: its setup
+(about 36 us, plus 0.32 us a row and 0.16 us a constraint of the working set passed in) was
+two thirds of a repair's DAQP time on the 7-agent files' slowest solves. The answers agree
+with fresh solves to DAQP's tolerance (the new rows round differently, and the working set's
+factors were built in another order).
 """
 
 from __future__ import annotations
