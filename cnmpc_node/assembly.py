@@ -189,6 +189,40 @@ class QpAssembly:
             [ctypes.c_int] * 3 + [ctypes.c_void_p] * 5 + [ctypes.c_double] * 7 + [ctypes.c_void_p],
         )
 
+        self._bounds_kernel = _function(
+            library,
+            "cnmpc_bounds",
+            None,
+            [ctypes.c_int] * 3 + [ctypes.c_void_p] * 9,
+        )
+        self._bounds_arguments = _Arguments(np.int64, float, float, float, float, float)
+        self._bounds: dict[int, tuple[FloatArray, FloatArray, FloatArray, list[int]]] = {}
+        self._mask_kernel = _function(
+            library,
+            "cnmpc_masks",
+            None,
+            [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p] * 2,
+        )
+        self._mask_arguments = _Arguments(float, bool)
+        self._masks: dict[tuple[int, ...], tuple[FloatArray, np.ndarray, int, int]] = {}
+        self._step_kernel = _function(
+            library, "cnmpc_step_inputs", None, [ctypes.c_int] * 3 + [ctypes.c_void_p] * 5
+        )
+        self._step_arguments = _Arguments(np.int64, float, float, float)
+        self._trust_kernel = _function(
+            library,
+            "cnmpc_trust",
+            None,
+            [ctypes.c_int] * 2
+            + [ctypes.c_void_p] * 8
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p] * 3,
+        )
+        self._trust_arguments = _Arguments(float, float, float, float, float, float, float)
+        self._costs_out: dict[int, tuple[FloatArray, FloatArray, int, int]] = {}
+
     def prepare(self, agents: int) -> None:
         """Build the evaluation for ``agents`` agents now rather than at its first use."""
         self.rollout.prepare(agents)
@@ -351,6 +385,92 @@ class QpAssembly:
             out.ctypes.data,
         )
         return out
+
+    def bounds(
+        self,
+        ids: np.ndarray,
+        inputs: FloatArray,
+        trust: FloatArray,
+        scale: FloatArray,
+        lower: FloatArray,
+        upper: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """Return the agents ``ids``' inputs (N, agents, 3) as (len(ids), 3N), stage first,
+        and the bounds of their QPs in ``dU``: ``max(lower - U, -trust * scale[id])`` and
+        ``max(min(upper - U, trust * scale[id]), lbx)``, as ``sqp.CorridorSqp._step`` has
+        them in numpy (the same operations, so the same values); buffers that hold for one
+        iteration. None without the kernel (the caller does it in numpy)."""
+        if self._bounds_kernel is None:
+            return None
+        movers, (N, agents) = ids.size, inputs.shape[:2]
+        out = self._bounds.get(movers)
+        if out is None:
+            U, lbx, ubx = (np.zeros((movers, NU * N)) for _ in range(3))
+            out = self._bounds[movers] = (U, lbx, ubx, [a.ctypes.data for a in (U, lbx, ubx)])
+        at = self._bounds_arguments(ids, inputs, trust, scale, lower, upper)
+        self._bounds_kernel(movers, agents, N, *at, *out[3])
+        return out[0], out[1], out[2]
+
+    def masks(
+        self, slack: FloatArray, real: np.ndarray, soft_below: float, active_slack: float
+    ) -> tuple[FloatArray, np.ndarray] | None:
+        """Return ``(slack < -soft_below)`` as floats (the rows that share the QP's slack)
+        and ``real & (slack < active_slack)`` (the rows of the first solve), in one call;
+        buffers that hold for one iteration. None without the kernel."""
+        if self._mask_kernel is None:
+            return None
+        out = self._masks.get(slack.shape)
+        if out is None:
+            soft, first = np.zeros(slack.shape), np.zeros(slack.shape, dtype=bool)
+            out = self._masks[slack.shape] = (soft, first, soft.ctypes.data, first.ctypes.data)
+        slack_at, real_at = self._mask_arguments(slack, real)
+        self._mask_kernel(slack.size, slack_at, real_at, soft_below, active_slack, *out[2:])
+        return out[0], out[1]
+
+    def step_inputs(
+        self, ids: np.ndarray, inputs: FloatArray, U: FloatArray, dU: FloatArray
+    ) -> FloatArray | None:
+        """Return a copy of ``inputs`` (N, agents, 3) whose agents ``ids`` fly ``U + dU``
+        (len(ids), 3N, stage first); None without the kernel."""
+        if self._step_kernel is None:
+            return None
+        N, agents = inputs.shape[:2]
+        out = np.empty((N, agents, NU))
+        at = self._step_arguments(ids, inputs, U, dU)
+        self._step_kernel(ids.size, agents, N, *at, out.ctypes.data)
+        return out
+
+    def adapt_trust(
+        self,
+        states: FloatArray,
+        inputs: FloatArray,
+        new_states: FloatArray,
+        new_inputs: FloatArray,
+        refs: FloatArray,
+        u_prev: FloatArray,
+        predicted: FloatArray,
+        scale: FloatArray,
+        limits: tuple[float, float],
+    ) -> FloatArray | None:
+        """Return the trust-region factors ``scale`` (agents) after one step, as
+        ``sqp.CorridorSqp._adapt_trust`` makes them in numpy from the agents' :meth:`costs`
+        before and after and the QPs' ``predicted`` changes (the same operations, so the same
+        values), within ``limits``. ``scale`` is updated in place when it is a contiguous
+        float array (else a new array is returned). None without the kernel."""
+        if self._trust_kernel is None:
+            return None
+        agents, N = states.shape[1], states.shape[0] - 1
+        own = scale.dtype == np.float64 and scale.flags.c_contiguous and scale.flags.writeable
+        scale = scale if own else np.array(scale, dtype=float)
+        out = self._costs_out.get(agents)
+        if out is None:
+            before, after = np.zeros(agents), np.zeros(agents)
+            out = self._costs_out[agents] = (before, after, before.ctypes.data, after.ctypes.data)
+        at = self._trust_arguments(states, inputs, new_states, new_inputs, refs, u_prev, predicted)
+        self._trust_kernel(
+            agents, N, *at[:6], self._weights_at, at[6], *limits, *out[2:], scale.ctypes.data
+        )
+        return scale
 
 
 def _function(library: ctypes.CDLL | None, name: str, restype: Any, argtypes: list[Any]) -> Any:

@@ -319,3 +319,77 @@ void cnmpc_costs(int agents, int N, const double *states, const double *inputs,
     out[a] = tracking + rate + hover;
   }
 }
+
+/* The rest of one sqp-corridor iteration around the agents' QPs (sqp.CorridorSqp._step and
+ * _adapt_trust), which in numpy is some thirty operations on small arrays. Every value is
+ * the one numpy computes, by the same IEEE operation (a subtraction, a product, a
+ * comparison), so the plans are numpy's to the bit; MAX and MIN are numpy's maximum and
+ * minimum (a NaN operand gives NaN). Built without -march, gcc contracts nothing into FMAs. */
+#define NP_MAX(a, b) (((a) >= (b) || (a) != (a)) ? (a) : (b))
+#define NP_MIN(a, b) (((a) <= (b) || (a) != (a)) ? (a) : (b))
+
+/* The QPs' bounds in dU for the movers ids (movers of the agents): U = the movers' inputs
+ * (inputs N x agents x 3) as movers x n, stage first; lbx = max(lower - U, -trust * scale[id]),
+ * ubx = max(min(upper - U, trust * scale[id]), lbx) (trust, lower, upper: n). */
+void cnmpc_bounds(int movers, int agents, int N, const long *ids, const double *inputs,
+                  const double *trust, const double *scale, const double *lower,
+                  const double *upper, double *U, double *lbx, double *ubx) {
+  const int n = NU * N;
+  for (int j = 0; j < movers; ++j) {
+    const long id = ids[j];
+    const double s = scale[id];
+    double *Uj = U + (size_t)j * n, *lo = lbx + (size_t)j * n, *hi = ubx + (size_t)j * n;
+    for (int k = 0; k < N; ++k)
+      for (int i = 0; i < NU; ++i) Uj[k * NU + i] = inputs[((size_t)k * agents + id) * NU + i];
+    for (int c = 0; c < n; ++c) {
+      const double t = trust[c] * s;
+      const double low = NP_MAX(lower[c] - Uj[c], -t);
+      const double high = NP_MIN(upper[c] - Uj[c], t);
+      lo[c] = low;
+      hi[c] = NP_MAX(high, low);
+    }
+  }
+}
+
+/* Which of count rows share the slack (soft = 1.0 where slack < -soft_below) and which
+ * start in the QP (first where real and slack < active_slack). */
+void cnmpc_masks(long count, const double *slack, const unsigned char *real, double soft_below,
+                 double active_slack, double *soft, unsigned char *first) {
+  for (long r = 0; r < count; ++r) {
+    soft[r] = slack[r] < -soft_below ? 1.0 : 0.0;
+    first[r] = real[r] && slack[r] < active_slack;
+  }
+}
+
+/* The next inputs (N x agents x 3): inputs, with the movers' U + dU (movers x n, stage first). */
+void cnmpc_step_inputs(int movers, int agents, int N, const long *ids, const double *inputs,
+                       const double *U, const double *dU, double *out) {
+  const int n = NU * N;
+  memcpy(out, inputs, sizeof(double) * (size_t)N * agents * NU);
+  for (int j = 0; j < movers; ++j)
+    for (int k = 0; k < N; ++k)
+      for (int i = 0; i < NU; ++i) {
+        const int c = k * NU + i;
+        out[((size_t)k * agents + ids[j]) * NU + i] = U[(size_t)j * n + c] + dU[(size_t)j * n + c];
+      }
+}
+
+/* The trust regions' factors (sqp.CorridorSqp._adapt_trust): from the agents' costs before
+ * and after (cnmpc_costs) and the QPs' predicted changes, halve where the rollout disagrees by
+ * more than half the predicted change, double where by less than a tenth; scale (agents) is
+ * updated in place and kept within [smallest, largest]. */
+void cnmpc_trust(int agents, int N, const double *states, const double *inputs,
+                 const double *new_states, const double *new_inputs, const double *refs,
+                 const double *u_prev, const double *weights, const double *predicted,
+                 double smallest, double largest, double *before, double *after,
+                 double *scale) {
+  cnmpc_costs(agents, N, states, inputs, refs, u_prev, weights, before);
+  cnmpc_costs(agents, N, new_states, new_inputs, refs, u_prev, weights, after);
+  for (int a = 0; a < agents; ++a) {
+    const double change = fabs(predicted[a]) + 1e-6 * (1.0 + before[a]);
+    const double mismatch = fabs(after[a] - before[a] - predicted[a]);
+    const double factor = mismatch > 0.5 * change ? 0.5 : (mismatch < 0.1 * change ? 2.0 : 1.0);
+    const double scaled = scale[a] * factor;
+    scale[a] = NP_MIN(NP_MAX(scaled, smallest), largest);
+  }
+}

@@ -327,13 +327,19 @@ class CorridorSqp:
         the agents, and only the agents solved are linearised.
         """
         ids = np.arange(self.agents) if ids is None else ids
-        own_states, own_inputs = states[:, ids], inputs[:, ids]
+        own_states = states[:, ids]
         H, g = qps.H, qps.g
         movers, n = g.shape
-        U = own_inputs.transpose(1, 0, 2).reshape(movers, n)
-        trust = self.trust[None, :] * self.trust_scale[ids, None]
-        lbx = np.maximum(self.u_lower[None, :] - U, -trust)
-        ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
+        bounds = self.assembly.bounds(
+            ids, inputs, self.trust, self.trust_scale, self.u_lower, self.u_upper
+        )
+        if bounds is None:
+            U = inputs[:, ids].transpose(1, 0, 2).reshape(movers, n)
+            trust = self.trust[None, :] * self.trust_scale[ids, None]
+            lbx = np.maximum(self.u_lower[None, :] - U, -trust)
+            ubx = np.maximum(np.minimum(self.u_upper[None, :] - U, trust), lbx)
+        else:
+            U, lbx, ubx = bounds
         planes = self.assembly.planes(states, self.pairs, d_goal, radius, tie_break)
         if coordinate and movers == self.agents:
             middle = self.coordinator.middles(
@@ -360,8 +366,10 @@ class CorridorSqp:
             ROW_BUFFER,
             TERMINAL_TOLERANCE,
         )
-        soft = (slack < -SOFT_BELOW).astype(float)
-        first = real & (slack < ACTIVE_SLACK)
+        masks = self.assembly.masks(slack, real, SOFT_BELOW, ACTIVE_SLACK)
+        if masks is None:
+            masks = (slack < -SOFT_BELOW).astype(float), real & (slack < ACTIVE_SLACK)
+        soft, first = masks
         du_all = np.zeros((movers, n))
         batch = AgentQpBatch(H, g, A, soft, lba, real, first, lbx, ubx)
         solved = True
@@ -375,8 +383,10 @@ class CorridorSqp:
             du_all[j] = answer
         predicted = np.zeros(self.agents)
         predicted[ids] = np.einsum("ai,ai->a", du_all, g + 0.5 * (H @ du_all[..., None])[..., 0])
-        new_inputs = inputs.copy()
-        new_inputs[:, ids] = (U + du_all).reshape(movers, self.N, NU).transpose(1, 0, 2)
+        new_inputs = self.assembly.step_inputs(ids, inputs, U, du_all)
+        if new_inputs is None:
+            new_inputs = inputs.copy()
+            new_inputs[:, ids] = (U + du_all).reshape(movers, self.N, NU).transpose(1, 0, 2)
         new_states = self.model.rollout(x0, new_inputs)
         self._adapt_trust(states, inputs, new_states, new_inputs, refs, u_prev, predicted)
         return new_inputs, new_states, solved
@@ -396,6 +406,11 @@ class CorridorSqp:
         An agent not solved again (or whose QP failed) predicted no change and got none, so
         its region grows, as it did when its own small step agreed with its model.
         """
+        args = (states, inputs, new_states, new_inputs, refs, u_prev, predicted)
+        compiled = self.assembly.adapt_trust(*args, self.trust_scale, TRUST_LIMITS)
+        if compiled is not None:
+            self.trust_scale = compiled
+            return
         before = self.assembly.costs(states, inputs, refs, u_prev)
         after = self.assembly.costs(new_states, new_inputs, refs, u_prev)
         change = np.abs(predicted) + 1e-6 * (1.0 + before)

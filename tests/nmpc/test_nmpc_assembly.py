@@ -170,6 +170,71 @@ def test_an_argument_passed_again_is_read_again_and_a_copy_is_never_reused() -> 
     assert not backend.assembly.is_safe(p["states"], backend.pairs, radius, 0.0)
 
 
+def test_the_compiled_bounds_masks_inputs_and_trust_are_numpys_to_the_bit() -> None:
+    """The iteration's glue in C (``_step``'s bounds, row masks and next inputs,
+    ``_adapt_trust``'s factors) is numpy's by the same operations: equal, not close, since the
+    predicted cost's thresholds and the trust regions would carry any difference on. Inputs
+    at their limits, a subset of agents, scales at both limits and rows on the thresholds."""
+    _built()
+    backend, p = _problem(5, 20, seed=17)
+    assembly, N = backend.assembly, 20
+    ids = np.array([0, 2, 3])
+    inputs = p["inputs"].copy()
+    inputs[3, 2] = backend.u_lower[:NU]  # at the lower limit
+    inputs[4, 3] = backend.u_upper[:NU]  # at the upper limit
+    scale = np.array([1.0, 0.5, 1 / 16, 0.25, 0.125])
+    compiled = assembly.bounds(ids, inputs, backend.trust, scale, backend.u_lower, backend.u_upper)
+    assert compiled is not None
+    U = inputs[:, ids].transpose(1, 0, 2).reshape(ids.size, NU * N)
+    trust = backend.trust[None, :] * scale[ids, None]
+    lbx = np.maximum(backend.u_lower[None, :] - U, -trust)
+    ubx = np.maximum(np.minimum(backend.u_upper[None, :] - U, trust), lbx)
+    for got, want in zip(compiled, (U, lbx, ubx), strict=True):
+        assert np.array_equal(got, want)
+    assert np.any(lbx == 0.0) and np.any(ubx == 0.0)  # the limits were reached
+
+    rng = np.random.default_rng(4)
+    slack = rng.uniform(-0.3, 0.5, (3, 70))
+    slack[0, :4] = [-1e-9, -2e-9, 0.2, 0.2 - 1e-17]  # on and beside both thresholds
+    real = rng.uniform(size=(3, 70)) < 0.8
+    masks = assembly.masks(slack, real, 1e-9, 0.2)
+    assert masks is not None
+    assert np.array_equal(masks[0], (slack < -1e-9).astype(float))
+    assert np.array_equal(masks[1], real & (slack < 0.2))
+    assert masks[0].dtype == np.float64 and masks[1].dtype == np.bool_
+
+    dU = rng.uniform(-0.1, 0.1, U.shape)
+    stepped = assembly.step_inputs(ids, inputs, U, dU)
+    expected = inputs.copy()
+    expected[:, ids] = (U + dU).reshape(ids.size, N, NU).transpose(1, 0, 2)
+    assert stepped is not None and np.array_equal(stepped, expected)
+
+    states = p["states"]
+    new_states = backend.model.rollout(p["x0"], stepped)
+    before = agent_costs(backend.cost, states, inputs, p["refs"], p["u_prev"])
+    after = agent_costs(backend.cost, new_states, stepped, p["refs"], p["u_prev"])
+    predicted = np.zeros(5)
+    predicted[ids] = (after - before)[ids] * np.array([1.0, 3.0, 1.05])  # agree, not, near
+    limits = (1 / 16, 1.0)
+    change = np.abs(predicted) + 1e-6 * (1.0 + before)
+    mismatch = np.abs(after - before - predicted)
+    factor = np.where(mismatch > 0.5 * change, 0.5, np.where(mismatch < 0.1 * change, 2.0, 1.0))
+    want = np.minimum(np.maximum(scale * factor, limits[0]), limits[1])
+    got = assembly.adapt_trust(
+        states, inputs, new_states, stepped, p["refs"], p["u_prev"], predicted, scale.copy(), limits
+    )
+    assert got is not None and np.array_equal(got, want)
+    assert set(factor) >= {0.5, 2.0}  # both ways, and the limits clipped
+    in_place = scale.copy()
+    args = (states, inputs, new_states, stepped, p["refs"], p["u_prev"], predicted)
+    assert assembly.adapt_trust(*args, in_place, limits) is in_place
+    assert np.array_equal(in_place, want)
+    strided = np.repeat(scale, 2)[::2]  # not contiguous: a new array, the original untouched
+    fresh = assembly.adapt_trust(*args, strided, limits)
+    assert fresh is not strided and np.array_equal(fresh, want)
+    assert np.array_equal(strided, scale)
+
+
 def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
@@ -186,6 +251,18 @@ def test_without_the_library_the_solver_assembles_in_numpy_and_says_so(
     backend, p = _problem(3, 20, seed=1)
     backend.assembly = assembly
     assert assembly.is_safe(p["states"], backend.pairs, p["radius"], 0.0) is None
+    ids = np.arange(3)
+    assert (
+        assembly.bounds(
+            ids, p["inputs"], backend.trust, np.ones(3), backend.u_lower, backend.u_upper
+        )
+        is None
+    )
+    assert assembly.masks(np.zeros((3, 4)), np.ones((3, 4), dtype=bool), 1e-9, 0.2) is None
+    assert assembly.step_inputs(ids, p["inputs"], np.zeros((3, 60)), np.zeros((3, 60))) is None
+    scale, states, refs, u_prev = np.ones(3), p["states"], p["refs"], p["u_prev"]
+    trust_args = (states, p["inputs"], states, p["inputs"], refs, u_prev, np.zeros(3), scale)
+    assert assembly.adapt_trust(*trust_args, (1 / 16, 1.0)) is None
     costs = assembly.costs(p["states"], p["inputs"], p["refs"], p["u_prev"])
     expected_costs = agent_costs(assembly.cost, p["states"], p["inputs"], p["refs"], p["u_prev"])
     assert np.array_equal(costs, expected_costs)
