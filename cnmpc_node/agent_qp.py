@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cnmpc_node import condensed, native
-from cnmpc_node.model import FloatArray
+from cnmpc_node.model import NX, FloatArray
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,12 @@ class AgentQpBatch:
     active: np.ndarray
     lbx: FloatArray
     ubx: FloatArray
+    positions: FloatArray | None = None
+    """With ``normals``: the agents' position sensitivities (agents, N, 3, n)."""
+    normals: FloatArray | None = None
+    """Lazy rows (:meth:`cnmpc_node.assembly.QpAssembly.rows` with ``lazy``): each corridor
+    row's normal (agents, rows, 3); ``A`` then holds only the rows marked ``active`` and
+    the terminal rows, and only the compiled loop can solve the batch."""
 
 
 _BATCH_DTYPES = (float, float, float, float, float, bool, bool, float, float)
@@ -98,6 +104,14 @@ class CompiledAgentQp:
         self._kept: list[np.ndarray | None] = []
         self._addresses: list[tuple[int, int]] = []
         self._rows_now = 0
+        self._lazy = library.cnmpc_agent_qp_lazy
+        self._lazy.restype = ctypes.c_int
+        self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
+        self._position_change = np.zeros(n)
+        """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
+        self._lazy_kept: list[np.ndarray] = []
+        self._lazy_addresses: list[tuple[int, int]] = []
+        self._stages = self._row_pairs = 0
 
     @property
     def calls(self) -> int:
@@ -121,6 +135,24 @@ class CompiledAgentQp:
         first agent, so an agent costs the call and nothing else."""
         if batch is not self._batch:
             self._bind(batch)
+        if self._lazy_addresses:
+            solved = self._lazy(
+                self._quadprog,
+                self.n,
+                self._rows_now,
+                max_repairs,
+                *[base + j * stride for base, stride in self._addresses],
+                slack_cost[0],
+                slack_cost[1],
+                *self._work,
+                self._calls,
+                self._iterations,
+                self._stages,
+                self._row_pairs,
+                *[base + j * stride for base, stride in self._lazy_addresses],
+                self._position_change.ctypes.data,
+            )
+            return self._du.copy() if solved else None
         solved = self._kernel(
             self._quadprog,
             self.n,
@@ -156,6 +188,22 @@ class CompiledAgentQp:
             self._sources[slot] = array if kept is array else None
             self._kept[slot] = kept
             self._addresses[slot] = (kept.ctypes.data, kept.strides[0])
+        self._lazy_addresses = []
+        if batch.normals is not None:
+            if batch.positions is None:
+                raise ValueError("lazy rows need the agents' position sensitivities")
+            lazy = [np.ascontiguousarray(a, dtype=float) for a in (batch.positions, batch.normals)]
+            stages = lazy[0].shape[1]
+            corridor = rows - 2 * (NX - 3)  # the terminal rows' speeds and attitude, both sides
+            if (
+                lazy[0].shape != (agents, stages, 3, n)
+                or lazy[1].shape != (agents, rows, 3)
+                or corridor % stages
+            ):
+                raise ValueError("the lazy rows' normals or sensitivities do not fit the QPs")
+            self._lazy_kept = lazy
+            self._lazy_addresses = [(a.ctypes.data, a.strides[0]) for a in lazy]
+            self._stages, self._row_pairs = stages, corridor // stages
         self._rows_now = rows
         self._batch = batch
 

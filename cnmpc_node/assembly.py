@@ -173,6 +173,18 @@ class QpAssembly:
             + [ctypes.c_void_p] * 4,
         )
         self._rows: dict[tuple[int, int], _RowBuffers] = {}
+        self._lazy_kernel = _function(
+            library,
+            "cnmpc_rows_lazy",
+            None,
+            [ctypes.c_int] * 4
+            + [ctypes.c_void_p] * 8
+            + [ctypes.c_double] * 2
+            + [ctypes.c_void_p] * 4
+            + [ctypes.c_double, ctypes.c_void_p],
+        )
+        self.normals: FloatArray | None = None
+        """The last :meth:`rows` call's row normals (agents, rows, 3) when it was lazy."""
         self._safe_kernel = _function(
             library,
             "cnmpc_safe",
@@ -282,12 +294,20 @@ class QpAssembly:
         qps: AgentQps,
         buffer: float,
         tolerance: float,
+        lazy: float | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
         """Return the agents ``ids``' corridor rows (:func:`cnmpc_node.separation.
         corridor_rows` of ``planes``) linearised as :func:`cnmpc_node.condensed.
         linearised_rows` does, around their rollout ``states`` (N+1, len(ids), 8) and
         ``qps``; in one compiled call when the kernel was built (buffers that hold for one
-        iteration, as :class:`AgentQps`)."""
+        iteration, as :class:`AgentQps`).
+
+        With ``lazy`` (a slack [m]) and the kernel, the dense corridor rows are written only
+        where a row's slack is below ``lazy`` (the terminal rows always): the others hold
+        whatever an earlier call left there, and :attr:`normals` holds every corridor row's
+        normal instead, from which ``agentqp.c``'s lazy loop checks and builds them. Without
+        ``lazy`` or the kernel every row is written and :attr:`normals` is None."""
+        self.normals = None
         if self._row_kernel is None:
             rows = corridor_rows(planes, pairs, slots, radius, ids)
             return linearised_rows(rows, states, qps.positions, qps.end, buffer, tolerance)
@@ -299,7 +319,9 @@ class QpAssembly:
             planes, pairs[0], ids, slots, _full(radius, planes.shape[:2]), qps.positions, qps.end
         )
         np.copyto(out.X, states[1:].transpose(1, 0, 2))
-        self._row_kernel(
+        lazy_rows = lazy is not None and self._lazy_kernel is not None
+        kernel = self._lazy_kernel if lazy_rows else self._row_kernel
+        kernel(
             agents,
             N,
             K,
@@ -310,7 +332,9 @@ class QpAssembly:
             buffer,
             tolerance,
             *out.addresses[1:],
+            *((lazy, out.normals_at) if lazy_rows else ()),
         )
+        self.normals = out.normals if lazy_rows else None
         return out.A, out.lba, out.slack, out.exists
 
     def planes(
@@ -492,6 +516,8 @@ class _RowBuffers:
         self.lba = np.zeros((agents, m))
         self.slack = np.zeros((agents, m))
         self.exists = np.zeros((agents, m), dtype=bool)
+        self.normals = np.zeros((agents, m, 3))
+        self.normals_at = self.normals.ctypes.data
         self.addresses = [
             array.ctypes.data for array in (self.X, self.A, self.lba, self.slack, self.exists)
         ]
