@@ -108,6 +108,12 @@ class CompiledAgentQp:
         self._lazy.restype = ctypes.c_int
         self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
         self._position_change = np.zeros(n)
+        self._position_change_at = self._position_change.ctypes.data
+        self._slack_cost: tuple[float, float] | None = None
+        self._max_repairs = 0
+        self._args: list[float] = []
+        self._per_agent: list[tuple[int, int, int]] = []
+        self._call = self._kernel
         """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
         self._lazy_kept: list[np.ndarray] = []
         self._lazy_addresses: list[tuple[int, int]] = []
@@ -133,39 +139,33 @@ class CompiledAgentQp:
         """Solve agent ``j``'s QP of ``batch`` as :meth:`cnmpc_node.sqp.CorridorSqp._agent_qp`
         does in Python; None if DAQP failed. The batch's addresses are taken once, at its
         first agent, so an agent costs the call and nothing else."""
-        if batch is not self._batch:
+        if batch is not self._batch or slack_cost is not self._slack_cost:
             self._bind(batch)
-        if self._lazy_addresses:
-            solved = self._lazy(
-                self._quadprog,
-                self.n,
-                self._rows_now,
-                max_repairs,
-                *[base + j * stride for base, stride in self._addresses],
-                slack_cost[0],
-                slack_cost[1],
-                *self._work,
-                self._calls,
-                self._iterations,
-                self._stages,
-                self._row_pairs,
-                *[base + j * stride for base, stride in self._lazy_addresses],
-                self._position_change.ctypes.data,
-            )
-            return self._du.copy() if solved else None
-        solved = self._kernel(
-            self._quadprog,
-            self.n,
-            self._rows_now,
-            max_repairs,
-            *[base + j * stride for base, stride in self._addresses],
-            slack_cost[0],
-            slack_cost[1],
-            *self._work,
-            self._calls,
-            self._iterations,
-        )
+            self._arguments(slack_cost, max_repairs)
+        elif max_repairs != self._max_repairs:
+            self._arguments(slack_cost, max_repairs)
+        args = self._args
+        for at, base, stride in self._per_agent:
+            args[at] = base + j * stride
+        solved = self._call(*args)
         return self._du.copy() if solved else None
+
+    def _arguments(self, slack_cost: tuple[float, float], max_repairs: int) -> None:
+        """Lay out the loop's arguments for the bound batch: everything but the addresses of
+        agent ``j``'s entries (at ``self._per_agent``: position, base, stride) is the same
+        for every agent of the batch."""
+        self._slack_cost, self._max_repairs = slack_cost, max_repairs
+        head: list[float] = [self._quadprog, self.n, self._rows_now, max_repairs]
+        per_agent = [(len(head) + k, *address) for k, address in enumerate(self._addresses)]
+        args = head + [0] * len(self._addresses) + [slack_cost[0], slack_cost[1]]
+        args += [*self._work, self._calls, self._iterations]
+        self._call = self._kernel
+        if self._lazy_addresses:
+            args += [self._stages, self._row_pairs]
+            per_agent += [(len(args) + k, *at) for k, at in enumerate(self._lazy_addresses)]
+            args += [0] * len(self._lazy_addresses) + [self._position_change_at]
+            self._call = self._lazy
+        self._args, self._per_agent = args, per_agent
 
     def _bind(self, batch: AgentQpBatch) -> None:
         agents, rows, n = batch.A.shape

@@ -173,6 +173,9 @@ class CorridorSqp:
         self._qp = DenseQp(NU * self.N, most_rows, SOFT_PENALTY)
         self._compiled_qp = compiled_agent_qp(NU * self.N, most_rows)
         """The agent QPs' loop in C (``agentqp.c``), or None: the Python loop runs."""
+        self._every = np.arange(agents)
+        """The ids of every agent, one array for all iterations that solve them all (the
+        kernels keep its address)."""
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
         self.lazy_rows = LAZY_ROWS
@@ -222,7 +225,12 @@ class CorridorSqp:
                 status = "deadline" if best is None else status
                 break
             ids = np.flatnonzero(movers)
-            qps = self.assembly(x0[ids], inputs[:, ids], states[:, ids], refs[:, ids], u_prev[ids])
+            if ids.size == self.agents:  # every agent: the arrays themselves, no copies
+                ids = self._every
+                qps = self.assembly(x0, inputs, states, refs, u_prev)
+            else:
+                own = (x0[ids], inputs[:, ids], states[:, ids], refs[:, ids], u_prev[ids])
+                qps = self.assembly(*own)
             stepped = self._step(
                 x0,
                 refs,
@@ -336,8 +344,9 @@ class CorridorSqp:
         fallback would make it do. Everything but the QP calls themselves is batched over
         the agents, and only the agents solved are linearised.
         """
-        ids = np.arange(self.agents) if ids is None else ids
-        own_states = states[:, ids]
+        ids = self._every if ids is None else ids
+        every = ids is self._every
+        own_states = states if every else states[:, ids]
         H, g = qps.H, qps.g
         movers, n = g.shape
         bounds = self.assembly.bounds(
@@ -368,7 +377,7 @@ class CorridorSqp:
         A, lba, slack, real = self.assembly.rows(
             planes,
             self.pairs,
-            self.slots[ids],
+            self.slots if every else self.slots[ids],
             radius,
             ids,
             own_states,
