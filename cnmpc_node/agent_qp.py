@@ -40,8 +40,8 @@ class AgentQpBatch:
     """With ``normals``: the agents' position sensitivities (agents, N, 3, n)."""
     normals: FloatArray | None = None
     """Lazy rows (:meth:`cnmpc_node.assembly.QpAssembly.rows` with ``lazy``): each corridor
-    row's normal (agents, rows, 3); ``A`` then holds only the rows marked ``active`` and
-    the terminal rows, and only the compiled loop can solve the batch."""
+    row's normal (agents, rows, 3); ``A`` then holds only the terminal rows, and only the
+    compiled loop can solve the batch."""
 
 
 _BATCH_DTYPES = (float, float, float, float, float, bool, bool, float, float)

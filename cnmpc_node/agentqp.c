@@ -137,11 +137,11 @@ int cnmpc_agent_qp(void *quadprog, int n, int rows, int max_repairs, const doubl
   return 0;
 }
 
-/* cnmpc_agent_qp with the rows of cnmpc_rows_lazy: the corridor rows r < N R that are not in
- * the QP are checked as normal_r . (P_k du) (k = r / R, P_k the stage's position
- * sensitivities, 3 x n) instead of A_r du, and a row is built from its normal and P_k when a
- * repair adds it (the same products as cnmpc_rows, so the same row); the terminal rows are
- * dense (always built). dp: work of 3 N doubles. */
+/* cnmpc_agent_qp with the rows of cnmpc_rows_lazy (no dense corridor rows in A): a corridor
+ * row r < N R is built into the QP from its normal and P_k (k = r / R, the stage's position
+ * sensitivities, 3 x n) when the QP takes it, first or in a repair (the products of
+ * cnmpc_rows, so the same row), and the rows not in the QP are checked as normal_r . (P_k du)
+ * instead of A_r du; the terminal rows are A's. dp: work of 3 N doubles. */
 static void position_change(int N, int n, const double *P, const double *du, double *dp) {
   for (int k = 0; k < N; ++k) {
     const int width = 3 * (k + 1);
@@ -213,7 +213,7 @@ int cnmpc_agent_qp_lazy(void *quadprog, int n, int rows, int max_repairs, const 
   sense[n] = 0;
   for (int r = 0; r < rows; ++r) {
     inside[r] = active[r] ? 1 : 0;
-    if (inside[r]) add_row(n, r, A, soft, lba, a, upper, lower, sense, &m);
+    if (inside[r]) add_lazy_row(n, N, R, r, A, P, normals, soft, lba, a, upper, lower, sense, &m);
   }
   for (int repair = 0; repair <= max_repairs; ++repair) {
     DAQPProblem problem = {size, size + m, size, h, f, a, upper, lower, sense, NULL, 0, 0};

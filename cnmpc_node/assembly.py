@@ -180,8 +180,7 @@ class QpAssembly:
             [ctypes.c_int] * 4
             + [ctypes.c_void_p] * 8
             + [ctypes.c_double] * 2
-            + [ctypes.c_void_p] * 4
-            + [ctypes.c_double, ctypes.c_void_p],
+            + [ctypes.c_void_p] * 5,
         )
         self.normals: FloatArray | None = None
         """The last :meth:`rows` call's row normals (agents, rows, 3) when it was lazy."""
@@ -260,7 +259,7 @@ class QpAssembly:
         qps: AgentQps,
         buffer: float,
         tolerance: float,
-        lazy: float | None = None,
+        lazy: bool = False,
     ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
         """Return the agents ``ids``' corridor rows (:func:`cnmpc_node.separation.
         corridor_rows` of ``planes``) linearised as :func:`cnmpc_node.condensed.
@@ -268,11 +267,11 @@ class QpAssembly:
         ``qps``; in one compiled call when the kernel was built (buffers that hold for one
         iteration, as :class:`AgentQps`).
 
-        With ``lazy`` (a slack [m]) and the kernel, the dense corridor rows are written only
-        where a row's slack is below ``lazy`` (the terminal rows always): the others hold
-        whatever an earlier call left there, and :attr:`normals` holds every corridor row's
-        normal instead, from which ``agentqp.c``'s lazy loop checks and builds them. Without
-        ``lazy`` or the kernel every row is written and :attr:`normals` is None."""
+        With ``lazy`` and the kernel, the dense corridor rows are not written (``A`` holds
+        whatever an earlier call left there; the terminal rows are written): :attr:`normals`
+        holds every corridor row's normal instead, from which ``agentqp.c``'s lazy loop
+        builds the rows its QP takes and checks the others. Without ``lazy`` or the kernel
+        every row is written and :attr:`normals` is None."""
         self.normals = None
         if self._row_kernel is None:
             rows = corridor_rows(planes, pairs, slots, radius, ids)
@@ -285,7 +284,7 @@ class QpAssembly:
             planes, pairs[0], ids, slots, _full(radius, planes.shape[:2]), qps.positions, qps.end
         )
         np.copyto(out.X, states[1:].transpose(1, 0, 2))
-        lazy_rows = lazy is not None and self._lazy_kernel is not None
+        lazy_rows = lazy and self._lazy_kernel is not None
         kernel = self._lazy_kernel if lazy_rows else self._row_kernel
         kernel(
             agents,
@@ -298,7 +297,7 @@ class QpAssembly:
             buffer,
             tolerance,
             *out.addresses[1:],
-            *((lazy, out.normals_at) if lazy_rows else ()),
+            *((out.normals_at,) if lazy_rows else ()),
         )
         self.normals = out.normals if lazy_rows else None
         return out.A, out.lba, out.slack, out.exists

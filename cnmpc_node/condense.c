@@ -194,15 +194,18 @@ void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const
   }
 }
 
-/* cnmpc_rows with the dense rows written only where the row's slack is below active_slack
- * (and always for the terminal rows): the rows left out of an agent QP's first solve are
- * checked from the position changes (agentqp.c's cnmpc_agent_qp_lazy) and built only when a
- * repair adds them. normals (2 N K + 10) x 3 per agent: each corridor row's signed normal. */
+/* cnmpc_rows without the dense corridor rows (the terminal rows are written): agentqp.c's
+ * cnmpc_agent_qp_lazy builds a corridor row into the QP from its normal and the stage's
+ * position sensitivities when the QP takes it (with the products below: the same row) and
+ * checks the others from the agent's position changes, so a row the QP never takes is never
+ * built and none is written twice. The arguments of cnmpc_rows (positions unread) and
+ * normals, (2 N K + 10) x 3 per agent: each corridor row's signed normal. */
 void cnmpc_rows_lazy(int agents, int N, int K, int pairs, const double *planes, const long *first,
                      const long *ids, const long *slots, const double *radius, const double *X,
                      const double *positions, const double *end, double buffer, double tolerance,
                      double *A, double *lba, double *slack, unsigned char *exists,
-                     double active_slack, double *normals) {
+                     double *normals) {
+  (void)positions;
   const int n = NU * N, R = 2 * K, m = N * R + 2 * (NX - 3);
   for (int a = 0; a < agents; ++a) {
     double *Aa = A + (size_t)a * m * n;
@@ -211,9 +214,7 @@ void cnmpc_rows_lazy(int agents, int N, int K, int pairs, const double *planes, 
     unsigned char *exists_a = exists + (size_t)a * m;
     const double *Xa = X + (size_t)a * N * NX;
     for (int k = 0; k < N; ++k) {
-      const double *P = positions + ((size_t)a * N + k) * 3 * n;
       const double *p = Xa + k * NX;
-      const int width = NU * (k + 1);
       for (int r = 0; r < R; ++r) {
         const int left = r >= K, interval = k + left;
         const long pair = slots[(size_t)a * K + (left ? r - K : r)];
@@ -232,12 +233,6 @@ void cnmpc_rows_lazy(int agents, int N, int K, int pairs, const double *planes, 
         normal_a[at * 3] = row[0];
         normal_a[at * 3 + 1] = row[1];
         normal_a[at * 3 + 2] = row[2];
-        if (s < active_slack) {
-          double *out = Aa + (size_t)at * n;
-          for (int c = 0; c < width; ++c)
-            out[c] = row[0] * P[c] + row[1] * P[n + c] + row[2] * P[2 * n + c];
-          for (int c = width; c < n; ++c) out[c] = 0.0;
-        }
         const double target = s < 0.0 ? 0.0 : (s > buffer ? buffer : s);
         slack_a[at] = s;
         lba_a[at] = target - s;

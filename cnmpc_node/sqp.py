@@ -70,12 +70,13 @@ ACTIVE_SLACK = 0.2
 """Corridor rows with more slack [m] than this start outside the QP; they are added back and
 the QP is solved again whenever its solution would violate them, so none is ever dropped."""
 LAZY_ROWS = True
-"""Write the dense corridor rows of an agent QP only for the rows of its first solve (slack
-below :data:`ACTIVE_SLACK`); the compiled repair loop checks the others from the agent's
-position changes and builds a row only when a repair adds it (``cnmpc_rows_lazy`` in
-``condense.c``, ``cnmpc_agent_qp_lazy`` in ``agentqp.c``). The same rows from the same
-products, so the same QPs: in lockstep on all 24 shipped files the plans were identical to
-the bit. Only with the compiled loop: the Python loop reads every row, so it gets them all."""
+"""Build an agent QP's corridor rows only when its QP takes them (first, or in a repair) and
+check the others from the agent's position changes, in the compiled repair loop
+(``cnmpc_rows_lazy`` in ``condense.c`` writes the normals instead of dense rows,
+``cnmpc_agent_qp_lazy`` in ``agentqp.c`` builds the rows straight into the QP). The same rows
+from the same products, so the same QPs: in lockstep on all 24 shipped files the plans were
+identical to the bit. Only with the compiled loop: the Python loop reads every row, so it
+gets them all."""
 SOFT_PENALTY = (1e6, 1e4)
 """Linear [1/m] and quadratic [1/m^2] cost of the QP's one slack on the rows its start point
 already violates: the QP is never infeasible, and an iterate that needed the slack fails
@@ -176,8 +177,8 @@ class CorridorSqp:
         self.coordinator = Coordinator(self.N, agents, self.pairs, SOFT_PENALTY)
         self.coordinate = COORDINATE
         self.lazy_rows = LAZY_ROWS
-        """Build only the rows of each agent QP's first solve (:data:`LAZY_ROWS`); it takes
-        effect only while the compiled loop runs the agent QPs."""
+        """Build only the rows each agent QP takes (:data:`LAZY_ROWS`); it takes effect only
+        while the compiled loop runs the agent QPs."""
         for movers in range(1, agents + 1):
             self.assembly.prepare(movers)
         self.model.rollout(np.zeros((agents, NX)), np.zeros((self.N, agents, NU)))
@@ -369,7 +370,7 @@ class CorridorSqp:
             qps,
             ROW_BUFFER,
             TERMINAL_TOLERANCE,
-            ACTIVE_SLACK if self.lazy_rows and self._compiled_qp is not None else None,
+            self.lazy_rows and self._compiled_qp is not None,
         )
         normals = self.assembly.normals
         soft = (slack < -SOFT_BELOW).astype(float)

@@ -9,7 +9,7 @@ import pytest
 
 from cnmpc_node import agent_qp, native
 from cnmpc_node.plan import Plan
-from cnmpc_node.sqp import ACTIVE_SLACK, CorridorSqp
+from cnmpc_node.sqp import CorridorSqp
 from record_sqp_problems import FILES, SPEC
 from test_nmpc_recorded import _solves
 
@@ -101,18 +101,16 @@ def _replay(backend: CorridorSqp, solve: dict[str, np.ndarray]) -> tuple[np.ndar
 
 
 def _unbuilt_rows_poisoned(backend: CorridorSqp) -> None:
-    """Overwrite the rows the lazy row kernel leaves out with large random numbers, so that
-    checking or adding one of them (rather than its built copy) changes the plan (NaN would
-    not: a NaN row never counts as violated)."""
+    """Overwrite the corridor rows (which the lazy row kernel does not write) with large
+    random numbers, so that checking or taking one of them (rather than building it)
+    changes the plan (NaN would not: a NaN row never counts as violated)."""
     rows = backend.assembly.rows
     noise = np.random.default_rng(12)
 
     def poisoning(*args, **kwargs):  # type: ignore[no-untyped-def]
         A, lba, slack, real = rows(*args, **kwargs)
         assert backend.assembly.normals is not None  # the lazy kernel ran
-        corridor = A.shape[1] - 10
-        left_out = slack[:, :corridor] >= ACTIVE_SLACK
-        A[:, :corridor][left_out] = 1e3 * noise.standard_normal((int(left_out.sum()), A.shape[2]))
+        A[:, :-10] = 1e3 * noise.standard_normal(A[:, :-10].shape)
         return A, lba, slack, real
 
     backend.assembly.rows = poisoning  # type: ignore[method-assign]
@@ -123,7 +121,7 @@ def test_lazy_rows_give_the_plans_of_dense_rows_without_reading_the_rows_left_ou
     name: str,
 ) -> None:
     """Every recorded solve: the same plans to the bit, the same iterations and DAQP calls,
-    though the rows a first solve leaves out are noise in ``A`` (built only when added)."""
+    though the corridor rows are noise in ``A`` (built only when a QP takes them)."""
     _built()
     solves = _solves(name)
     lazy = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
@@ -162,9 +160,10 @@ def _recording(backend: CorridorSqp) -> list[dict[str, np.ndarray]]:
     return calls
 
 
-def test_a_repair_builds_the_lazy_row_it_adds_as_the_dense_row() -> None:
-    """Dense-grid-7's busiest recorded solves: repairs add corridor rows the first solves
-    left out, and each such row the lazy loop built is the dense kernel's row to the bit."""
+def test_the_lazy_loop_builds_the_rows_its_qp_takes_first_and_in_repairs_as_dense_rows() -> None:
+    """Dense-grid-7's busiest recorded solves (A's corridor rows noise): every agent QP's
+    last DAQP problem holds the dense kernel's rows to the bit, in the dense loop's order,
+    and more than a hundred of them were added by repairs."""
     _built()
     solves = _solves("dense-grid-7")
     lazy = CorridorSqp(SPEC, solves[0]["x0"].shape[0])
@@ -176,16 +175,13 @@ def test_a_repair_builds_the_lazy_row_it_adds_as_the_dense_row() -> None:
         _replay(lazy, solve)
         _replay(dense, solve)
     assert len(lazy_calls) == len(dense_calls)
-    built = 0
+    added = 0
     for lazy_call, dense_call in zip(lazy_calls, dense_calls, strict=True):
         assert np.array_equal(lazy_call["added"], dense_call["added"])
-        corridor = lazy_call["added"].size - 10
-        for r in np.flatnonzero(lazy_call["added"][:corridor]):
-            row = dense_call["A"][r]
-            assert not np.array_equal(lazy_call["A"][r], row)  # left out: noise in A
-            assert np.any(np.all(lazy_call["qp"] == row, axis=1)), f"row {r} not built"
-            built += 1
-    assert built > 100
+        assert np.array_equal(lazy_call["qp"], dense_call["qp"])
+        assert not np.array_equal(lazy_call["A"][:-10], dense_call["A"][:-10])  # noise in A
+        added += int(lazy_call["added"][:-10].sum())
+    assert added > 100
 
 
 def test_the_python_loop_refuses_a_batch_of_lazy_rows() -> None:
