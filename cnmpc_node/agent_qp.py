@@ -108,13 +108,13 @@ class CompiledAgentQp:
         self._lazy.restype = ctypes.c_int
         self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
         self._position_change = np.zeros(n)
+        """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
         self._position_change_at = self._position_change.ctypes.data
         self._slack_cost: tuple[float, float] | None = None
         self._max_repairs = 0
         self._args: list[float] = []
         self._per_agent: list[tuple[int, int, int]] = []
         self._call = self._kernel
-        """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
         self._lazy_kept: list[np.ndarray] = []
         self._lazy_addresses: list[tuple[int, int]] = []
         self._stages = self._row_pairs = 0
