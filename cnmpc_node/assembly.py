@@ -7,7 +7,11 @@ check of each candidate and the agents' costs for the trust regions. In numpy th
 hundred small array operations per iteration (:func:`cnmpc_node.condensed.gauss_newton_qp`,
 :func:`cnmpc_node.separation.split_planes`, ``corridor_rows``, ``linearised_rows``,
 ``agent_costs``): 1-1.5 ms at 7 agents, about two thirds of a two-iteration solve's time
-outside DAQP.
+outside DAQP. Around the QPs, ``sqp.CorridorSqp._step`` also needs their bounds in ``dU``,
+which rows start in them and the next inputs, and ``_adapt_trust`` the trust regions' factors:
+:meth:`QpAssembly.bounds`, :meth:`~QpAssembly.masks`, :meth:`~QpAssembly.step_inputs` and
+:meth:`~QpAssembly.adapt_trust` do those by numpy's own operations (the same values, to the
+bit), one call each instead of some thirty numpy operations per iteration.
 
 ``condense.c`` (built by ``make build-native``, :mod:`cnmpc_node.native`) does each piece in
 one call for all agents. The QPs come from the compiled rollout's step Jacobians: ``G``
