@@ -122,6 +122,7 @@ typedef void (*daqp_free_t)(DAQPWorkspace *work);
 #define SETTINGS_ZERO_TOL 2
 #define R_OFFSET(j, n) (((2 * (n) - (j) - 1) * (j)) / 2)
 
+#define NU 3 /* inputs a stage (condense.c's NU): stage k's rows have NU (k + 1) columns */
 #define ACTIVE 1
 #define LOWER 2
 #define INF 1e30
@@ -248,111 +249,40 @@ static void daqp_round(Session *s, void *quadprog, DAQPResult *result, DAQPProbl
   }
 }
 
-/* Returns 1 with the step in du, 0 when DAQP failed or rows were still violated after the
- * last round. H: n x n, g: n, A: rows x n (row-major), soft, lba: rows; real, active: rows
- * (0/1); lbx, ubx: n. Work (sizes with size = n + 1): h size^2, f size, a rows x size,
- * upper, lower, lam (size + rows) doubles, sense (size + rows) ints, x size, inside rows.
- * calls and iterations count DAQP's calls and iterations, kept_rounds the repairs solved in
- * the kept workspace. quadprog: daqp_quadprog; kept: NULL
- * (a fresh daqp_quadprog per round) or the five functions that keep the workspace. */
-int cnmpc_agent_qp(void *quadprog, void *const *kept, int n, int rows, int max_repairs,
-                   const double *H, const double *g, const double *A, const double *soft, const double *lba,
-                   const unsigned char *real, const unsigned char *active, const double *lbx,
-                   const double *ubx, double slack_linear, double slack_quadratic, double *h,
-                   double *f, double *a, double *upper, double *lower, int *sense, double *x,
-                   double *lam, unsigned char *inside, double *du, int *calls, int *iterations,
-                   int *kept_rounds) {
-  const int size = n + 1;
-  int m = 0;
-  memset(h, 0, sizeof(double) * (size_t)size * size);
-  for (int i = 0; i < n; ++i) {
-    memcpy(h + (size_t)i * size, H + (size_t)i * n, sizeof(double) * (size_t)n);
-    f[i] = g[i];
-    lower[i] = lbx[i];
-    upper[i] = ubx[i];
-    sense[i] = 0;
-  }
-  h[(size_t)n * size + n] = slack_quadratic;
-  f[n] = slack_linear;
-  lower[n] = 0.0;
-  upper[n] = INF;
-  sense[n] = 0;
-  for (int r = 0; r < rows; ++r) {
-    inside[r] = active[r] ? 1 : 0;
-    if (inside[r]) add_row(n, r, A, soft, lba, a, upper, lower, sense, &m);
-  }
-  Session session = {kept, {0}, 0, 0};
-  DAQPProblem problem = {size, size, size, h, f, a, upper, lower, sense, NULL, 0, 0};
-  int solved = 0;
-  for (int repair = 0; repair <= max_repairs; ++repair) {
-    problem.m = size + m;
-    DAQPResult result = {x, lam, 0.0, 0.0, 0, 0, 0, 0.0, 0.0};
-    daqp_round(&session, quadprog, &result, &problem, size + rows, kept_rounds);
-    ++*calls;
-    *iterations += result.iter;
-    if (result.exitflag != 1) break;
-    int finite = 1;
-    for (int i = 0; i < n; ++i) {
-      finite = finite && isfinite(x[i]);
-      du[i] = x[i] < lbx[i] ? lbx[i] : (x[i] > ubx[i] ? ubx[i] : x[i]);
-    }
-    if (!finite) break;
-    int missed = 0;
-    for (int r = 0; r < rows && !missed; ++r) {
-      if (!real[r] || inside[r]) continue;
-      const double *Ar = A + (size_t)r * n;
-      double value = 0.0;
-      for (int i = 0; i < n; ++i) value += Ar[i] * du[i];
-      missed = value < lba[r] - VIOLATED;
-    }
-    if (!missed) {
-      solved = 1;
-      break;
-    }
-    for (int i = 0; i < size + m; ++i)
-      sense[i] = lam[i] > 0.0 ? ACTIVE : (lam[i] < 0.0 ? ACTIVE | LOWER : 0);
-    const int everything = repair == max_repairs - 1;
-    for (int r = 0; r < rows; ++r) {
-      if (!real[r] || inside[r]) continue;
-      int add = everything;
-      if (!add) {
-        const double *Ar = A + (size_t)r * n;
-        double value = 0.0;
-        for (int i = 0; i < n; ++i) value += Ar[i] * du[i];
-        add = value < lba[r] - VIOLATED;
-      }
-      if (add) {
-        inside[r] = 1;
-        add_row(n, r, A, soft, lba, a, upper, lower, sense, &m);
-      }
-    }
-  }
-  session_end(&session);
-  return solved;
-}
+/* Where an agent QP's rows come from. Dense (R = 0): every row is A's. Lazy, the rows of
+ * cnmpc_rows_lazy (no dense corridor rows in A): a corridor row r < N R is built into the QP
+ * from its normal and P_k (k = r / R, the stage's position sensitivities, 3 x n) when the QP
+ * takes it, first or in a repair (the products of cnmpc_rows, so the same row), and the rows
+ * not in the QP are checked as normal_r . (P_k du) instead of A_r du; the terminal rows are
+ * A's. dp: work of 3 N doubles. */
+typedef struct {
+  int N;
+  int R;
+  const double *P;
+  const double *normals;
+  double *dp;
+} RowSource;
 
-/* cnmpc_agent_qp with the rows of cnmpc_rows_lazy (no dense corridor rows in A): a corridor
- * row r < N R is built into the QP from its normal and P_k (k = r / R, the stage's position
- * sensitivities, 3 x n) when the QP takes it, first or in a repair (the products of
- * cnmpc_rows, so the same row), and the rows not in the QP are checked as normal_r . (P_k du)
- * instead of A_r du; the terminal rows are A's. dp: work of 3 N doubles. */
-static void position_change(int N, int n, const double *P, const double *du, double *dp) {
-  for (int k = 0; k < N; ++k) {
-    const int width = 3 * (k + 1);
+static int is_lazy(const RowSource *src, int r) { return r < src->N * src->R; }
+
+/* dp = P_k du for every stage k (the lazy rows' position changes). */
+static void position_change(const RowSource *src, int n, const double *du) {
+  for (int k = 0; k < src->N; ++k) {
+    const int width = NU * (k + 1);
     for (int j = 0; j < 3; ++j) {
-      const double *Pk = P + ((size_t)k * 3 + j) * n;
+      const double *Pk = src->P + ((size_t)k * 3 + j) * n;
       double v = 0.0;
       for (int c = 0; c < width; ++c) v += Pk[c] * du[c];
-      dp[3 * k + j] = v;
+      src->dp[3 * k + j] = v;
     }
   }
 }
 
-static double lazy_value(int n, int N, int R, int r, const double *A, const double *normals,
-                         const double *dp, const double *du) {
-  if (r < N * R) {
-    const double *nr = normals + (size_t)r * 3;
-    const double *d = dp + 3 * (r / R);
+/* Row r's value at the step du: A_r du, or for a lazy row normal_r . (P_k du). */
+static double row_value(const RowSource *src, int n, int r, const double *A, const double *du) {
+  if (is_lazy(src, r)) {
+    const double *nr = src->normals + (size_t)r * 3;
+    const double *d = src->dp + 3 * (r / src->R);
     return nr[0] * d[0] + nr[1] * d[1] + nr[2] * d[2];
   }
   const double *Ar = A + (size_t)r * n;
@@ -361,16 +291,17 @@ static double lazy_value(int n, int N, int R, int r, const double *A, const doub
   return value;
 }
 
-static void add_lazy_row(int n, int N, int R, int r, const double *A, const double *P,
-                         const double *normals, const double *soft, const double *lba,
-                         double *a, double *upper, double *lower, int *sense, int *m) {
-  if (r >= N * R) {
+/* Append row r to the QP: A's row, or a lazy row built from its normal and P_k. */
+static void take_row(const RowSource *src, int n, int r, const double *A, const double *soft,
+                     const double *lba, double *a, double *upper, double *lower, int *sense,
+                     int *m) {
+  if (!is_lazy(src, r)) {
     add_row(n, r, A, soft, lba, a, upper, lower, sense, m);
     return;
   }
-  const int size = n + 1, k = r / R, width = 3 * (k + 1);
-  const double *nr = normals + (size_t)r * 3;
-  const double *Pk = P + (size_t)k * 3 * n;
+  const int size = n + 1, k = r / src->R, width = NU * (k + 1);
+  const double *nr = src->normals + (size_t)r * 3;
+  const double *Pk = src->P + (size_t)k * 3 * n;
   double *row = a + (size_t)(*m) * size;
   for (int c = 0; c < width; ++c) row[c] = nr[0] * Pk[c] + nr[1] * Pk[n + c] + nr[2] * Pk[2 * n + c];
   for (int c = width; c < n; ++c) row[c] = 0.0;
@@ -381,15 +312,16 @@ static void add_lazy_row(int n, int N, int R, int r, const double *A, const doub
   ++*m;
 }
 
-int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int max_repairs,
-                        const double *H, const double *g, const double *A, const double *soft,
-                        const double *lba, const unsigned char *real,
-                        const unsigned char *active, const double *lbx, const double *ubx,
-                        double slack_linear, double slack_quadratic, double *h, double *f,
-                        double *a, double *upper, double *lower, int *sense, double *x,
-                        double *lam, unsigned char *inside, double *du, int *calls,
-                        int *iterations, int *kept_rounds, int N, int R, const double *P,
-                        const double *normals, double *dp) {
+/* The loop of both entry points below, with its rows from src. */
+static int agent_qp_loop(const RowSource *src, void *quadprog, void *const *kept, int n,
+                         int rows, int max_repairs, const double *H, const double *g,
+                         const double *A, const double *soft, const double *lba,
+                         const unsigned char *real, const unsigned char *active,
+                         const double *lbx, const double *ubx, double slack_linear,
+                         double slack_quadratic, double *h, double *f, double *a,
+                         double *upper, double *lower, int *sense, double *x, double *lam,
+                         unsigned char *inside, double *du, int *calls, int *iterations,
+                         int *kept_rounds) {
   const int size = n + 1;
   int m = 0;
   memset(h, 0, sizeof(double) * (size_t)size * size);
@@ -407,7 +339,7 @@ int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int 
   sense[n] = 0;
   for (int r = 0; r < rows; ++r) {
     inside[r] = active[r] ? 1 : 0;
-    if (inside[r]) add_lazy_row(n, N, R, r, A, P, normals, soft, lba, a, upper, lower, sense, &m);
+    if (inside[r]) take_row(src, n, r, A, soft, lba, a, upper, lower, sense, &m);
   }
   Session session = {kept, {0}, 0, 0};
   DAQPProblem problem = {size, size, size, h, f, a, upper, lower, sense, NULL, 0, 0};
@@ -425,11 +357,11 @@ int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int 
       du[i] = x[i] < lbx[i] ? lbx[i] : (x[i] > ubx[i] ? ubx[i] : x[i]);
     }
     if (!finite) break;
-    position_change(N, n, P, du, dp);
+    if (src->R > 0) position_change(src, n, du);
     int missed = 0;
     for (int r = 0; r < rows && !missed; ++r) {
       if (!real[r] || inside[r]) continue;
-      missed = lazy_value(n, N, R, r, A, normals, dp, du) < lba[r] - VIOLATED;
+      missed = row_value(src, n, r, A, du) < lba[r] - VIOLATED;
     }
     if (!missed) {
       solved = 1;
@@ -440,12 +372,49 @@ int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int 
     const int everything = repair == max_repairs - 1;
     for (int r = 0; r < rows; ++r) {
       if (!real[r] || inside[r]) continue;
-      if (everything || lazy_value(n, N, R, r, A, normals, dp, du) < lba[r] - VIOLATED) {
+      if (everything || row_value(src, n, r, A, du) < lba[r] - VIOLATED) {
         inside[r] = 1;
-        add_lazy_row(n, N, R, r, A, P, normals, soft, lba, a, upper, lower, sense, &m);
+        take_row(src, n, r, A, soft, lba, a, upper, lower, sense, &m);
       }
     }
   }
   session_end(&session);
   return solved;
+}
+
+/* Returns 1 with the step in du, 0 when DAQP failed or rows were still violated after the
+ * last round. H: n x n, g: n, A: rows x n (row-major), soft, lba: rows; real, active: rows
+ * (0/1); lbx, ubx: n. Work (sizes with size = n + 1): h size^2, f size, a rows x size,
+ * upper, lower, lam (size + rows) doubles, sense (size + rows) ints, x size, inside rows.
+ * calls and iterations count DAQP's calls and iterations, kept_rounds the repairs solved in
+ * the kept workspace. quadprog: daqp_quadprog; kept: NULL
+ * (a fresh daqp_quadprog per round) or the five functions that keep the workspace. */
+int cnmpc_agent_qp(void *quadprog, void *const *kept, int n, int rows, int max_repairs,
+                   const double *H, const double *g, const double *A, const double *soft,
+                   const double *lba, const unsigned char *real, const unsigned char *active,
+                   const double *lbx, const double *ubx, double slack_linear,
+                   double slack_quadratic, double *h, double *f, double *a, double *upper,
+                   double *lower, int *sense, double *x, double *lam, unsigned char *inside,
+                   double *du, int *calls, int *iterations, int *kept_rounds) {
+  const RowSource dense = {0, 0, NULL, NULL, NULL};
+  return agent_qp_loop(&dense, quadprog, kept, n, rows, max_repairs, H, g, A, soft, lba, real,
+                       active, lbx, ubx, slack_linear, slack_quadratic, h, f, a, upper, lower,
+                       sense, x, lam, inside, du, calls, iterations, kept_rounds);
+}
+
+/* cnmpc_agent_qp with the rows of cnmpc_rows_lazy (see RowSource): N stages, R corridor rows
+ * a stage, P the stages' position sensitivities (N x 3 x n), normals (N R x 3), dp work. */
+int cnmpc_agent_qp_lazy(void *quadprog, void *const *kept, int n, int rows, int max_repairs,
+                        const double *H, const double *g, const double *A, const double *soft,
+                        const double *lba, const unsigned char *real,
+                        const unsigned char *active, const double *lbx, const double *ubx,
+                        double slack_linear, double slack_quadratic, double *h, double *f,
+                        double *a, double *upper, double *lower, int *sense, double *x,
+                        double *lam, unsigned char *inside, double *du, int *calls,
+                        int *iterations, int *kept_rounds, int N, int R, const double *P,
+                        const double *normals, double *dp) {
+  const RowSource lazy = {N, R, P, normals, dp};
+  return agent_qp_loop(&lazy, quadprog, kept, n, rows, max_repairs, H, g, A, soft, lba, real,
+                       active, lbx, ubx, slack_linear, slack_quadratic, h, f, a, upper, lower,
+                       sense, x, lam, inside, du, calls, iterations, kept_rounds);
 }

@@ -131,17 +131,13 @@ void cnmpc_condense(int agents, int N, const double *A, const double *B, const d
                  positions + (size_t)a * N * 3 * n, end + (size_t)a * 5 * n, G, S);
 }
 
-/* The agents' corridor rows (separation.corridor_rows) and terminal rows, linearised around
- * their rollouts (condensed.linearised_rows), from the pair planes N x pairs x 5. ids: the
- * agents solved (agents of them); first: each pair's first agent; slots: per solved agent its
- * K pair indices (-1: none); radius N x pairs; X agents x N x 8 (states 1..N); positions
- * agents x N x 3 x n, end agents x 5 x n (cnmpc_condense's outputs). Stage k's rows are the
- * right ends of interval k-1's planes, then the left ends of interval k's (none after N).
- * Out per agent: A (2 N K + 10) x n, lba, slack (2 N K + 10) and exists (0/1). */
-void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const long *first,
-                const long *ids, const long *slots, const double *radius, const double *X,
-                const double *positions, const double *end, double buffer, double tolerance,
-                double *A, double *lba, double *slack, unsigned char *exists) {
+/* The loop of cnmpc_rows and cnmpc_rows_lazy: with normals NULL the dense corridor rows go
+ * into A, else only each corridor row's signed normal goes into normals. */
+static void corridor_rows(int agents, int N, int K, int pairs, const double *planes,
+                          const long *first, const long *ids, const long *slots,
+                          const double *radius, const double *X, const double *positions,
+                          const double *end, double buffer, double tolerance, double *A,
+                          double *lba, double *slack, unsigned char *exists, double *normals) {
   const int n = NU * N, R = 2 * K, m = N * R + 2 * (NX - 3);
   for (int a = 0; a < agents; ++a) {
     double *Aa = A + (size_t)a * m * n;
@@ -166,10 +162,17 @@ void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const
           row[3] = plane[left ? 3 : 4] * sign + half;
         }
         const int at = k * R + r;
-        double *out = Aa + (size_t)at * n;
-        for (int c = 0; c < width; ++c)
-          out[c] = row[0] * P[c] + row[1] * P[n + c] + row[2] * P[2 * n + c];
-        for (int c = width; c < n; ++c) out[c] = 0.0;
+        if (normals == NULL) {
+          double *out = Aa + (size_t)at * n;
+          for (int c = 0; c < width; ++c)
+            out[c] = row[0] * P[c] + row[1] * P[n + c] + row[2] * P[2 * n + c];
+          for (int c = width; c < n; ++c) out[c] = 0.0;
+        } else {
+          double *normal = normals + ((size_t)a * m + at) * 3;
+          normal[0] = row[0];
+          normal[1] = row[1];
+          normal[2] = row[2];
+        }
         const double s = row[0] * p[0] + row[1] * p[1] + row[2] * p[2] - row[3];
         const double target = s < 0.0 ? 0.0 : (s > buffer ? buffer : s);
         slack_a[at] = s;
@@ -194,66 +197,34 @@ void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const
   }
 }
 
+/* The agents' corridor rows (separation.corridor_rows) and terminal rows, linearised around
+ * their rollouts (condensed.linearised_rows), from the pair planes N x pairs x 5. ids: the
+ * agents solved (agents of them); first: each pair's first agent; slots: per solved agent its
+ * K pair indices (-1: none); radius N x pairs; X agents x N x 8 (states 1..N); positions
+ * agents x N x 3 x n, end agents x 5 x n (cnmpc_condense's outputs). Stage k's rows are the
+ * right ends of interval k-1's planes, then the left ends of interval k's (none after N).
+ * Out per agent: A (2 N K + 10) x n, lba, slack (2 N K + 10) and exists (0/1). */
+void cnmpc_rows(int agents, int N, int K, int pairs, const double *planes, const long *first,
+                const long *ids, const long *slots, const double *radius, const double *X,
+                const double *positions, const double *end, double buffer, double tolerance,
+                double *A, double *lba, double *slack, unsigned char *exists) {
+  corridor_rows(agents, N, K, pairs, planes, first, ids, slots, radius, X, positions, end,
+                buffer, tolerance, A, lba, slack, exists, NULL);
+}
+
 /* cnmpc_rows without the dense corridor rows (the terminal rows are written): agentqp.c's
  * cnmpc_agent_qp_lazy builds a corridor row into the QP from its normal and the stage's
- * position sensitivities when the QP takes it (with the products below: the same row) and
+ * position sensitivities when the QP takes it (with the products above: the same row) and
  * checks the others from the agent's position changes, so a row the QP never takes is never
- * built and none is written twice. The arguments of cnmpc_rows (positions unread) and
- * normals, (2 N K + 10) x 3 per agent: each corridor row's signed normal. */
+ * built and none is written twice. The arguments of cnmpc_rows and normals,
+ * (2 N K + 10) x 3 per agent: each corridor row's signed normal. */
 void cnmpc_rows_lazy(int agents, int N, int K, int pairs, const double *planes, const long *first,
                      const long *ids, const long *slots, const double *radius, const double *X,
                      const double *positions, const double *end, double buffer, double tolerance,
                      double *A, double *lba, double *slack, unsigned char *exists,
                      double *normals) {
-  (void)positions;
-  const int n = NU * N, R = 2 * K, m = N * R + 2 * (NX - 3);
-  for (int a = 0; a < agents; ++a) {
-    double *Aa = A + (size_t)a * m * n;
-    double *lba_a = lba + (size_t)a * m, *slack_a = slack + (size_t)a * m;
-    double *normal_a = normals + (size_t)a * m * 3;
-    unsigned char *exists_a = exists + (size_t)a * m;
-    const double *Xa = X + (size_t)a * N * NX;
-    for (int k = 0; k < N; ++k) {
-      const double *p = Xa + k * NX;
-      for (int r = 0; r < R; ++r) {
-        const int left = r >= K, interval = k + left;
-        const long pair = slots[(size_t)a * K + (left ? r - K : r)];
-        double row[4] = {0.0, 0.0, 0.0, -1.0};
-        if (pair >= 0 && interval < N) {
-          const double *plane = planes + ((size_t)interval * pairs + pair) * 5;
-          const double sign = first[pair] == ids[a] ? 1.0 : -1.0;
-          const double half = radius[(size_t)interval * pairs + pair] / 2;
-          row[0] = plane[0] * sign;
-          row[1] = plane[1] * sign;
-          row[2] = plane[2] * sign;
-          row[3] = plane[left ? 3 : 4] * sign + half;
-        }
-        const int at = k * R + r;
-        const double s = row[0] * p[0] + row[1] * p[1] + row[2] * p[2] - row[3];
-        normal_a[at * 3] = row[0];
-        normal_a[at * 3 + 1] = row[1];
-        normal_a[at * 3 + 2] = row[2];
-        const double target = s < 0.0 ? 0.0 : (s > buffer ? buffer : s);
-        slack_a[at] = s;
-        lba_a[at] = target - s;
-        exists_a[at] = row[0] != 0.0 || row[1] != 0.0 || row[2] != 0.0;
-      }
-    }
-    const double *E = end + (size_t)a * (NX - 3) * n;
-    const double *x_end = Xa + (N - 1) * NX + 3;
-    for (int i = 0; i < NX - 3; ++i) {
-      const int low = N * R + i, high = N * R + (NX - 3) + i;
-      for (int c = 0; c < n; ++c) {
-        Aa[(size_t)low * n + c] = E[i * n + c];
-        Aa[(size_t)high * n + c] = -E[i * n + c];
-      }
-      slack_a[low] = tolerance + x_end[i];
-      slack_a[high] = tolerance - x_end[i];
-      lba_a[low] = -slack_a[low];
-      lba_a[high] = -slack_a[high];
-      exists_a[low] = exists_a[high] = 1;
-    }
-  }
+  corridor_rows(agents, N, K, pairs, planes, first, ids, slots, radius, X, positions, end,
+                buffer, tolerance, A, lba, slack, exists, normals);
 }
 
 /* separation.split_planes: one plane per sample interval and pair, n (unit) and the offsets
