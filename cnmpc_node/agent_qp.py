@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cnmpc_node import condensed, native
+from cnmpc_node.kernel_calls import KernelArguments, kernel_function
 from cnmpc_node.model import NX, FloatArray
 
 
@@ -101,15 +102,16 @@ class CompiledAgentQp:
 
     def __init__(self, library: ctypes.CDLL, daqp: list[int], n: int, rows: int) -> None:
         self.n, self.rows = n, rows
-        self._kernel = library.cnmpc_agent_qp
-        self._kernel.restype = ctypes.c_int
-        self._kernel.argtypes = (
+        argtypes = (
             [ctypes.c_void_p] * 2
             + [ctypes.c_int] * 3
             + [ctypes.c_void_p] * 9
             + [ctypes.c_double] * 2
             + [ctypes.c_void_p] * 13
         )
+        self._kernel = kernel_function(library, "cnmpc_agent_qp", ctypes.c_int, argtypes)
+        lazy_argtypes = argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
+        self._lazy = kernel_function(library, "cnmpc_agent_qp_lazy", ctypes.c_int, lazy_argtypes)
         self._quadprog = daqp[0]
         self._daqp_kept = (ctypes.c_void_p * 5)(*daqp[1:])
         self._kept_address = ctypes.addressof(self._daqp_kept)
@@ -133,13 +135,10 @@ class CompiledAgentQp:
         self._iterations = self._calls + self._counts.itemsize
         self._kept_rounds = self._calls + 2 * self._counts.itemsize
         self._batch: AgentQpBatch | None = None
-        self._sources: list[np.ndarray | None] = []
-        self._kept: list[np.ndarray | None] = []
+        self._batch_arguments = KernelArguments(*_BATCH_DTYPES)
+        self._lazy_arguments = KernelArguments(float, float)
         self._addresses: list[tuple[int, int]] = []
         self._rows_now = 0
-        self._lazy = library.cnmpc_agent_qp_lazy
-        self._lazy.restype = ctypes.c_int
-        self._lazy.argtypes = self._kernel.argtypes + [ctypes.c_int] * 2 + [ctypes.c_void_p] * 3
         self._position_change = np.zeros(n)
         """Work of the lazy loop: the agent's position change at every stage (N x 3)."""
         self._position_change_at = self._position_change.ctypes.data
@@ -148,7 +147,6 @@ class CompiledAgentQp:
         self._args: list[float | None] = []
         self._per_agent: list[tuple[int, int, int]] = []
         self._call = self._kernel
-        self._lazy_kept: list[np.ndarray] = []
         self._lazy_addresses: list[tuple[int, int]] = []
         self._stages = self._row_pairs = 0
 
@@ -214,34 +212,25 @@ class CompiledAgentQp:
         arrays += (batch.real, batch.active, batch.lbx, batch.ubx)
         if any(a.shape[0] != agents for a in arrays):
             raise ValueError("the batch's arrays must have one entry per agent")
-        # An array passed as it is (no copy) that the batch before had in the same place has
-        # the same address: the QP and row buffers come back every iteration.
-        if len(self._sources) != len(arrays):
-            self._sources = [None] * len(arrays)
-            self._kept = [None] * len(arrays)
-            self._addresses = [(0, 0)] * len(arrays)
-        for slot, (array, dtype) in enumerate(zip(arrays, _BATCH_DTYPES, strict=True)):
-            if array is self._sources[slot]:
-                continue
-            kept = np.ascontiguousarray(array, dtype=dtype)
-            self._sources[slot] = array if kept is array else None
-            self._kept[slot] = kept
-            self._addresses[slot] = (kept.ctypes.data, kept.strides[0])
+        # The QP and row buffers come back every iteration: the same arrays keep their
+        # addresses (KernelArguments).
+        at = self._batch_arguments(*arrays)
+        self._addresses = list(zip(at, self._batch_arguments.strides, strict=True))
         self._lazy_addresses = []
         if batch.normals is not None:
             if batch.positions is None:
                 raise ValueError("lazy rows need the agents' position sensitivities")
-            lazy = [np.ascontiguousarray(a, dtype=float) for a in (batch.positions, batch.normals)]
-            stages = lazy[0].shape[1]
+            positions, normals = batch.positions, batch.normals
+            stages = positions.shape[1]
             corridor = rows - 2 * (NX - 3)  # the terminal rows' speeds and attitude, both sides
             if (
-                lazy[0].shape != (agents, stages, 3, n)
-                or lazy[1].shape != (agents, rows, 3)
+                positions.shape != (agents, stages, 3, n)
+                or normals.shape != (agents, rows, 3)
                 or corridor % stages
             ):
                 raise ValueError("the lazy rows' normals or sensitivities do not fit the QPs")
-            self._lazy_kept = lazy
-            self._lazy_addresses = [(a.ctypes.data, a.strides[0]) for a in lazy]
+            lazy_at = self._lazy_arguments(positions, normals)
+            self._lazy_addresses = list(zip(lazy_at, self._lazy_arguments.strides, strict=True))
             self._stages, self._row_pairs = stages, corridor // stages
         self._rows_now = rows
         self._batch = batch

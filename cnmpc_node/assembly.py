@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -41,6 +40,7 @@ from cnmpc_node.condensed import (
     linearised_rows,
     position_sensitivities,
 )
+from cnmpc_node.kernel_calls import KernelArguments, kernel_function
 from cnmpc_node.model import NU, NX, FloatArray
 from cnmpc_node.separation import (
     BEHIND,
@@ -75,38 +75,9 @@ class AgentQps:
     """``d (v_N, roll_N, pitch_N) / dU`` (agents, 5, 3N)."""
 
 
-class _Arguments:
-    """The addresses of one kernel call's array arguments, each made C-contiguous of its
-    dtype; an argument that is the very array of the call before keeps its address.
-
-    ``ndarray.ctypes`` costs about 1 us an array, and a solve passes some fifty, most of them
-    the same buffers again (the pairs, the QP and row buffers, an iteration's radii). An
-    array's data never moves, so the address of an array passed as it was (no copy) holds as
-    long as the array is referenced, here until the slot sees another one; a copy made for
-    an argument is held until then too, and is never reused (its source could change).
-    """
-
-    def __init__(self, *dtypes: Any) -> None:
-        self._dtypes = dtypes
-        self._seen: list[Any] = [None] * len(dtypes)
-        self._held: list[Any] = [None] * len(dtypes)
-        self._at = [0] * len(dtypes)
-
-    def __call__(self, *arrays: Any) -> list[int]:
-        at = self._at
-        for slot, array in enumerate(arrays):
-            if array is self._seen[slot]:
-                continue
-            contiguous = np.ascontiguousarray(array, dtype=self._dtypes[slot])
-            self._seen[slot] = array if contiguous is array else None
-            self._held[slot] = contiguous
-            at[slot] = contiguous.ctypes.data
-        return at
-
-
 def _full(radius: FloatArray, shape: tuple[int, ...]) -> FloatArray:
     """``radius`` broadcast to ``shape`` (intervals, pairs); itself when it has that shape,
-    so that :class:`_Arguments` sees the same array again."""
+    so that :class:`~cnmpc_node.kernel_calls.KernelArguments` sees the same array again."""
     return radius if radius.shape == shape else np.broadcast_to(radius, shape)
 
 
@@ -152,7 +123,7 @@ class QpAssembly:
         library = native.load_kernel("condense")
         self.compiled = library is not None
         """Whether ``condense.c`` assembles the QPs (else numpy does)."""
-        self._kernel = _function(
+        self._kernel = kernel_function(
             library, "cnmpc_condense", None, [ctypes.c_int] * 2 + [ctypes.c_void_p] * 13
         )
         self._weights = np.concatenate(
@@ -161,13 +132,15 @@ class QpAssembly:
         self._constant = np.ascontiguousarray(cost.constant_hessian)
         self._weights_at = self._weights.ctypes.data
         self._constant_at = self._constant.ctypes.data
-        self._jacobians = _Arguments(float, float)
-        self._row_arguments = _Arguments(float, np.int64, np.int64, np.int64, float, float, float)
-        self._plane_arguments = _Arguments(float, np.int64, np.int64, float, float)
-        self._safe_arguments = _Arguments(float, np.int64, np.int64, float)
-        self._cost_arguments = _Arguments(float, float, float, float)
+        self._jacobians = KernelArguments(float, float)
+        self._row_arguments = KernelArguments(
+            float, np.int64, np.int64, np.int64, float, float, float
+        )
+        self._plane_arguments = KernelArguments(float, np.int64, np.int64, float, float)
+        self._safe_arguments = KernelArguments(float, np.int64, np.int64, float)
+        self._cost_arguments = KernelArguments(float, float, float, float)
         self._buffers: dict[int, _Buffers] = {}
-        self._row_kernel = _function(
+        self._row_kernel = kernel_function(
             library,
             "cnmpc_rows",
             None,
@@ -177,7 +150,7 @@ class QpAssembly:
             + [ctypes.c_void_p] * 4,
         )
         self._rows: dict[tuple[int, int], _RowBuffers] = {}
-        self._lazy_kernel = _function(
+        self._lazy_kernel = kernel_function(
             library,
             "cnmpc_rows_lazy",
             None,
@@ -188,31 +161,31 @@ class QpAssembly:
         )
         self.normals: FloatArray | None = None
         """The last :meth:`rows` call's row normals (agents, rows, 3) when it was lazy."""
-        self._safe_kernel = _function(
+        self._safe_kernel = kernel_function(
             library,
             "cnmpc_safe",
             ctypes.c_int,
             [ctypes.c_int] * 3 + [ctypes.c_void_p] * 4 + [ctypes.c_double] * 2,
         )
-        self._cost_kernel = _function(
+        self._cost_kernel = kernel_function(
             library, "cnmpc_costs", None, [ctypes.c_int] * 2 + [ctypes.c_void_p] * 6
         )
-        self._plane_kernel = _function(
+        self._plane_kernel = kernel_function(
             library,
             "cnmpc_planes",
             None,
             [ctypes.c_int] * 3 + [ctypes.c_void_p] * 5 + [ctypes.c_double] * 7 + [ctypes.c_void_p],
         )
 
-        self._bounds_kernel = _function(
+        self._bounds_kernel = kernel_function(
             library,
             "cnmpc_bounds",
             None,
             [ctypes.c_int] * 3 + [ctypes.c_void_p] * 9,
         )
-        self._bounds_arguments = _Arguments(np.int64, float, float, float, float, float)
+        self._bounds_arguments = KernelArguments(np.int64, float, float, float, float, float)
         self._bounds: dict[int, tuple[FloatArray, FloatArray, FloatArray, list[int]]] = {}
-        self._mask_kernel = _function(
+        self._mask_kernel = kernel_function(
             library,
             "cnmpc_masks",
             None,
@@ -220,13 +193,13 @@ class QpAssembly:
             + [ctypes.c_double] * 2
             + [ctypes.c_void_p] * 2,
         )
-        self._mask_arguments = _Arguments(float, bool)
+        self._mask_arguments = KernelArguments(float, bool)
         self._masks: dict[tuple[int, ...], tuple[FloatArray, np.ndarray, int, int]] = {}
-        self._step_kernel = _function(
+        self._step_kernel = kernel_function(
             library, "cnmpc_step_inputs", None, [ctypes.c_int] * 3 + [ctypes.c_void_p] * 5
         )
-        self._step_arguments = _Arguments(np.int64, float, float, float)
-        self._trust_kernel = _function(
+        self._step_arguments = KernelArguments(np.int64, float, float, float)
+        self._trust_kernel = kernel_function(
             library,
             "cnmpc_trust",
             None,
@@ -235,7 +208,7 @@ class QpAssembly:
             + [ctypes.c_double] * 2
             + [ctypes.c_void_p] * 3,
         )
-        self._trust_arguments = _Arguments(float, float, float, float, float, float, float)
+        self._trust_arguments = KernelArguments(float, float, float, float, float, float, float)
         self._costs_out: dict[int, tuple[FloatArray, FloatArray, int, int]] = {}
 
     def prepare(self, agents: int) -> None:
@@ -498,15 +471,6 @@ class QpAssembly:
             agents, N, *at[:6], self._weights_at, at[6], *limits, *out[2:], scale.ctypes.data
         )
         return scale
-
-
-def _function(library: ctypes.CDLL | None, name: str, restype: Any, argtypes: list[Any]) -> Any:
-    """The kernel's function ``name`` with its C signature, or None without the library."""
-    if library is None:
-        return None
-    function = getattr(library, name)
-    function.restype, function.argtypes = restype, argtypes
-    return function
 
 
 class _RowBuffers:
