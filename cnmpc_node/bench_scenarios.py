@@ -168,22 +168,22 @@ def entry(flight: Flight, repeated: Repeated) -> dict[str, Any]:
 def fly_rounds(
     flights: Sequence[Flight], repeats: int, progress: Progress, total: int
 ) -> list[Repeated]:
-    """Fly every flight once per round, ``repeats`` rounds (late-safe flights and flights
-    whose first round reached a deadline only in the first): a slow phase of the machine
-    lasting seconds then falls on one round of many entries, not on every repeat of one."""
-    from cnmpc_node.flight_repeats import may_repeat, repeated_from
+    """Fly the flights in ``repeats`` rounds (:func:`flight_repeats.fly_rounds`; late-safe
+    flights, whose paths depend on their solve times, only in the first), reporting each
+    flight to ``progress`` out of ``total``."""
+    from cnmpc_node.flight_repeats import fly_rounds as fly_in_rounds
 
-    flown: list[list[ClosedLoopResult]] = [[] for _ in flights]
     done = 0
-    for round_ in range(repeats):
-        for i, flight in enumerate(flights):
-            if round_ and (flight.late_safe or not may_repeat(flown[i][0])):
-                continue
-            label = f"{flight.scenario_file.scenario.name} {flight.solver}"
-            progress(done, total, f"{label}{' late-safe' if flight.late_safe else ''}")
-            flown[i].append(flight.fly())
-            done += 1
-    return [repeated_from(f) for f in flown]
+
+    def announce(i: int) -> None:
+        nonlocal done
+        flight = flights[i]
+        label = f"{flight.scenario_file.scenario.name} {flight.solver}"
+        progress(done, total, f"{label}{' late-safe' if flight.late_safe else ''}")
+        done += 1
+
+    rounds = [1 if flight.late_safe else repeats for flight in flights]
+    return fly_in_rounds([flight.fly for flight in flights], rounds, announce)
 
 
 def comparisons(entries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:

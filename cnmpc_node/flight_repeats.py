@@ -84,10 +84,27 @@ class Repeated:
 def fly_repeated(fly: Callable[[], ClosedLoopResult], repeats: int) -> Repeated:
     """Fly ``repeats`` times, or once when the first flight reached a deadline (its path then
     depends on its solve times); time the solves by their medians if the flights agree."""
-    flights = [fly()]
-    while len(flights) < repeats and may_repeat(flights[0]):
-        flights.append(fly())
-    return repeated_from(flights)
+    return fly_rounds([fly], [repeats])[0]
+
+
+def fly_rounds(
+    flies: Sequence[Callable[[], ClosedLoopResult]],
+    rounds: Sequence[int],
+    before_flight: Callable[[int], None] | None = None,
+) -> list[Repeated]:
+    """Fly every flight once per round: flight ``i`` in the first ``rounds[i]`` rounds (at
+    least one), and only in the first when that flight reached a deadline (:func:`may_repeat`).
+    ``before_flight(i)`` is called before each flight. A slow phase of the machine lasting
+    seconds then falls on one round of many flights, not on every repeat of one."""
+    flown: list[list[ClosedLoopResult]] = [[] for _ in flies]
+    for round_ in range(max([1, *rounds])):
+        for i, fly in enumerate(flies):
+            if round_ and (round_ >= rounds[i] or not may_repeat(flown[i][0])):
+                continue
+            if before_flight is not None:
+                before_flight(i)
+            flown[i].append(fly())
+    return [repeated_from(flights) for flights in flown]
 
 
 def may_repeat(first: ClosedLoopResult) -> bool:
